@@ -1,0 +1,100 @@
+"""Figures of merit of a run: the paper's Tables 2/3 form and our own.
+
+All functions take the records of one run (``sim.StepRecord``, one per control period) and the
+config that produced them. ``metrics`` returns a JSON-ready dict; its keys are documented in
+``docs/metrics.md`` and used by the CLI, the reproduction report and the tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from uuv_dash.config import LimitsConfig, RunConfig
+from uuv_dash.sim import StepRecord
+from uuv_dash.vehicle import ssa
+
+Array = np.ndarray
+LIMIT_TOL = 1e-9
+
+
+def stack(records: Sequence[StepRecord], name: str) -> Array:
+    """One field of every record as an array, shape (n, ...)."""
+    return np.array([getattr(r, name) for r in records], dtype=float)
+
+
+def signed_peak(values: Array) -> Array:
+    """Per column, the signed value at the largest magnitude: (n, m) -> (m,)."""
+    if len(values) == 0:
+        return np.zeros(values.shape[1:])
+    idx = np.argmax(np.abs(values), axis=0)
+    return values[idx, np.arange(values.shape[1])]
+
+
+def limit_violations(nu_cmd: Array, dnu_cmd: Array, limits: LimitsConfig,
+                     tol: float = LIMIT_TOL) -> Array:
+    """Per control sample (n,), True where the command or its change left the limits."""
+    lo, hi = np.asarray(limits.nu_min) - tol, np.asarray(limits.nu_max) + tol
+    dlo, dhi = np.asarray(limits.dnu_min) - tol, np.asarray(limits.dnu_max) + tol
+    bad = (nu_cmd < lo) | (nu_cmd > hi) | (dnu_cmd < dlo) | (dnu_cmd > dhi)
+    return bad.any(axis=1)
+
+
+def position_errors(records: Sequence[StepRecord]) -> Array:
+    """Distance (m) to the reference point at the end of every control period, shape (n,)."""
+    return np.linalg.norm(stack(records, "eta")[:, :3] - stack(records, "eta_d")[:, :3], axis=1)
+
+
+def _rms(x: Array) -> float:
+    return float(np.sqrt(np.mean(x**2))) if len(x) else float("nan")
+
+
+def _round(x: Any) -> Any:
+    """Plain floats/lists for JSON."""
+    if isinstance(x, np.ndarray):
+        return [float(v) for v in x]
+    return float(x)
+
+
+def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | None = None
+            ) -> dict[str, Any]:
+    """The metrics of one run (see module docstring); vectors are per DOF or per thruster."""
+    controller = controller or cfg.controller
+    if not records:
+        raise ValueError("no records: the run did not advance")
+    t = stack(records, "t")
+    thrust = stack(records, "thrust")
+    early = t <= 5.0 + 1e-9
+    err = position_errors(records)
+    head = ssa(stack(records, "eta")[:, 3] - stack(records, "eta_d")[:, 3])
+    solve_ms = stack(records, "solve_time_s") * 1e3
+    has_cmd = controller != "pid"
+    out: dict[str, Any] = {
+        "controller": controller,
+        "duration_s": float(t[-1]),
+        "peak_thrust_norm": _round(signed_peak(thrust)),
+        "peak_thrust_norm_first_5s": _round(signed_peak(thrust[early])),
+        "saturated_fraction": _round(stack(records, "sat_steps").sum(axis=0)
+                                     / (len(records) * cfg.inner_steps)),
+        "final_position_error_m": float(err[-1]),
+        "rms_position_error_m": _rms(err),
+        "rms_position_error_after_5s_m": _rms(err[t > 5.0 + 1e-9]),
+        "final_heading_error_rad": float(abs(head[-1])),
+        "solve_time_ms": {"p50": float(np.percentile(solve_ms, 50)),
+                          "p95": float(np.percentile(solve_ms, 95)),
+                          "max": float(solve_ms.max())},
+        "solver_failures": int(sum(r.status.startswith("fallback") for r in records)),
+        "diverged": records[-1].status == "diverged",
+    }
+    if has_cmd:
+        nu_cmd, dnu = stack(records, "nu_cmd"), stack(records, "dnu_cmd")
+        out["max_abs_nu_cmd"] = _round(np.abs(nu_cmd).max(axis=0))
+        out["max_abs_dnu_cmd"] = _round(np.abs(dnu).max(axis=0))
+        out["cmd_limit_violations"] = int(limit_violations(nu_cmd, dnu, cfg.limits).sum())
+    else:  # a force-level PID issues no velocity command to limit
+        out["max_abs_nu_cmd"] = None
+        out["max_abs_dnu_cmd"] = None
+        out["cmd_limit_violations"] = None
+    return out
