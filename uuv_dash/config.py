@@ -281,8 +281,8 @@ class MpcConfig(Section):
 
     np: int = spec(10, lo=1, hi=100, help="prediction horizon Np (samples)")
     nc: int = spec(5, lo=1, hi=100, help="control horizon Nc (free increments)")
-    q: Vec4 = spec((10.0, 10.0, 10.0, 10.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi")
-    r: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr")
+    q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi")
+    r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr")
     sample_time: float = spec(0.1, lo=0.005, hi=2.0, unit="s", help="control period T")
 
     def _consistency(self) -> None:
@@ -294,9 +294,9 @@ class MpcConfig(Section):
 class SmcConfig(Section):
     """Adaptive sliding-mode velocity loop (eqs. 20-26; implementable form in docs/paper.md)."""
 
-    lam: Vec4 = spec((4.0, 4.0, 4.0, 4.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda")
-    k: Vec4 = spec((400.0, 500.0, 600.0, 40.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)")
-    gamma: Vec4 = spec((100.0, 100.0, 100.0, 10.0), lo=0.0, hi=1e7, help="adaptation Gamma")
+    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda")
+    k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)")
+    gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma")
     feedforward: bool = spec(True, help="use the command's rate nu_c_dot in tau_eq")
     command_hold: str = spec("ramp", choices=("ramp", "step"),
                              help="ramp: interpolate nu_c across the period; step: hold it")

@@ -1,0 +1,151 @@
+"""One-command reproduction of the paper: Tables 2 and 3, the qualitative claims, a report.
+
+``python -m uuv_dash reproduce --out DIR`` runs the spiral and the polyline with MPC-SMC,
+backstepping and PID, prints the paper's tables beside ours and one PASS/FAIL line per claim
+with the number behind it, and writes ``report.html`` (figures), ``metrics.json`` and one CSV per
+run. The paper's vehicle parameters are not published, so the numbers cannot match exactly; the
+claims must hold (docs/paper.md, "Reproduction").
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from uuv_dash import config as cfgmod
+from uuv_dash.files import write_atomic
+from uuv_dash.metrics import metrics
+from uuv_dash.sim import Simulation, StepRecord
+
+PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
+SCENARIOS = ("spiral", "polyline")
+CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+
+# The paper's Table 2 (spiral, first 5 s) and Table 3 (polyline): signed normalised thrust at
+# the peak |f_i| of T1..T5 (Table 3's lost decimal points restored: "1 774" = 1.774).
+PAPER_TABLES: dict[str, dict[str, tuple[float, ...]]] = {
+    "spiral": {"backstepping": (-3.921, 0.599, -2.367, -0.954, 0.069),
+               "mpc-smc": (-0.809, -0.267, -0.970, 0.202, 0.041)},
+    "polyline": {"backstepping": (-1.774, 1.868, 1.868, 1.774, 0.715),
+                 "mpc-smc": (0.647, 0.885, 0.371, 0.968, 0.664)},
+}
+TABLE_METRIC = {"spiral": "peak_thrust_norm_first_5s", "polyline": "peak_thrust_norm"}
+CONVERGED_M = 0.05
+
+
+@dataclass(frozen=True)
+class Run:
+    """One scenario under one controller."""
+
+    scenario: str
+    controller: str
+    cfg: cfgmod.RunConfig
+    records: list[StepRecord]
+    metrics: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One qualitative statement of the paper, checked against a measured number."""
+
+    text: str
+    passed: bool
+    measured: str
+
+
+def run_all(preset_dir: Path = PRESET_DIR, duration: float | None = None) -> list[Run]:
+    """Every scenario under every controller, from the presets' own configs."""
+    runs = []
+    for scenario in SCENARIOS:
+        cfg = cfgmod.load(str(preset_dir / f"{scenario}.json"))
+        if duration is not None:
+            cfg = cfgmod.with_values(cfg, {"sim.duration": duration})
+        for controller in CONTROLLERS:
+            run_cfg = cfgmod.with_values(cfg, {"controller": controller})
+            records = Simulation(run_cfg).run()
+            runs.append(Run(scenario, controller, run_cfg, records, metrics(records, run_cfg)))
+    return runs
+
+
+def find(runs: list[Run], scenario: str, controller: str) -> Run:
+    return next(r for r in runs if r.scenario == scenario and r.controller == controller)
+
+
+def claims(runs: list[Run]) -> list[Claim]:
+    """The paper's qualitative claims (paper-notes §6), each with its measured evidence."""
+
+    def m(s: str, c: str) -> dict[str, Any]:
+        return find(runs, s, c).metrics
+
+    out = []
+    pid = m("spiral", "pid")["final_position_error_m"]
+    out.append(Claim("PID still has tracking error on the spiral at the end (> 0.05 m)",
+                     pid > CONVERGED_M, f"final error {pid:.3f} m"))
+    for s in SCENARIOS:
+        for c in ("backstepping", "mpc-smc"):
+            e = m(s, c)["rms_position_error_after_5s_m"]
+            out.append(Claim(f"{c} converges on the {s} (RMS error after 5 s < {CONVERGED_M} m)",
+                             e < CONVERGED_M, f"{e:.4f} m"))
+    lim = find(runs, "spiral", "backstepping").cfg.limits
+    u = m("spiral", "backstepping")["max_abs_nu_cmd"][0]
+    out.append(Claim("backstepping's surge command on the spiral exceeds the vehicle's limit",
+                     u > lim.nu_max[0], f"max |u_c| {u:.2f} m/s vs {lim.nu_max[0]:g} m/s"))
+    r = m("polyline", "backstepping")["max_abs_nu_cmd"][3]
+    out.append(Claim("backstepping's yaw-rate command jumps past the limit at the polyline's "
+                     "heading steps", r > lim.nu_max[3], f"max |r_c| {r:.2f} rad/s"))
+    for s in SCENARIOS:
+        v = m(s, "mpc-smc")["cmd_limit_violations"]
+        out.append(Claim(f"every MPC-SMC velocity and increment stays inside Table 1 ({s})",
+                         v == 0, f"{v} samples outside"))
+        peak = max(abs(x) for x in m(s, "mpc-smc")["peak_thrust_norm"])
+        out.append(Claim(f"every MPC-SMC normalised thrust stays below 1 ({s})", peak < 1.0,
+                         f"max |T| {peak:.3f}"))
+        over = sum(abs(x) > 1.0 for x in m(s, "backstepping")[TABLE_METRIC[s]])
+        out.append(Claim(f"several backstepping thrusts exceed 1 ({s})", over >= 2,
+                         f"{over} of 5 thrusters above 1"))
+    return out
+
+
+def table_text(runs: list[Run], scenario: str) -> str:
+    """Table 2 (spiral) or 3 (polyline): the paper's values beside ours."""
+    number = 2 if scenario == "spiral" else 3
+    span = " (first 5 s)" if scenario == "spiral" else ""
+    lines = [f"Table {number}: peak normalised thrust, {scenario}{span}",
+             f"  {'method':<22}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
+    for c in ("backstepping", "mpc-smc"):
+        ours = find(runs, scenario, c).metrics[TABLE_METRIC[scenario]]
+        lines.append(f"  {c + ' (paper)':<22}" + "".join(f"{v:>9.3f}" for v in
+                                                          PAPER_TABLES[scenario][c]))
+        lines.append(f"  {c + ' (ours)':<22}" + "".join(f"{v:>9.3f}" for v in ours))
+    return "\n".join(lines)
+
+
+def reproduce(out_dir: str, quick: bool = False) -> int:
+    """Run everything, print the tables and claims, write the report; 0 if every claim holds."""
+    from uuv_dash.cli import records_csv
+    from uuv_dash.report import build_report
+
+    runs = run_all(duration=8.0 if quick else None)
+    checked = claims(runs)
+    out = Path(out_dir)
+    for s in SCENARIOS:
+        print(table_text(runs, s), end="\n\n")
+    print("Claims of the paper:")
+    for c in checked:
+        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.text}: {c.measured}")
+    doc = {
+        "metrics": {f"{r.scenario}/{r.controller}": r.metrics for r in runs},
+        "paper_tables": PAPER_TABLES,
+        "claims": [{"text": c.text, "passed": c.passed, "measured": c.measured}
+                   for c in checked],
+        "configs": {s: cfgmod.to_dict(find(runs, s, "mpc-smc").cfg) for s in SCENARIOS},
+    }
+    write_atomic(out / "metrics.json", json.dumps(doc, indent=2) + "\n")
+    for r in runs:
+        write_atomic(out / f"{r.scenario}-{r.controller}.csv", records_csv(r.records))
+    write_atomic(out / "report.html", build_report(runs, checked,
+                                                   {s: table_text(runs, s) for s in SCENARIOS}))
+    print(f"\nwrote {out / 'report.html'}, metrics.json and {len(runs)} CSV files")
+    return 0 if all(c.passed for c in checked) else 1
