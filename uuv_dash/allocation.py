@@ -1,6 +1,6 @@
 """Thrust allocation for the FALCON's five thrusters: tau = B f, f = B^+ tau.
 
-Layout (docs/model.md; inferred from the signs of the paper's Tables 2 and 3):
+Layout (docs/paper.md; inferred from the signs of the paper's Tables 2 and 3):
 T1 front-port (+lx, -ly), T2 front-starboard (+lx, +ly), T3 rear-starboard (-lx, +ly),
 T4 rear-port (-lx, -ly), each at +-alpha from the surge axis; T5 central and vertical.
 x forward, y starboard, z down (NED body axes); N positive turns the bow to starboard.

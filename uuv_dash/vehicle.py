@@ -9,7 +9,7 @@ Dynamics (Fossen's notation, no Coriolis, neutral buoyancy)::
 
 An ocean current V_c (earth frame, constant, irrotational) enters through the relative velocity
 nu_r in the damping only; the inertia acts on nu. That is the usual simplification for a slow,
-decoupled model and keeps the SMC's certainty-equivalence form unchanged (see docs/model.md).
+decoupled model and keeps the SMC's certainty-equivalence form unchanged (see docs/paper.md).
 """
 
 from __future__ import annotations
