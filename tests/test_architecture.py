@@ -1,0 +1,32 @@
+"""House rules that can be checked: the core never imports the UI stack, and ruff is clean."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+CORE = ("config", "vehicle", "allocation", "reference", "mpc", "smc", "baselines", "sim",
+        "metrics", "cli", "files", "reproduce")
+
+
+def test_core_imports_neither_viser_nor_plotly() -> None:
+    code = ("import sys\n"
+            + "".join(f"import uuv_dash.{m}\n" for m in CORE)
+            + "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('viser', 'plotly'))\n"
+            + "print(','.join(bad))\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == ""
+
+
+@pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff is not installed")
+def test_ruff_clean() -> None:
+    proc = subprocess.run(["ruff", "check", "."], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
