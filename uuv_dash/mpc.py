@@ -10,13 +10,14 @@ window (eta_d(k), nu_d(k)), k = 0..Np-1, forward Euler with period T gives
 
 Augmented model (eqs. 14-16, on the ABSOLUTE command so the rate limit acts on nu_c itself):
 xi(k) = [eta_err(k); nu_c(k-1)] (8,), xi(k+1) = A~_k xi(k) + B~_k dnu(k) + w_k with
-A~ = [[A, B], [0, I]], B~ = [[B], [I]], w_k = [-B_k nu_d(k); 0]. The free increments are dnu(0..Nc-1)
-(x, 4 Nc); after Nc the command is held. Condensed (eq. 17): Y = Psi xi0 + Theta x + offset, Y the
-stacked eta_err(1..Np) (4 Np,).
+A~ = [[A, B], [0, I]], B~ = [[B], [I]], w_k = [-B_k nu_d(k); 0]. The free increments are
+dnu(0..Nc-1) (x, 4 Nc); after Nc the command is held. Condensed (eq. 17):
+Y = Psi xi0 + Theta x + offset, Y the stacked eta_err(1..Np) (4 Np,).
 
-Because A_k - I has only the entries [0,3] and [1,3], and the psi error is a pure integrator,
-every product of A_k is I + (cumulative sum of those entries) e_psi^T: Theta, Psi and offset are
-built from cumulative sums with no loop over the horizon.
+Because A_k - I has only the entries [0,3] and [1,3] and the psi error is a pure integrator, any
+product of A_k is I + (sum of those entries) e_psi^T. Every varying entry of [Theta | Psi | offset]
+is therefore a combination of at most four entries of ten cumulative sums over the window
+(``_prediction_map``): condensing is two cumsums, one gather and one scatter, with no loop.
 
 Cost (eq. 11, indices corrected): sum_{k=1..Np} eta_err(k)' Q eta_err(k) + sum_{k=0..Nc-1}
 dnu(k)' R dnu(k), i.e. the QP (eqs. 18-19) min 1/2 x'Px + c'x with P = 2 (Theta' Qbar Theta + Rbar),
@@ -31,13 +32,14 @@ min(nu_min, nu_prev + (k+1) dnu_max). The QP is then always feasible and the com
 the full allowed rate; inside the limits the rows are exactly eq. 12.
 
 PIQP's interior point meets bounds to about its tolerance, so the applied increment is clipped
-into the exact box and ramp bounds (a change of at most ~1e-8). A failed solve (status, exception,
+into the exact box and ramp bounds (a change of ~1e-9). A failed solve (status, exception,
 non-finite data) never raises: the previous plan shifted by one sample ("fallback-shift") or a
 hold ("fallback-hold") is projected into the bounds and applied, and ``failures`` counts it.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -48,13 +50,84 @@ import piqp
 
 from uuv_dash.config import LimitsConfig, MpcConfig
 from uuv_dash.reference import Reference
-from uuv_dash.vehicle import ssa
 
 Array = np.ndarray
 ACTIVE_TOL = 1e-7
 """A bound counts as active within this distance (m/s, rad/s)."""
 DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
-                                    "eps_abs": 1e-8, "eps_rel": 1e-9}
+                                    "eps_abs": 1e-8, "eps_rel": 1e-9,
+                                    # the QP's scaling barely changes between steps: ~10 % faster
+                                    "preconditioner_reuse_on_update": True}
+_CH = 10
+"""Cumulative-sum channels, sums over j < m of: 0 cos psi_d, 1 sin psi_d, 2 -y_d_dot, 3 x_d_dot,
+4 j (-y_d_dot), 5 j x_d_dot, 6 z_d_dot, 7 psi_d_dot, 8 (-y_d_dot) S7(j), 9 x_d_dot S7(j)."""
+_PHASE = np.array([0.0, 0.5 * math.pi])  # cos(psi - pi/2) = sin(psi): both in one ufunc call
+_ONE = np.ones(1)
+
+
+def _frozen(a: Array) -> Array:
+    """``a`` made read-only: arrays shared by every QpData must not be changed by a caller."""
+    a.setflags(write=False)
+    return a
+
+
+def jacobians(psi_d: Array, nu_d: Array, T: float) -> tuple[Array, Array]:
+    """A_k = I + T df/deta and B_k = T J(psi_d(k)) (eq. 9, corrected), shapes (n, 4, 4) for
+    psi_d (n,) and nu_d (n, 4). The reference for tests; ``step`` uses the cumulative form."""
+    c, s = np.cos(psi_d), np.sin(psi_d)
+    A = np.tile(np.eye(4), (len(psi_d), 1, 1))
+    A[:, 0, 3] = T * (-nu_d[:, 0] * s - nu_d[:, 1] * c)
+    A[:, 1, 3] = T * (nu_d[:, 0] * c - nu_d[:, 1] * s)
+    B = np.tile(T * np.eye(4), (len(psi_d), 1, 1))
+    B[:, 0, 0], B[:, 0, 1], B[:, 1, 0], B[:, 1, 1] = T * c, -T * s, T * s, T * c
+    return A, B
+
+
+def _prediction_map(N: int, nc: int, T: float) -> tuple[Array, Array, Array, Array]:
+    """The prediction matrices as one flat buffer: Theta (4 Np, 4 Nc) then [Psi | offset]
+    (4 Np, 9), both C-ordered. Returns its constant part and the gather plan
+    buf[pos] = sum_t coef[:, t] * cum.flat[idx[:, t]] for the reference-dependent entries."""
+    n, T2 = 4 * nc, T * T
+    buf = np.zeros(4 * N * (n + 9))
+    pos: list[Array] = []
+    idx: list[Array] = []
+    coef: list[Array] = []
+
+    def at(k: Array, row: int, col: Array) -> Array:  # flat index of M[4 (k-1) + row, col]
+        r = 4 * (k - 1) + row
+        return np.where(col < n, r * n + col, 4 * N * n + r * 9 + col - n)
+
+    def add(k: Array, row: int, col: Array, terms: list[tuple[Array, int, Any]]) -> None:
+        pos.append(at(k, row, col))
+        ii, cc = np.zeros((len(k), 4), dtype=np.intp), np.zeros((len(k), 4))
+        for t, (m, ch, w) in enumerate(terms):  # padding terms read cum[0, 0] = 0 with weight 0
+            ii[:, t], cc[:, t] = m * _CH + ch, w
+        idx.append(ii)
+        coef.append(cc)
+
+    kk, ii = np.nonzero(np.arange(1, N + 1)[:, None] > np.arange(nc)[None, :])
+    ks, zero = np.arange(1, N + 1), np.zeros(N, dtype=np.intp)
+    # Theta (increment i acts on eta_err(k) for k > i) and Psi's nu_prev block (acts like i = 0).
+    for k, i, base in ((kk + 1, ii, 4 * ii), (ks, zero, n + 4 + zero)):
+        buf[at(k, 2, base + 2)] = buf[at(k, 3, base + 3)] = T * (k - i)
+        add(k, 0, base, [(k, 0, T), (i, 0, -T)])  # sum_{j=i}^{k-1} T J(psi_d(j)) ...
+        add(k, 1, base + 1, [(k, 0, T), (i, 0, -T)])
+        add(k, 1, base, [(k, 1, T), (i, 1, -T)])
+        add(k, 0, base + 1, [(k, 1, -T), (i, 1, T)])
+        # ... and the yaw increment: heading error T (m - i) at step m, integrated by A_m[0:2, 3].
+        for row, ch in ((0, 2), (1, 3)):
+            add(k, row, base + 3, [(k, ch + 2, T2), (i + 1, ch + 2, -T2), (k, ch, -T2 * i),
+                                   (i + 1, ch, T2 * i)])
+    for r in range(4):  # Psi's eta_err(0) block: Phi(k, 0) = I + (sum A_j[0:2, 3]) e_psi^T
+        buf[at(ks, r, n + r + zero)] = 1.0
+    add(ks, 0, n + 3 + zero, [(ks, 2, T)])
+    add(ks, 1, n + 3 + zero, [(ks, 3, T)])
+    # offset: the response to -nu_d from zero error and zero command (the w_k terms).
+    add(ks, 0, n + 8 + zero, [(ks, 8, -T2), (ks, 3, -T)])
+    add(ks, 1, n + 8 + zero, [(ks, 9, -T2), (ks, 2, T)])
+    add(ks, 2, n + 8 + zero, [(ks, 6, -T)])
+    add(ks, 3, n + 8 + zero, [(ks, 7, -T)])
+    return buf, np.concatenate(pos), np.concatenate(idx), np.concatenate(coef)
 
 
 @dataclass(frozen=True)
@@ -99,9 +172,11 @@ class MpcResult:
     status: str
     """"solved", "fallback-shift" or "fallback-hold"."""
     solver_status: str
+    """PIQP's status name, or "non-finite-data", "non-finite-solution", "bad-shape", "exception:..."
+    when the failure happened around it."""
     iterations: int
     solve_time_s: float
-    """PIQP's own solve time (info.solve_time)."""
+    """PIQP's own solve time (info.solve_time), 0 if it was not called."""
     step_time_s: float
     """Wall time of the whole step (reference, condensing, update, solve, result)."""
 
@@ -123,104 +198,166 @@ class KinematicMpc:
         self.solver: Any = None
         self._plan: Array | None = None
         self._shape: tuple[int, int] = (-1, -1)
+        self._T = -1.0
         self.configure(mpc, limits)
         self.rebuilds = 0  # the first build is not a rebuild
 
     # -- configuration -----------------------------------------------------------------------
 
     def configure(self, mpc: MpcConfig, limits: LimitsConfig) -> bool:
-        """Adopt new settings. Returns True if Np or Nc changed, so the solver is rebuilt (it is
-        set up again at the next step); weights, limits and T are updates of the same solver."""
+        """Adopt new settings. Returns True if Np or Nc changed, so the solver is rebuilt (set up
+        afresh at the next step); weights, limits and T are updates of the same solver."""
         N, nc = mpc.np, mpc.nc
         rebuild = (N, nc) != self._shape
-        self.cfg, self.limits = mpc, limits
-        self._T = T = mpc.sample_time
         if rebuild:
             self.rebuilds += 1
-            self._shape = (N, nc)
-            self.solver = None  # built at the next step, with that step's data (setup once)
-            n = 4 * nc
-            self._G = np.asfortranarray(np.kron(np.tril(np.ones((nc, nc))), np.eye(4)))
-            k, i = np.arange(1, N + 1)[:, None], np.arange(nc)[None, :]
-            self._mask = (k > i).astype(float)  # (Np, Nc): increment i acts on eta_err(k)
-            self._steps = np.maximum(k - i, 0).astype(float)  # samples it has acted for
-            self._psi0 = np.zeros((4 * N, 8))
-            self._psi0.reshape(N, 4, 8)[:, np.arange(4), np.arange(4)] = 1.0
+            self.solver = None  # created and set up at the next step, with that step's data
+            self._G = _frozen(np.asfortranarray(np.kron(np.tril(np.ones((nc, nc))), np.eye(4))))
+            # Per sample j: eta_d_dot (4,) -> (-y_dot, x_dot, -j y_dot, j x_dot, z_dot, psi_dot).
+            self._pick = np.zeros((N, 4, 6))
+            for row, col, w in ((1, 0, -1.0), (0, 1, 1.0), (1, 2, -np.arange(N)),
+                                (0, 3, np.arange(N)), (2, 4, 1.0), (3, 5, 1.0)):
+                self._pick[:, row, col] = w
             if self._plan is not None:  # keep the old plan for a shift, resized to Nc
                 old = self._plan[:nc]
                 self._plan = np.vstack([old, np.zeros((nc - len(old), 4))])
-        # z and psi rows of Theta do not depend on the reference: T * (samples acted).
-        self._theta0 = np.zeros((4 * N, 4 * nc))
-        t4 = self._theta0.reshape(N, 4, nc, 4)
-        t4[:, 2, :, 2] = t4[:, 3, :, 3] = T * self._steps
+        if rebuild or mpc.sample_time != self._T:
+            self._map = _prediction_map(N, nc, mpc.sample_time)
+        self._shape, self._T = (N, nc), mpc.sample_time
+        self.cfg, self.limits = mpc, limits
         self._qbar2 = np.tile(2.0 * np.asarray(mpc.q, dtype=float), N)
         self._rbar2 = np.diag(np.tile(2.0 * np.asarray(mpc.r, dtype=float), nc))
         self._nu_min, self._nu_max = np.array(limits.nu_min), np.array(limits.nu_max)
         self._dnu_min, self._dnu_max = np.array(limits.dnu_min), np.array(limits.dnu_max)
-        self._x_l, self._x_u = np.tile(self._dnu_min, nc), np.tile(self._dnu_max, nc)
+        self._x_l = _frozen(np.tile(self._dnu_min, nc))
+        self._x_u = _frozen(np.tile(self._dnu_max, nc))
         kk = np.arange(1.0, nc + 1)[:, None]
         self._ramp_dn, self._ramp_up = kk * self._dnu_min, kk * self._dnu_max
         self._limits_dirty = True
         return rebuild
 
     def reset(self) -> None:
-        """Forget the previous plan (a new run). The failure and rebuild counts are kept: they
-        describe the controller's lifetime, and a run's own count is a difference of two reads."""
+        """Forget the previous plan (a new run). ``failures`` and ``rebuilds`` are kept: they count
+        over the controller's lifetime (a run's own count is the difference of two reads)."""
         self._plan = None
 
     # -- condensing --------------------------------------------------------------------------
 
     def build_qp(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> QpData:
         """The condensed QP at time ``t`` (s) for pose ``eta`` (4,) and last command (4,)."""
-        N, nc = self._shape
-        T = self._T
-        eta = np.asarray(eta, dtype=float).reshape(4)
-        nu_prev = np.asarray(nu_prev, dtype=float).reshape(4)
+        return self._build(t, eta, nu_prev, reference)[0]
+
+    def _build(self, t: float, eta: Array, nu_prev: Array,
+               reference: Reference) -> tuple[QpData, Array]:
+        """(QP data, free response Psi xi0 + offset (4 Np,))."""
+        N, T, n = self._shape[0], self._T, 4 * self._shape[1]
+        eta, nu_prev = np.asarray(eta, dtype=float), np.asarray(nu_prev, dtype=float)
+        if eta.shape != (4,) or nu_prev.shape != (4,):
+            raise ValueError(f"eta and nu_prev must have shape (4,), got {eta.shape}, "
+                             f"{nu_prev.shape}")
         win = reference.horizon(t, T, N)
-        eta_d, nu_d = win.eta, win.nu
-        psi = eta_d[:N, 3]
-        cp, sp = np.cos(psi), np.sin(psi)
-        ud, vd = nu_d[:N, 0], nu_d[:N, 1]
-        xdot, ydot = cp * ud - sp * vd, sp * ud + cp * vd  # earth-frame feed-forward rates
-        # Cumulative sums with a leading zero: Cc, Cs of T cos/sin psi_d (the xy block of sum B_j)
-        # and Ca of the A_k entries [0,3] = -T y_d_dot, [1,3] = T x_d_dot.
-        acc = np.zeros((N + 1, 4))
-        np.cumsum(np.column_stack([T * cp, T * sp, -T * ydot, T * xdot]), axis=0, out=acc[1:])
-        cc, cs, ca = acc[:, 0], acc[:, 1], acc[:, 2:]
-        cca = np.zeros((N + 2, 2))
-        np.cumsum(ca, axis=0, out=cca[1:])
-        mask = self._mask
-        theta = self._theta0.copy()
-        t4 = theta.reshape(N, 4, nc, 4)
-        dc = (cc[1:, None] - cc[None, :nc]) * mask  # sum_{j=i}^{k-1} T cos psi_d(j)
-        ds = (cs[1:, None] - cs[None, :nc]) * mask
-        t4[:, 0, :, 0] = t4[:, 1, :, 1] = dc
-        t4[:, 1, :, 0] = ds
-        t4[:, 0, :, 1] = -ds
-        # A yaw increment at i turns the heading error, which the A_k entries integrate into xy:
-        # T sum_{j=i}^{k-1} (Ca[k] - Ca[j+1]) = T ((k-i) Ca[k] - (CCa[k+1] - CCa[i+1])).
-        t4[:, 0:2, :, 3] = (T * (self._steps[:, :, None] * ca[1:, None, :]
-                                 - (cca[2:, None, :] - cca[None, 1:nc + 1, :]))
-                            * mask[:, :, None]).transpose(0, 2, 1)
-        psi_m = self._psi0.copy()
-        p4 = psi_m.reshape(N, 4, 8)
-        p4[:, 0:2, 3] = ca[1:]  # Phi(k, 0) = I + Ca[k] e_psi^T
-        p4[:, :, 4:] = t4[:, :, 0, :]  # nu_prev acts like the first increment
-        # offset: the response to -nu_d from zero error and zero command (the w_k terms).
-        off = np.zeros((N + 1, 4))
-        np.cumsum(-T * nu_d[:N, 2:4], axis=0, out=off[1:, 2:4])
-        np.cumsum(ca[1:] - ca[:-1] * 0 - ca[1:] + (acc[1:, 2:] - acc[:-1, 2:]) * 0, axis=0,
-                  out=off[1:, 0:2]) if False else np.cumsum(
-            (acc[1:, 2:] - acc[:-1, 2:]) * off[:N, 3:4] - T * np.column_stack([xdot, ydot]),
-            axis=0, out=off[1:, 0:2])
-        offset = off[1:].ravel()
-        err0 = eta - eta_d[0]
-        err0[3] = ssa(err0[3])
-        xi0 = np.concatenate([err0, nu_prev])
+        eta_d, rate = win.eta, win.eta_dot  # J(psi_d) nu_d = eta_d_dot, so A_k, w_k use it
+        src = np.empty((N, 8))  # channels 0-7 per sample, see _CH
+        np.cos(eta_d[:N, 3:4] - _PHASE, out=src[:, 0:2])  # cos psi_d, sin psi_d
+        np.matmul(rate[:N, None, :], self._pick, out=src[:, None, 2:])  # rates, j-weighted
+        cum = np.zeros((N + 1, _CH))
+        np.cumsum(src, axis=0, out=cum[1:, :8])
+        np.cumsum(src[:, 2:4] * cum[:N, 7:8], axis=0, out=cum[1:, 8:])
+        buf0, pos, idx, coef = self._map
+        buf = buf0.copy()
+        buf[pos] = np.einsum("ij,ij->i", cum.ravel()[idx], coef)
+        theta, rest = buf[:4 * N * n].reshape(4 * N, n), buf[4 * N * n:].reshape(4 * N, 9)
+        z = np.concatenate((eta - eta_d[0], nu_prev, _ONE))  # [xi0; 1]
+        z[3] = (z[3] + math.pi) % (2.0 * math.pi) - math.pi  # vehicle.ssa, scalar form
         w2 = self._qbar2[:, None] * theta
         P = theta.T @ w2 + self._rbar2
-        c = w2.T @ (psi_m @ xi0 + offset)
+        y_free = rest @ z
         h_u = np.maximum(self._nu_max - nu_prev, self._ramp_dn).ravel()
         h_l = np.minimum(self._nu_min - nu_prev, self._ramp_up).ravel()
-        return QpData(P, c, self._x_l, self._x_u, self._G, h_l, h_u, psi_m, theta, offset, xi0,
-                      eta_d)
+        qp = QpData(P, w2.T @ y_free, self._x_l, self._x_u, self._G, h_l, h_u, rest[:, :8],
+                    theta, rest[:, 8], z[:8], eta_d)
+        return qp, y_free
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> MpcResult:
+        """One period: ``eta`` (4,) measured pose (m, rad) at ``t`` (s), ``nu_prev`` (4,) the last
+        period's command (m/s, rad/s). Never raises on a solver failure (see module docstring)."""
+        start = time.perf_counter()
+        qp, y_free = self._build(t, eta, nu_prev, reference)
+        nu_prev = qp.xi0[4:]
+        x, solver_status, iters, solve_time = self._solve(qp)
+        nc = self._shape[1]
+        lo, hi = qp.h_l.reshape(nc, 4), qp.h_u.reshape(nc, 4)  # ramp bounds relative to nu_prev
+        if x is not None:
+            status, plan = "solved", x.reshape(nc, 4)
+            # Interior-point solutions meet bounds to ~eps: make the applied one exact.
+            plan[0] = np.minimum(np.maximum(plan[0], np.maximum(lo[0], self._dnu_min)),
+                                 np.minimum(hi[0], self._dnu_max))
+        else:
+            self.failures += 1
+            status = "fallback-hold" if self._plan is None else "fallback-shift"
+            plan = np.zeros((nc, 4)) if self._plan is None else np.vstack(
+                [self._plan[1:], np.zeros((1, 4))])
+            self._project(plan, lo, hi)
+        plan.setflags(write=False)  # shared by the result and the next fallback shift
+        self._plan = plan
+        dnu = plan[0].copy()
+        y = y_free + qp.Theta @ plan.ravel()
+        predicted = qp.eta_d + np.concatenate([qp.xi0[:4], y]).reshape(-1, 4)
+        cum = np.cumsum(plan, axis=0)  # nu_c(k) - nu_prev
+        active_nu = np.minimum(hi - cum, cum - lo) <= ACTIVE_TOL
+        active_dnu = np.minimum(self._dnu_max - plan, plan - self._dnu_min) <= ACTIVE_TOL
+        return MpcResult(nu_prev + dnu, dnu, plan, predicted, active_nu, active_dnu, status,
+                         solver_status, iters, solve_time, time.perf_counter() - start)
+
+    def _project(self, plan: Array, lo: Array, hi: Array) -> None:
+        """Make a fallback plan (Nc, 4) feasible in place, step by step: each increment into the
+        box and into the ramp bounds given the command so far (always a non-empty interval)."""
+        cum = np.zeros(4)
+        for k in range(len(plan)):
+            plan[k] = np.clip(plan[k], np.maximum(self._dnu_min, lo[k] - cum),
+                              np.minimum(self._dnu_max, hi[k] - cum))
+            cum = cum + plan[k]
+
+    def _solve(self, qp: QpData) -> tuple[Array | None, str, int, float]:
+        """(x or None on failure, status name, iterations, PIQP solve time in s)."""
+        n = 4 * self._shape[1]
+        # PIQP neither raises on wrong shapes nor rejects NaN reliably: check here first.
+        if (qp.P.shape, qp.G.shape, qp.c.shape, qp.x_l.shape, qp.x_u.shape, qp.h_l.shape,
+                qp.h_u.shape) != ((n, n), (n, n), (n,), (n,), (n,), (n,), (n,)):
+            return None, "bad-shape", 0, 0.0
+        # A NaN or inf anywhere in Theta or the free response reaches c (0 * nan is nan), and
+        # one in the sum makes it non-finite; P is finite when Theta is.
+        if not math.isfinite(qp.c.sum() + qp.h_l.sum() + qp.h_u.sum()):
+            return None, "non-finite-data", 0, 0.0
+        # P is symmetric up to rounding; its transpose is the Fortran-ordered view PIQP takes
+        # without a copy (PIQP reads the upper triangle).
+        P = qp.P.T
+        try:
+            if self.solver is None:
+                solver = self._factory()
+                for name, value in self._options.items():
+                    setattr(solver.settings, name, value)
+                solver.setup(P=P, c=qp.c, G=qp.G, h_l=qp.h_l, h_u=qp.h_u, x_l=qp.x_l,
+                             x_u=qp.x_u)
+                self.solver = solver
+            elif self._limits_dirty:
+                self.solver.update(P=P, c=qp.c, h_l=qp.h_l, h_u=qp.h_u, x_l=qp.x_l, x_u=qp.x_u)
+            else:
+                self.solver.update(P=P, c=qp.c, h_l=qp.h_l, h_u=qp.h_u)
+            self._limits_dirty = False
+            status = self.solver.solve()
+            result = self.solver.result
+            info = result.info
+            name = str(getattr(status, "name", status))
+            iters, solve_time = int(info.iter), float(info.solve_time)
+            if status != piqp.PIQP_SOLVED:
+                return None, name, iters, solve_time
+            x = np.array(result.x, dtype=float)  # a view PIQP overwrites on the next solve
+        except Exception as err:  # a solver error must not stop the loop
+            self.solver = None  # start from a fresh setup next step
+            return None, f"exception: {type(err).__name__}: {err}", 0, 0.0
+        if x.shape != (n,) or not math.isfinite(x.sum()):
+            return None, "non-finite-solution", iters, solve_time
+        return x, name, iters, solve_time
