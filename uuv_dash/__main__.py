@@ -7,6 +7,6 @@ import sys
 # latency, and under load its threads can stall a step by milliseconds. Set before numpy loads.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from uuv_dash.cli import main  # noqa: E402
+from uuv_dash.cli import main
 
 sys.exit(main())

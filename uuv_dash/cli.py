@@ -18,7 +18,7 @@ import numpy as np
 
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
-from uuv_dash.metrics import metrics
+from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.sim import Simulation, StepRecord
 
 EXIT_BAD_INPUT = 2
@@ -85,7 +85,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(format_metrics(m))
     if args.json:
         doc = {"config": cfgmod.to_dict(cfg), "metrics": m}
-        write_atomic(args.json, json.dumps(doc, indent=2) + "\n")
+        write_atomic(args.json, json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
     if args.csv:
         write_atomic(args.csv, records_csv(records))
     if sim.diverged:

@@ -95,7 +95,10 @@ def _check_number(path: str, value: Any, meta: dict[str, Any], integer: bool) ->
             raise ConfigError(path, f"expected an integer, got {_fmt(value)}")
         value = int(value)
     if not integer:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer literal beyond the float range
+            raise ConfigError(path, f"must be finite, got {_fmt(value)}") from None
         if not math.isfinite(value):
             raise ConfigError(path, f"must be finite, got {value!r}")
     lo, hi = meta.get("lo"), meta.get("hi")
@@ -126,6 +129,10 @@ def _check_value(path: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
             raise ConfigError(path, f"must be one of {', '.join(choices)}; got {_fmt(value)}")
         if len(value) > 10_000:
             raise ConfigError(path, "string is too long (over 10000 characters)")
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ConfigError(path, "string is not valid Unicode (lone surrogate)") from None
         return value
     if origin is Literal:
         if value not in typing.get_args(tp):
@@ -144,8 +151,6 @@ def _check_value(path: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
         if n is not None and len(value) != n:
             raise ConfigError(path, f"expected {n} values, got {len(value)}")
         inner = dict(meta, length=None)
-        if typing.get_origin(item_tp) is tuple:
-            inner = {"lo": None, "hi": None}
         return tuple(_check_value(f"{path}[{i}]", item_tp, v, inner) for i, v in enumerate(value))
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, tp):
@@ -434,11 +439,16 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
     """Build section ``cls`` from a parsed JSON object; every error names its field path."""
     if not isinstance(data, dict):
         raise ConfigError(path, f"expected an object, got {_fmt(data)}")
+    dup = getattr(data, "duplicate", None)
+    if dup is not None:
+        raise ConfigError(f"{path}.{dup}" if path else dup, "duplicate key")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        key = unknown[0] if unknown[0].isprintable() and len(unknown[0]) <= 60 \
+            else repr(unknown[0][:60])
+        where = f"{path}.{key}" if path else key
         raise ConfigError(where, f"unknown key (known: {', '.join(sorted(names))})")
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
@@ -465,7 +475,7 @@ def _reference_from_dict(data: Any, path: str) -> ReferenceConfig:
     if not isinstance(data, dict):
         raise ConfigError(path, f"expected an object, got {_fmt(data)}")
     kind = data.get("kind", "spiral")
-    if kind not in REFERENCE_KINDS:
+    if not isinstance(kind, str) or kind not in REFERENCE_KINDS:
         raise ConfigError(f"{path}.kind", f"must be one of {', '.join(REFERENCE_KINDS)}; "
                                           f"got {_fmt(kind)}")
     return from_dict(REFERENCE_KINDS[kind], data, path)
@@ -476,19 +486,27 @@ def _constant(name: str) -> float:
     return float(name.replace("Infinity", "inf"))
 
 
+class _Object(dict):
+    """A parsed JSON object that remembers a repeated key, so that ``from_dict`` can name it
+    with its full path (the parser's hook does not know where in the document it is)."""
+
+    duplicate: str | None = None
+
+
 def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+    out = _Object()
     for key, value in pairs:
-        if key in out:
-            raise ConfigError(key, "duplicate key")
+        if key in out and out.duplicate is None:
+            out.duplicate = key
         out[key] = value
     return out
 
 
 def parse_json(text: str | bytes) -> Any:
     """Parse JSON strictly: size-limited, no NaN/Infinity, no duplicate keys."""
-    if len(text) > MAX_DOCUMENT_BYTES:
-        raise ConfigError("", f"document is too large ({len(text)} bytes > {MAX_DOCUMENT_BYTES})")
+    size = len(text) if isinstance(text, bytes) else len(text.encode("utf-8", "surrogatepass"))
+    if size > MAX_DOCUMENT_BYTES:
+        raise ConfigError("", f"document is too large ({size} bytes > {MAX_DOCUMENT_BYTES})")
     if isinstance(text, bytes):
         try:
             text = text.decode("utf-8")
@@ -496,9 +514,13 @@ def parse_json(text: str | bytes) -> Any:
             raise ConfigError("", f"not UTF-8 text ({err.reason} at byte {err.start})") from None
     try:
         return json.loads(text, parse_constant=_constant, object_pairs_hook=_no_duplicates)
+    except ConfigError:
+        raise
     except json.JSONDecodeError as err:
         raise ConfigError("", f"malformed JSON: {err.msg} at line {err.lineno} "
                               f"column {err.colno}") from None
+    except ValueError as err:  # e.g. an integer literal with more digits than Python parses
+        raise ConfigError("", f"malformed JSON: {err}") from None
     except RecursionError:
         raise ConfigError("", "document is nested too deeply") from None
 
@@ -581,6 +603,6 @@ def parse_assignment(text: str) -> tuple[str, Any]:
         raise ConfigError("", f"--set expects SECTION.FIELD=VALUE, got {_fmt(text)}")
     try:
         value = json.loads(raw, parse_constant=_constant)
-    except json.JSONDecodeError:
+    except (ValueError, RecursionError):  # not JSON: a bare word
         value = raw
     return path.strip(), value

@@ -35,11 +35,19 @@ def signed_peak(values: Array) -> Array:
 
 def limit_violations(nu_cmd: Array, dnu_cmd: Array, limits: LimitsConfig,
                      tol: float = LIMIT_TOL) -> Array:
-    """Per control sample (n,), True where the command or its change left the limits."""
+    """Per control sample (n,), True where the command or its change left the limits.
+
+    A command outside [nu_min, nu_max] is not a violation while it is returning at the full
+    allowed rate from a previous command that was outside too (a start outside the band, or
+    limits tightened mid-run): no controller could do better, and the MPC does exactly that.
+    """
     lo, hi = np.asarray(limits.nu_min) - tol, np.asarray(limits.nu_max) + tol
-    dlo, dhi = np.asarray(limits.dnu_min) - tol, np.asarray(limits.dnu_max) + tol
-    bad = (nu_cmd < lo) | (nu_cmd > hi) | (dnu_cmd < dlo) | (dnu_cmd > dhi)
-    return bad.any(axis=1)
+    dmin, dmax = np.asarray(limits.dnu_min), np.asarray(limits.dnu_max)
+    prev = nu_cmd - dnu_cmd
+    above = (nu_cmd > hi) & ~((prev > hi) & (dnu_cmd <= dmin + tol))
+    below = (nu_cmd < lo) & ~((prev < lo) & (dnu_cmd >= dmax - tol))
+    rate = (dnu_cmd < dmin - tol) | (dnu_cmd > dmax + tol)
+    return (above | below | rate).any(axis=1)
 
 
 def position_errors(records: Sequence[StepRecord]) -> Array:
@@ -47,8 +55,9 @@ def position_errors(records: Sequence[StepRecord]) -> Array:
     return np.linalg.norm(stack(records, "eta")[:, :3] - stack(records, "eta_d")[:, :3], axis=1)
 
 
-def _rms(x: Array) -> float:
-    return float(np.sqrt(np.mean(x**2))) if len(x) else float("nan")
+def _rms(x: Array) -> float | None:
+    """RMS of ``x``; None for an empty window (a run shorter than it), JSON's null."""
+    return float(np.sqrt(np.mean(x**2))) if len(x) else None
 
 
 def _round(x: Any) -> Any:
@@ -56,6 +65,17 @@ def _round(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return [float(v) for v in x]
     return float(x)
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None, so strict JSON can carry it."""
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | None = None

@@ -124,7 +124,7 @@ class Waypoints(Reference):
 
 
 def lawnmower_points(cfg: LawnmowerReference) -> Array:
-    """Corner points (2 lanes + 1, 3) of a survey pattern starting at ``origin`` along +x."""
+    """Corner points (2 lanes, 3) of a survey pattern starting at ``origin`` along +x."""
     pts = []
     for lane in range(cfg.lanes):
         y = cfg.origin[1] + lane * cfg.lane_spacing

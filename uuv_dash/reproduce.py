@@ -16,7 +16,7 @@ from typing import Any
 
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
-from uuv_dash.metrics import metrics
+from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.sim import Simulation, StepRecord
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
@@ -142,7 +142,7 @@ def reproduce(out_dir: str, quick: bool = False) -> int:
                    for c in checked],
         "configs": {s: cfgmod.to_dict(find(runs, s, "mpc-smc").cfg) for s in SCENARIOS},
     }
-    write_atomic(out / "metrics.json", json.dumps(doc, indent=2) + "\n")
+    write_atomic(out / "metrics.json", json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
     for r in runs:
         write_atomic(out / f"{r.scenario}-{r.controller}.csv", records_csv(r.records))
     write_atomic(out / "report.html", build_report(runs, checked,

@@ -167,6 +167,11 @@ class Simulation:
         """Advance one control period and return its record."""
         if self.diverged:
             raise DivergedError(f"plant state is not finite at t = {self.t:.3f} s; reset")
+        # A blow-up is reported through the record's status, not as numpy warnings on stderr.
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return self._step()
+
+    def _step(self) -> StepRecord:
         cfg = self.cfg
         n_inner, dt = cfg.inner_steps, cfg.sim.inner_dt
         period = n_inner * dt

@@ -25,7 +25,9 @@ Array = np.ndarray
 
 def ssa(angle: Array | float) -> Array | float:
     """Smallest signed angle: wrap radians to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    w = (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    # Rounding can map the float just below -pi to +pi: fold it back into [-pi, pi).
+    return w - 2.0 * np.pi * (w >= np.pi)
 
 
 def rotation(psi: float) -> Array:

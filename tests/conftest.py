@@ -1,0 +1,41 @@
+"""Shared fixtures: where the repository and its presets are, and the paper's spiral config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from uuv_dash import config
+
+ROOT = Path(__file__).resolve().parents[1]
+PRESETS = ROOT / "presets"
+PRESET_PATHS = sorted(PRESETS.glob("*.json"))
+
+
+@pytest.fixture(scope="session")
+def root() -> Path:
+    """The repository root (the directory holding ``uuv_dash/`` and ``presets/``)."""
+    return ROOT
+
+
+@pytest.fixture(scope="session")
+def spiral_path() -> Path:
+    return PRESETS / "spiral.json"
+
+
+@pytest.fixture(scope="session")
+def polyline_path() -> Path:
+    return PRESETS / "polyline.json"
+
+
+@pytest.fixture(scope="session")
+def spiral_cfg(spiral_path: Path) -> config.RunConfig:
+    """The paper's spiral scenario (Sec. IV.1), frozen, so sharing it is safe."""
+    return config.load(str(spiral_path))
+
+
+@pytest.fixture(scope="session")
+def polyline_cfg(polyline_path: Path) -> config.RunConfig:
+    """The paper's polyline scenario (Sec. IV.2)."""
+    return config.load(str(polyline_path))

@@ -1,0 +1,292 @@
+"""The closed loop: determinism, seeded noise, reset, live config changes, divergence, a golden run.
+
+Controllers are the baselines (backstepping feeds the SMC inner loop; PID is force level); the
+MPC's own tests live in test_mpc.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from uuv_dash import config
+from uuv_dash.baselines import Backstepping
+from uuv_dash.config import BacksteppingConfig, RunConfig
+from uuv_dash.sim import DivergedError, Simulation, StepRecord, run_config
+
+WALL_CLOCK = {"solve_time_s", "step_time_s"}  # measured compute times: never deterministic
+NOISE = {"disturbance.noise_eta_std": [0.01, 0.01, 0.01, 0.005],
+         "disturbance.noise_nu_std": [0.005, 0.005, 0.005, 0.002]}
+
+
+def short(cfg: RunConfig, seconds: float = 3.0, **values: object) -> RunConfig:
+    return config.with_values(cfg, {"sim.duration": seconds, **values})
+
+
+def assert_same_records(a: list[StepRecord], b: list[StepRecord]) -> None:
+    assert len(a) == len(b) > 0
+    for ra, rb in zip(a, b, strict=True):
+        for f in dataclasses.fields(StepRecord):
+            if f.name in WALL_CLOCK:
+                continue
+            va, vb = getattr(ra, f.name), getattr(rb, f.name)
+            if isinstance(va, np.ndarray):
+                np.testing.assert_array_equal(va, vb, err_msg=f"{f.name} at t = {ra.t}")
+            else:
+                assert va == vb, (f.name, ra.t)
+
+
+def final_eta(records: list[StepRecord]) -> np.ndarray:
+    return records[-1].eta
+
+
+# ---------------------------------------------------------------------------------------------
+# Records and timing
+# ---------------------------------------------------------------------------------------------
+
+
+def test_one_record_per_control_period(spiral_cfg: RunConfig) -> None:
+    cfg = short(spiral_cfg, 2.0)
+    sim = Simulation(cfg, "backstepping")
+    records = sim.run()
+    assert len(records) == 20 and sim.done
+    np.testing.assert_allclose([r.t for r in records], 0.1 * np.arange(1, 21), rtol=0, atol=1e-12)
+    prev = np.array(cfg.initial_state.nu)  # the "previous command" at t = 0
+    for r in records:
+        assert r.eta.shape == r.nu.shape == r.tau.shape == r.s.shape == (4,)
+        assert r.thrust.shape == r.sat_steps.shape == (5,)
+        assert r.predicted is None and r.status == "ok"
+        np.testing.assert_allclose(r.dnu_cmd, r.nu_cmd - prev, rtol=0, atol=1e-15)
+        prev = r.nu_cmd
+        # a thruster counted as saturated in some inner step has a peak demand above 1
+        assert np.all((r.sat_steps > 0) == (np.abs(r.thrust) > 1.0))
+        assert np.all((r.sat_steps >= 0) & (r.sat_steps <= cfg.inner_steps))
+        eta_d, _, nu_d = sim.reference.at(r.t)
+        np.testing.assert_array_equal(r.eta_d, eta_d)
+        np.testing.assert_array_equal(r.nu_d, nu_d)
+    assert sim.t == pytest.approx(2.0, abs=1e-12) and sim.k == 20
+    assert sim.run() == []  # already done
+
+
+def test_run_with_explicit_duration_and_run_config(spiral_cfg: RunConfig) -> None:
+    sim = Simulation(spiral_cfg, "backstepping")
+    first = sim.run(0.5)
+    assert len(first) == 5 and not sim.done
+    rest = sim.run(1.0)
+    assert len(rest) == 5
+    whole = run_config(short(spiral_cfg, 1.0), "backstepping")
+    assert_same_records(first + rest, whole)
+
+
+def test_controller_argument_overrides_the_config(spiral_cfg: RunConfig) -> None:
+    cfg = short(spiral_cfg, 0.5, controller="pid")
+    assert Simulation(cfg).controller == "pid"
+    assert Simulation(cfg, "backstepping").controller == "backstepping"
+    assert np.isnan(Simulation(cfg).step().nu_cmd).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# Determinism, noise, reset
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "pid"])
+def test_two_runs_are_identical(spiral_cfg: RunConfig, controller: str) -> None:
+    cfg = short(spiral_cfg)
+    assert_same_records(Simulation(cfg, controller).run(), Simulation(cfg, controller).run())
+
+
+def test_seed_is_irrelevant_without_noise(spiral_cfg: RunConfig) -> None:
+    a = Simulation(short(spiral_cfg, 1.0, **{"sim.seed": 1}), "backstepping").run()
+    b = Simulation(short(spiral_cfg, 1.0, **{"sim.seed": 2}), "backstepping").run()
+    assert_same_records(a, b)
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "pid"])
+def test_seeded_noise_changes_the_run_reproducibly(spiral_cfg: RunConfig,
+                                                   controller: str) -> None:
+    clean = Simulation(short(spiral_cfg), controller).run()
+    noisy_cfg = short(spiral_cfg, **NOISE, **{"sim.seed": 7})
+    noisy = Simulation(noisy_cfg, controller).run()
+    again = Simulation(noisy_cfg, controller).run()
+    other = Simulation(config.with_values(noisy_cfg, {"sim.seed": 8}), controller).run()
+    assert_same_records(noisy, again)
+    assert not np.array_equal(final_eta(noisy), final_eta(clean))
+    assert not np.array_equal(final_eta(noisy), final_eta(other))
+    # small noise, small effect: the runs stay near each other
+    assert np.abs(final_eta(noisy) - final_eta(clean)).max() < 0.2
+
+
+@pytest.mark.parametrize("which", ["disturbance.noise_eta_std", "disturbance.noise_nu_std"])
+def test_each_noise_channel_reaches_the_controller(spiral_cfg: RunConfig, which: str) -> None:
+    clean = Simulation(short(spiral_cfg, 1.0), "backstepping").run()
+    noisy = Simulation(short(spiral_cfg, 1.0, **{which: NOISE[which]}), "backstepping").run()
+    assert not np.array_equal(final_eta(noisy), final_eta(clean))
+
+
+@pytest.mark.parametrize("controller", ["backstepping", "pid"])
+def test_reset_restores_the_initial_state(spiral_cfg: RunConfig, controller: str) -> None:
+    cfg = short(spiral_cfg, 2.0, **NOISE)
+    sim = Simulation(cfg, controller)
+    first = sim.run()
+    assert sim.t > 0
+    sim.reset()
+    assert sim.t == 0.0 and sim.k == 0 and not sim.diverged and not sim.done
+    np.testing.assert_array_equal(sim.eta, cfg.initial_state.eta)
+    np.testing.assert_array_equal(sim.nu, cfg.initial_state.nu)
+    np.testing.assert_array_equal(sim.nu_cmd, cfg.initial_state.nu)
+    for name in ("sigma1", "sigma2", "tau_est"):
+        np.testing.assert_array_equal(getattr(sim.smc_state, name), 0.0)
+    if sim.pid is not None:
+        np.testing.assert_array_equal(sim.pid.integral, 0.0)
+    # the noise generator is re-seeded too: the rerun is the same run
+    assert_same_records(sim.run(), first)
+
+
+# ---------------------------------------------------------------------------------------------
+# Live config changes
+# ---------------------------------------------------------------------------------------------
+
+
+def test_set_config_keeps_state_and_applies_a_new_gain_next_step(spiral_cfg: RunConfig) -> None:
+    sim = Simulation(spiral_cfg, "backstepping")
+    sim.run(1.0)
+    t, k, eta, nu, cmd, smc = sim.t, sim.k, sim.eta, sim.nu, sim.nu_cmd, sim.smc_state
+    new_cfg = config.with_values(spiral_cfg, {"backstepping.k": [3.0, 4.0, 5.0]})
+    sim.set_config(new_cfg)
+    assert sim.cfg is new_cfg
+    assert (sim.t, sim.k) == (t, k)
+    assert sim.eta is eta and sim.nu is nu and sim.nu_cmd is cmd and sim.smc_state is smc
+    record = sim.step()
+    eta_d, _, nu_d = sim.reference.at(t)
+    expected = Backstepping(BacksteppingConfig(k=(3.0, 4.0, 5.0))).command(eta_d, nu_d, eta)
+    old = Backstepping(spiral_cfg.backstepping).command(eta_d, nu_d, eta)
+    np.testing.assert_allclose(record.nu_cmd, expected, rtol=0, atol=1e-14)
+    assert np.abs(expected - old).max() > 1e-3  # the change is visible in this step
+
+
+def test_set_config_equals_a_fresh_sim_from_the_same_state(spiral_cfg: RunConfig) -> None:
+    """A changed SMC gain and disturbance take effect at the next step, exactly as if a
+    simulator built with the new config had been put in the same state."""
+    sim = Simulation(spiral_cfg, "backstepping")
+    sim.run(1.5)
+    new_cfg = config.with_values(spiral_cfg, {"smc.k": [50.0, 60.0, 70.0, 5.0],
+                                         "disturbance.tau": [5.0, -5.0, 2.0, 0.5]})
+    twin = Simulation(new_cfg, "backstepping")
+    for name in ("t", "k", "eta", "nu", "nu_cmd", "smc_state", "_saturated"):
+        setattr(twin, name, getattr(sim, name))
+    unchanged = Simulation(spiral_cfg, "backstepping")
+    unchanged.run(1.5)
+    sim.set_config(new_cfg)
+    a, b, c = sim.step(), twin.step(), unchanged.step()
+    assert_same_records([a], [b])
+    assert not np.array_equal(a.tau, c.tau)
+
+
+def test_set_config_keeps_the_pid_integral(spiral_cfg: RunConfig) -> None:
+    sim = Simulation(spiral_cfg, "pid")
+    sim.run(1.0)
+    integral = sim.pid.integral.copy()
+    assert np.abs(integral).max() > 0
+    sim.set_config(config.with_values(spiral_cfg, {"pid.kp": [50.0, 50.0, 50.0, 50.0]}))
+    np.testing.assert_array_equal(sim.pid.integral, integral)
+    np.testing.assert_array_equal(sim.pid.kp, 50.0)
+
+
+def test_set_config_duration_matters_for_done_only(spiral_cfg: RunConfig) -> None:
+    sim = Simulation(spiral_cfg, "backstepping")
+    sim.run(1.0)
+    sim.set_config(config.with_values(spiral_cfg, {"sim.duration": 0.5,
+                                              "initial_state.eta": [5.0, 5.0, 5.0, 0.0]}))
+    assert sim.done and sim.t == pytest.approx(1.0)
+    assert sim.eta[0] != 5.0  # the initial state is used only at reset...
+    sim.reset()
+    np.testing.assert_array_equal(sim.eta, [5.0, 5.0, 5.0, 0.0])  # ...here
+
+
+# ---------------------------------------------------------------------------------------------
+# Divergence
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # overflow on the way to inf is the point
+def test_blow_up_sets_diverged_and_further_steps_raise(spiral_cfg: RunConfig) -> None:
+    # absurd PID gain with unsaturated thrusters and a coarse inner step: explicit instability
+    cfg = config.with_values(spiral_cfg, {"pid.kp": [1e7] * 4, "thrusters.saturate": False,
+                                     "sim.inner_dt": 0.1})
+    sim = Simulation(cfg, "pid")
+    records = sim.run()
+    assert 0 < len(records) < 300  # stopped early
+    assert records[-1].status == "diverged" and sim.diverged
+    assert all(r.status == "ok" for r in records[:-1])
+    assert not np.all(np.isfinite(np.concatenate([records[-1].eta, records[-1].nu])))
+    with pytest.raises(DivergedError, match="not finite"):
+        sim.step()
+    assert sim.run() == []
+    sim.reset()  # reset recovers
+    assert not sim.diverged
+    assert np.all(np.isfinite(sim.step().eta))
+
+
+class NanPlant:
+    """Wraps the plant; its step returns a NaN sway velocity (a plant gone bad)."""
+
+    def __init__(self, plant: object) -> None:
+        self.plant = plant
+
+    def step(self, *args: object, **kwargs: object) -> tuple[np.ndarray, np.ndarray]:
+        eta, nu = self.plant.step(*args, **kwargs)  # type: ignore[attr-defined]
+        return eta, nu * np.array([1.0, np.nan, 1.0, 1.0])
+
+
+def test_non_finite_plant_output_is_caught(spiral_cfg: RunConfig,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    sim = Simulation(spiral_cfg, "backstepping")
+    assert all(r.status == "ok" for r in sim.run(0.3))
+    monkeypatch.setattr(sim, "plant", NanPlant(sim.plant))
+    record = sim.step()
+    assert record.status == "diverged" and sim.diverged
+    assert np.isnan(record.nu[1])
+    with pytest.raises(DivergedError):
+        sim.step()
+
+
+# ---------------------------------------------------------------------------------------------
+# Golden run (regression)
+# ---------------------------------------------------------------------------------------------
+
+# Every value that shapes the run is pinned here, so that retuning a preset or a default does not
+# move the golden. The numbers below were RECORDED from this code (uuv_dash at d3bd611) once the
+# independent checks in this suite passed: they guard against unintended changes of the
+# arithmetic (order of operations, integrator, allocation, ramping), not against a physics
+# oracle. If a deliberate change moves them, re-record and say why in the commit.
+GOLDEN_VALUES = {
+    "smc.lam": [1.0, 1.0, 1.0, 1.0], "smc.k": [90.0, 110.0, 130.0, 9.0],
+    "smc.gamma": [22.5, 27.5, 32.5, 2.25], "smc.feedforward": True, "smc.command_hold": "ramp",
+    "backstepping.k": [12.0, 12.0, 12.0], "mpc.sample_time": 0.1, "sim.inner_dt": 0.01,
+    "thrusters": {"alpha_deg": 45.0, "lx": 0.35, "ly": 0.22, "f_max": 127.5, "saturate": True},
+    "vehicle": {"mass": 60.0, "iz": 5.0, "added_mass": [-30.0, -50.0, -70.0, -4.0],
+                "linear_damping": [20.0, 30.0, 40.0, 10.0],
+                "quadratic_damping": [150.0, 250.0, 350.0, 40.0]},
+    "reference": {"kind": "spiral", "radius": 1.0, "omega": 0.5, "climb_rate": 0.1},
+    "initial_state": {"eta": [1.0, 0.0, 0.0, 0.0], "nu": [0.0, 0.0, 0.0, 0.0]},
+}
+GOLDEN_ETA_2S = [0.8486561899068495, -0.5944353087897234, 0.19995814812915647,
+                 1.0249772818849145]
+GOLDEN_NU_2S = [0.4564912335038513, -0.05101958105951368, 0.09999465068902239,
+                0.5378399498504239]
+
+
+def test_golden_backstepping_spiral_2s() -> None:
+    cfg = config.with_values(config.RunConfig(), GOLDEN_VALUES)
+    records = Simulation(cfg, "backstepping").run(2.0)
+    assert len(records) == 20
+    np.testing.assert_allclose(records[-1].eta, GOLDEN_ETA_2S, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(records[-1].nu, GOLDEN_NU_2S, rtol=0, atol=1e-9)
+    # sanity, independent of the recording: 2 s in, it is closing on the reference point
+    eta_d = [np.sin(1.0), -np.cos(1.0), 0.2, 1.0]
+    assert np.linalg.norm(records[-1].eta[:3] - eta_d[:3]) < 0.06 < np.linalg.norm(
+        np.array([1.0, 0.0, 0.0]) - [0.0, -1.0, 0.0])
+
