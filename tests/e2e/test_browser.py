@@ -1,0 +1,205 @@
+"""The dashboard in real headless Chromium (Debian's /usr/bin/chromium, Playwright's sync API).
+
+Each test gets a fresh in-process dashboard on 127.0.0.1 (any free port) and a new browser
+context; the browser itself is shared by the module. Assertions poll the server's state rather
+than sleeping. A screenshot of the page lands in tests/e2e/artifacts/.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from uuv_dash import config
+from uuv_dash.dashboard.files import load_preset
+
+CHROMIUM = Path("/usr/bin/chromium")
+ROOT = Path(__file__).resolve().parents[2]
+PRESETS = ROOT / "presets"
+ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
+VIEWPORT = {"width": 1280, "height": 800}
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+pytestmark = [
+    pytest.mark.e2e,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
+    pytest.mark.skipif(not (PRESETS / "spiral.json").exists(), reason="presets/ not present"),
+]
+
+
+def poll(what: str, pred: Callable[[], Any], timeout: float = 30.0) -> Any:
+    """Wait until ``pred()`` is truthy and return it (fails with ``what`` after ``timeout``)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def dash() -> Iterator[Any]:
+    from uuv_dash.dashboard.server import Dashboard
+
+    # Long enough not to reach the end (and pause) while a slow software-rendered page works.
+    cfg = config.with_values(load_preset(PRESETS, "spiral"), {"sim.duration": 600.0})
+    # A 10 Hz scene: headless Chromium renders WebGL in software, and 30 frames/s of it starve
+    # the page (every Playwright action then waits); what is tested does not depend on it.
+    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
+                  scene_hz=10.0)
+    d.start()
+    yield d
+    d.stop()
+
+
+@pytest.fixture
+def page(browser: Any, dash: Any) -> Iterator[Any]:
+    context = browser.new_context(viewport=VIEWPORT,
+                                  accept_downloads=True)
+    pg = context.new_page()
+    pg.goto(f"http://127.0.0.1:{dash.port}")
+    pg.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
+    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
+    yield pg
+    context.close()
+
+
+def control_id(page: Any, label: str) -> str:
+    """The element id that the GUI label ``label`` names."""
+    return page.locator("label").filter(has_text=re.compile(f"^{re.escape(label)}$")) \
+        .first.get_attribute("for")
+
+
+def choose(page: Any, label: str, option: str) -> None:
+    """Pick ``option`` in the dropdown labelled ``label``."""
+    page.locator(f'[id="{control_id(page, label)}"]').click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def test_page_shows_scene_plots_and_status(page: Any, dash: Any) -> None:
+    poll("a 3D canvas", lambda: page.locator("canvas").count() >= 1)
+    poll("four plots", lambda: page.locator(".js-plotly-plot").count() >= 4)
+    poll("plot traces", lambda: page.locator(".js-plotly-plot .scatterlayer .trace").count() > 10)
+    for title in ("Normalised thrust", "Velocity: command vs actual", "Speed jump",
+                  "Tracking error"):
+        assert page.get_by_text(title).count() >= 1
+    t0 = dash.runner.snapshot().t
+    poll("sim time to advance", lambda: dash.runner.snapshot().t > t0 + 0.5)
+    poll("the status panel", lambda: page.get_by_text(re.compile(r"t = \d+\.\d / 600 s")).count())
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "dashboard.png"))
+
+
+def test_np_slider_changes_the_running_controller(page: Any, dash: Any) -> None:
+    thumb = page.locator(f'[id="{control_id(page, "Np")}"] [role=slider]')
+    thumb.focus()
+    for _ in range(5):
+        page.keyboard.press("ArrowRight")  # a drag's worth of values: committed as one change
+    snap = poll("Np = 15 in the running controller",
+                lambda: (s := dash.runner.snapshot()).cfg.mpc.np == 15
+                and s.main.predicted is not None and len(s.main.predicted) == 16 and s)
+    assert snap.cfg.mpc.nc == 5
+
+
+def test_nc_above_np_is_rejected_and_reverted(page: Any, dash: Any) -> None:
+    box = page.locator(f'[id="{control_id(page, "Nc")}"]').locator("xpath=..") \
+        .locator("input").last
+    box.fill("40")
+    box.press("Enter")
+    poll("the rejection notice", lambda: page.get_by_text("Change rejected").count())
+    assert page.get_by_text(re.compile(r"mpc\.nc: must be <= np")).count() >= 1
+    poll("the Nc box to show the running value", lambda: box.input_value() == "5")
+    assert dash.runner.snapshot().cfg.mpc.nc == 5
+
+
+def test_switching_preset_resets_to_it(page: Any, dash: Any) -> None:
+    poll("some progress", lambda: dash.runner.snapshot().t > 0.5)
+    run_id = dash.runner.snapshot().run_id
+    choose(page, "Preset", "polyline")
+    expected = load_preset(PRESETS, "polyline")
+    snap = poll("the polyline preset", lambda: (s := dash.runner.snapshot()).preset == "polyline"
+                and s.run_id > run_id and s)
+    assert snap.cfg == expected and snap.t < 3.0
+    np.testing.assert_allclose(snap.main.trail[0], expected.initial_state.eta[:3])
+
+
+def test_export_downloads_a_config_the_cli_reruns(page: Any, dash: Any, tmp_path: Path) -> None:
+    dash.runner.propose({"mpc.q[0]": 25.0})  # an edit the export must carry
+    poll("the edit to apply", lambda: dash.runner.snapshot().cfg.mpc.q[0] == 25.0)
+    with page.expect_download() as info:
+        page.get_by_role("button", name="Export config", exact=True).click()
+    path = tmp_path / "exported.json"
+    info.value.save_as(path)
+    cfg = config.loads(path.read_bytes())
+    assert cfg.mpc.q[0] == 25.0 and cfg.meta.preset == "spiral" and cfg.meta.exported_at
+    assert {"numpy", "piqp", "plotly", "scipy", "uuv_dash", "viser"} <= set(dict(cfg.meta.versions))
+    out = tmp_path / "run.csv"
+    done = subprocess.run([sys.executable, "-m", "uuv_dash", "run", str(path), "--set",
+                           "sim.duration=1", "--csv", str(out)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stderr
+    last = list(csv.DictReader(io.StringIO(out.read_text())))[-1]
+    # The same config re-run in the dashboard from t = 0 reaches the same pose at t = 1 s.
+    dash.runner.pause()
+    dash.runner.reset()
+    dash.runner.step(10)
+    snap = poll("10 steps", lambda: (s := dash.runner.snapshot()).main.steps == 10 and s)
+    cli_eta = [float(last[f"eta_{n}"]) for n in ("x", "y", "z", "psi")]
+    np.testing.assert_allclose(snap.main.eta_now, cli_eta, rtol=0, atol=1e-9)
+
+
+def test_malformed_upload_is_rejected_and_the_sim_keeps_running(page: Any, dash: Any) -> None:
+    before = dash.runner.snapshot()
+    with page.expect_file_chooser() as chooser:
+        page.get_by_role("button", name="Import config", exact=True).click()
+    chooser.value.set_files({"name": "broken.json", "mimeType": "application/json",
+                             "buffer": b'{"mpc": {"np": 12,}'})
+    poll("the error notification", lambda: page.get_by_text("Import rejected").count())
+    assert page.get_by_text(re.compile("malformed JSON")).count() >= 1
+    poll("sim time still advancing", lambda: dash.runner.snapshot().t > before.t + 0.5)
+    snap = dash.runner.snapshot()
+    assert snap.run_id == before.run_id and snap.cfg == before.cfg and snap.playing
+
+
+def test_two_browsers_share_the_run_and_one_leaving_changes_nothing(
+        page: Any, dash: Any, browser: Any) -> None:
+    # Paused while the second page loads: two pages of software WebGL would crawl.
+    dash.runner.pause()
+    before = poll("a pause", lambda: not (s := dash.runner.snapshot()).playing and s)
+    other = browser.new_context(viewport=VIEWPORT)
+    second = other.new_page()
+    second.goto(f"http://127.0.0.1:{dash.port}")
+    second.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
+    poll("two browsers", lambda: len(dash.server.get_clients()) == 2)
+    second.get_by_role("button", name="Step", exact=True).click()
+    stepped = poll("the second browser's step",
+                   lambda: (s := dash.runner.snapshot()).main.steps == before.main.steps + 1 and s)
+    other.close()
+    poll("one browser left", lambda: len(dash.server.get_clients()) == 1)
+    time.sleep(0.3)  # give a leaving client the chance to (wrongly) change something
+    snap = dash.runner.snapshot()
+    assert not snap.playing and snap.t == stepped.t and snap.cfg == before.cfg
+    page.get_by_role("button", name="Play", exact=True).click()  # the first one carries on
+    poll("the run to go on", lambda: dash.runner.snapshot().t > stepped.t + 0.3)

@@ -1,0 +1,238 @@
+"""Plot builders, status text and the scene's pure helpers on synthetic snapshots (no server)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from uuv_dash.config import RunConfig
+from uuv_dash.dashboard import plots
+from uuv_dash.dashboard.history import Ring, RunView
+from uuv_dash.dashboard.runner import Snapshot
+from uuv_dash.dashboard.scene import (
+    Trail,
+    body_wxyz,
+    polyline_segments,
+    thrust_colors,
+    thruster_arrows,
+    to_display,
+)
+from uuv_dash.dashboard.status import status_markdown
+
+N = 50
+
+
+def run_view(controller: str = "mpc-smc", n: int = N, scale: float = 1.0) -> RunView:
+    """A window of n samples with recognisable values (every array distinct)."""
+    t = 0.1 * np.arange(1, n + 1)
+    ramp = np.linspace(0.0, 1.0, n)[:, None]
+    eta = scale * ramp * np.array([1.0, 2.0, 3.0, 0.5])
+    eta_d = eta + np.array([0.1, -0.2, 0.3, 0.0])
+    eta_d[:, 3] = 3.1
+    eta[:, 3] = -3.1  # heading error wraps: 6.2 rad -> 6.2 - 2 pi
+    thrust = scale * ramp * np.array([0.2, -0.5, 0.9, 1.3, -0.1])
+    error = eta_d - eta
+    error[:, 3] = (error[:, 3] + np.pi) % (2 * np.pi) - np.pi
+    return RunView(
+        controller=controller, t=t, eta=eta, eta_d=eta_d, nu=scale * ramp * [0.4, 0.1, 0.05, 0.2],
+        nu_d=np.zeros((n, 4)), nu_cmd=scale * ramp * [0.5, 0.2, 0.1, 0.3],
+        dnu_cmd=scale * np.full((n, 4), 0.01) * [1, 2, 3, 4], thrust=thrust, error=error,
+        trail=eta[:, :3], predicted=np.zeros((11, 4)), steps=n, solve_p50=1e-4, solve_p95=2e-4,
+        solve_max=5e-4, step_p50=6e-4, step_p95=9e-4, status="solved", not_solved=0, failures=0,
+        violations=0, peak_thrust=1.3, peak_thruster=3, halted="")
+
+
+def snapshot(ghost: RunView | None = None, main: RunView | None = None) -> Snapshot:
+    cfg = RunConfig()
+    return Snapshot(seq=1, run_id=1, cfg=cfg, cfg_version=0, preset="spiral", t=5.0,
+                    playing=True, done=False, speed=1.0, rtf=0.98, main=main or run_view(),
+                    ghost=ghost, reference_path=np.zeros((600, 3)), halted="")
+
+
+def by_name(fig) -> dict:
+    return {tr.name: tr for tr in fig.data}
+
+
+def test_thrust_plot_has_five_thrusters_saturation_lines_and_current_demand() -> None:
+    snap = snapshot()
+    fig = plots.thrust_figure(snap)
+    traces = by_name(fig)
+    assert [tr.name for tr in fig.data[:5]] == ["T1", "T2", "T3", "T4", "T5"]
+    assert len(fig.data) == 14
+    np.testing.assert_array_equal(traces["T3"].y, snap.main.thrust[:, 2].astype(np.float32))
+    np.testing.assert_array_equal(traces["T3"].x, snap.main.t.astype(np.float32))
+    assert traces["T1"].y.dtype == np.float32
+    for sign in (1, -1):
+        line = traces[f"{sign:+d} saturation"]
+        np.testing.assert_array_equal(line.y, [sign, sign])
+        np.testing.assert_allclose(line.x, [0.1, 5.0], rtol=1e-6)
+    bar = traces["demand now"]
+    np.testing.assert_allclose(bar.y, snap.main.thrust[-1], rtol=1e-6)
+    assert list(bar.x) == ["T1", "T2", "T3", "T4", "T5"]
+    assert bar.marker.color[3] == "rgb(220,30,30)"  # |T4| = 1.3: saturated, red
+    assert bar.marker.color[4] == "rgb(40,180,70)"  # |T5| = 0.1: green
+    assert all(tr.visible is False for tr in fig.data if tr.name.startswith("ghost"))
+    lo, hi = fig.layout.yaxis.range
+    assert hi == pytest.approx(1.05 * 1.3) and lo == -hi
+
+
+def test_comparison_is_overlaid_dashed_with_its_name() -> None:
+    fig = plots.thrust_figure(snapshot(ghost=run_view("backstepping", scale=30.0)))
+    ghost = fig.data[5]
+    assert ghost.name == "T1 (backstepping)" and ghost.visible is True
+    assert ghost.line.dash == "dash"
+    assert fig.layout.yaxis.range[1] == pytest.approx(3.0)  # capped: the main run stays legible
+    vel = by_name(plots.velocity_figure(snapshot(ghost=run_view("pid"))))
+    assert vel["u (pid)"].visible is True and vel["u (pid)"].line.dash == "dash"
+
+
+def test_velocity_plot_has_command_actual_and_limit_band_per_dof() -> None:
+    snap = snapshot()
+    fig = plots.velocity_figure(snap)
+    traces = by_name(fig)
+    assert len(fig.data) == 4 * 5
+    lim = snap.cfg.limits
+    for i, dof in enumerate(("u", "v", "w", "r")):
+        np.testing.assert_allclose(traces[f"{dof} cmd"].y, snap.main.nu_cmd[:, i], rtol=1e-6)
+        np.testing.assert_allclose(traces[dof].y, snap.main.nu[:, i], rtol=1e-6)
+        band = traces[f"{dof} limits"]
+        assert band.fill == "toself"
+        assert set(band.y.tolist()) == {np.float32(lim.nu_min[i]), np.float32(lim.nu_max[i])}
+        np.testing.assert_allclose([min(band.x), max(band.x)], [0.1, 5.0], rtol=1e-6)
+
+
+def test_jump_plot_shows_command_change_against_its_limits() -> None:
+    snap = snapshot()
+    traces = by_name(plots.jump_figure(snap))
+    np.testing.assert_allclose(traces["r jump"].y, snap.main.dnu_cmd[:, 3], rtol=1e-6)
+    band = traces["u limits"].y
+    assert min(band) == pytest.approx(snap.cfg.limits.dnu_min[0])
+    assert max(band) == pytest.approx(snap.cfg.limits.dnu_max[0])
+
+
+def test_error_plot_wraps_heading() -> None:
+    traces = by_name(plots.error_figure(snapshot()))
+    assert [n for n in traces if not n.startswith("ghost")] == ["e_x", "e_y", "e_z", "e_psi"]
+    np.testing.assert_allclose(traces["e_psi"].y, 6.2 - 2 * np.pi, rtol=1e-5)
+    np.testing.assert_allclose(traces["e_y"].y, -0.2, rtol=1e-5)
+
+
+def _signals(fig) -> list:
+    """The main run's time-series traces (not limits, not the comparison, not the bars)."""
+    return [tr for tr in fig.data if tr.type == "scatter" and not tr.uid.startswith("ghost")
+            and "limits" not in tr.uid and "saturation" not in tr.uid]
+
+
+def test_refill_in_place_keeps_the_traces_and_replaces_the_data() -> None:
+    for key, (new, fill) in plots.PLOTS.items():
+        fig = new()
+        fill(fig, snapshot(ghost=run_view("pid")))
+        count = len(fig.data)
+        fill(fig, snapshot(main=run_view(n=7)))
+        assert len(fig.data) == count, key
+        assert {len(tr.x) for tr in _signals(fig)} == {7}, key  # replaced, not appended
+        assert all(tr.visible is False for tr in fig.data if tr.uid.startswith("ghost")), key
+
+
+def test_empty_window_before_the_first_step() -> None:
+    for key, (new, fill) in plots.PLOTS.items():
+        fig = fill(new(), snapshot(main=run_view(n=0)))
+        assert {len(tr.x) for tr in _signals(fig)} == {0}, key
+
+
+def test_status_reports_time_timing_violations_and_peak_thrust() -> None:
+    main = dataclasses.replace(run_view(), violations=3)
+    text = status_markdown(snapshot(main=main, ghost=run_view("backstepping")))
+    assert "t = 5.0 / 30 s" in text and "0.98x" in text
+    assert "0.10 / 0.20 / 0.50" in text  # solve p50 / p95 / max in ms
+    assert "0.9% of T: real-time OK" in text
+    assert "**3**" in text and "1.30 (T4) **saturated**" in text
+    assert "| | mpc-smc | backstepping |" in text
+
+
+# --- scene helpers -------------------------------------------------------------------------
+
+
+def test_display_frame_is_a_proper_rotation_of_ned() -> None:
+    np.testing.assert_allclose(to_display([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0])  # ENU, z up
+    import viser.transforms as vtf
+
+    for psi, forward in ((0.0, [0, 1, 0]), (np.pi / 2, [1, 0, 0])):
+        rot = vtf.SO3(body_wxyz(psi)).as_matrix()
+        np.testing.assert_allclose(rot @ [1, 0, 0], forward, atol=1e-12)  # north, then east
+        np.testing.assert_allclose(rot @ [0, 0, 1], [0, 0, -1], atol=1e-12)  # body down
+
+
+def test_thrust_colours_go_green_amber_red() -> None:
+    rgb = thrust_colors(np.array([0.0, -0.5, 0.85, 1.0, -3.9, np.nan]))
+    assert rgb.dtype == np.uint8
+    assert tuple(rgb[0]) == tuple(rgb[1]) == (40, 180, 70)
+    assert tuple(rgb[2]) == (255, 170, 0)
+    assert tuple(rgb[3]) == tuple(rgb[4]) == (220, 30, 30)
+    assert tuple(rgb[5]) == (40, 180, 70)
+
+
+def test_thruster_arrows_follow_the_force() -> None:
+    cfg = RunConfig().thrusters
+    arrows = thruster_arrows(cfg, np.array([1.0, -1.0, 0.0, 0.5, 1.0]))
+    length = np.linalg.norm(arrows[:, 1] - arrows[:, 0], axis=1)
+    np.testing.assert_allclose(length, [0.5, 0.5, 0.02, 0.25, 0.5])
+    c, s = np.cos(np.deg2rad(cfg.alpha_deg)), np.sin(np.deg2rad(cfg.alpha_deg))
+    np.testing.assert_allclose((arrows[0, 1] - arrows[0, 0]) / 0.5, [c, s, 0], atol=1e-12)
+    np.testing.assert_allclose((arrows[1, 1] - arrows[1, 0]) / 0.5, [-c, s, 0], atol=1e-12)
+    assert arrows[4, 1, 2] > arrows[4, 0, 2] > 0  # T5 pushing down: below the hull, downwards
+
+
+def test_polyline_padding_and_dashes() -> None:
+    pts = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]])
+    seg = polyline_segments(pts, 5)
+    assert seg.shape == (5, 2, 3) and seg.dtype == np.float32
+    np.testing.assert_array_equal(seg[2], [[2, 0, 0], [3, 0, 0]])
+    np.testing.assert_array_equal(seg[3:], np.full((2, 2, 3), [3, 0, 0]))
+    dashed = polyline_segments(pts, 5, dashed=True)
+    np.testing.assert_array_equal(dashed[1], [[2, 0, 0], [3, 0, 0]])
+
+
+class _FakeHandle:
+    def __init__(self, points: np.ndarray) -> None:
+        self.points, self.visible, self.removed = points, True, False
+
+    def remove(self) -> None:
+        self.removed = True
+
+
+class _FakeScene:
+    def __init__(self) -> None:
+        self.added = 0
+
+    def add_line_segments(self, name, points, colors, **kwargs) -> _FakeHandle:
+        self.added += 1
+        return _FakeHandle(points)
+
+
+def test_trail_sends_only_the_newest_chunk_and_drops_old_ones() -> None:
+    scene = _FakeScene()
+    trail = Trail(scene, "/t", (0, 0, 0), 1.0, chunk=4)  # type: ignore[arg-type]
+    path = np.arange(300.0).reshape(100, 3)
+    trail.update(path[:9], 9, run_id=1)  # points 0..8: chunks 0 (0..4) and 1 (4..8), complete
+    assert sorted(trail.chunks) == [0, 1] and trail.complete == {0, 1}
+    first = trail.chunks[0]
+    before = first.points.copy()
+    trail.update(path[:11], 11, run_id=1)  # chunk 2 starts; 0 and 1 are not sent again
+    np.testing.assert_array_equal(first.points, before)
+    assert sorted(trail.chunks) == [0, 1, 2] and scene.added == 3
+    trail.update(path[40:50], 50, run_id=1)  # a ring of 10: old chunks removed
+    assert min(trail.chunks) >= 9 and first.removed
+    trail.update(path[:2], 2, run_id=2)  # a reset clears everything
+    assert sorted(trail.chunks) == [0]
+
+
+def test_ring_keeps_the_newest_rows_oldest_first() -> None:
+    ring = Ring(3, 1)
+    for i in range(5):
+        ring.append(np.array([float(i)]))
+    out = ring.array()
+    np.testing.assert_array_equal(out[:, 0], [2, 3, 4])
+    assert not out.flags.writeable

@@ -1,0 +1,208 @@
+"""Rolling history of one run and its immutable view (:class:`RunView`) for the render loop.
+
+The simulation thread appends one :class:`~uuv_dash.sim.StepRecord` per control period to a
+:class:`RunHistory`; :meth:`RunHistory.view` copies the rolling windows into fresh read-only
+arrays, so a published view never changes behind the reader's back.
+
+The windows are fixed-capacity numpy rings rather than ``deque`` s of small arrays: a view is
+then one ``np.roll``-like copy per ring (microseconds) instead of stacking hundreds of rows on
+every publish, and memory stays flat however long the run goes.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from uuv_dash.config import RunConfig
+from uuv_dash.metrics import limit_violations
+from uuv_dash.sim import StepRecord
+from uuv_dash.vehicle import ssa
+
+Array = np.ndarray
+
+# Column layout of one row of the signal ring (one control period).
+_COLS = {"t": (0, 1), "eta": (1, 5), "eta_d": (5, 9), "nu": (9, 13), "nu_d": (13, 17),
+         "nu_cmd": (17, 21), "dnu_cmd": (21, 25), "thrust": (25, 30)}
+_WIDTH = 30
+
+
+class Ring:
+    """Fixed-capacity FIFO of rows of ``width`` floats; the oldest row is dropped when full."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self.buf = np.zeros((capacity, width))
+        self.capacity = capacity
+        self.count = 0  # rows appended in total
+
+    def append(self, row: Array) -> None:
+        """Store one row (width,)."""
+        self.buf[self.count % self.capacity] = row
+        self.count += 1
+
+    def clear(self) -> None:
+        self.count = 0
+
+    def array(self) -> Array:
+        """The stored rows, oldest first, as a new read-only array (n, width)."""
+        n = min(self.count, self.capacity)
+        start = self.count % self.capacity if self.count > self.capacity else 0
+        if start:
+            out = np.concatenate([self.buf[start:n], self.buf[:start]])
+        else:
+            out = self.buf[:n].copy()
+        out.flags.writeable = False
+        return out
+
+
+@dataclass(frozen=True)
+class RunView:
+    """What the dashboard shows of one run (main or comparison). Arrays are read-only copies.
+
+    Window arrays hold the last ``n`` control periods, oldest first; vectors are in the order
+    (x, y, z, psi) for poses and (u, v, w, r) for velocities.
+    """
+
+    controller: str
+    t: Array
+    """(n,) sample times, s."""
+    eta: Array
+    """(n, 4) pose, m and rad (earth frame, z down)."""
+    eta_d: Array
+    """(n, 4) reference pose."""
+    nu: Array
+    """(n, 4) body velocity, m/s and rad/s."""
+    nu_d: Array
+    nu_cmd: Array
+    """(n, 4) velocity command (NaN for the force-level PID)."""
+    dnu_cmd: Array
+    """(n, 4) command change per sample (the speed jump)."""
+    thrust: Array
+    """(n, 5) demanded normalised thrust; |.| > 1 means saturation."""
+    error: Array
+    """(n, 4) tracking error eta_d - eta, heading wrapped to [-pi, pi)."""
+    trail: Array
+    """(m, 3) travelled positions (a longer window than the plots')."""
+    predicted: Array | None
+    """(Np + 1, 4) latest MPC predicted pose, None for the baselines or before the first step."""
+    steps: int
+    """Control periods simulated since the last reset."""
+    solve_p50: float
+    """Median outer-controller solve time over the recent window, s (NaN before a step)."""
+    solve_p95: float
+    solve_max: float
+    """Largest solve time since the reset, s."""
+    step_p50: float
+    """Median wall time of the whole outer step, s."""
+    step_p95: float
+    status: str
+    """Solver status of the latest step ("" before the first)."""
+    not_solved: int
+    """Steps whose status was not a success."""
+    failures: int
+    """Solver failures reported by the simulation."""
+    violations: int
+    """Control samples whose command or its change left the limits by more than 1e-9."""
+    peak_thrust: float
+    """Largest |demanded normalised thrust| since the reset."""
+    peak_thruster: int
+    """Index (0..4) of the thruster that reached ``peak_thrust``."""
+    halted: str
+    """Why this run stopped stepping ("" while healthy)."""
+
+    @property
+    def eta_now(self) -> Array:
+        """Latest pose (4,), or NaNs before the first step."""
+        return self.eta[-1] if len(self.t) else np.full(4, np.nan)
+
+    @property
+    def thrust_now(self) -> Array:
+        """Latest demanded normalised thrust (5,), zeros before the first step."""
+        return self.thrust[-1] if len(self.t) else np.zeros(5)
+
+
+_OK_STATUS = ("ok", "solved")
+
+
+class RunHistory:
+    """Mutable history of one run; owned and written by the simulation thread only."""
+
+    def __init__(self, controller: str, window: int = 400, trail: int = 4000,
+                 timing_window: int = 600) -> None:
+        self.controller = controller
+        self.signals = Ring(window, _WIDTH)
+        self.trail = Ring(trail, 3)
+        self.solve_times: deque[float] = deque(maxlen=timing_window)
+        self.step_times: deque[float] = deque(maxlen=timing_window)
+        self.clear()
+
+    def clear(self, start: Array | None = None) -> None:
+        """Forget everything (a reset); ``start`` (4,) seeds the trail with the initial pose."""
+        self.signals.clear()
+        self.trail.clear()
+        self.solve_times.clear()
+        self.step_times.clear()
+        self.predicted: Array | None = None
+        self.status = ""
+        self.not_solved = 0
+        self.failures = 0
+        self.violations = 0
+        self.peak_thrust = 0.0
+        self.peak_thruster = 0
+        self.solve_max = float("nan")
+        self.halted = ""
+        if start is not None:
+            self.trail.append(np.asarray(start, dtype=float)[:3])
+
+    def add(self, rec: StepRecord, cfg: RunConfig, failures: int) -> None:
+        """Append one control period's record; ``cfg`` is the config it ran with."""
+        row = np.concatenate([[rec.t], rec.eta, rec.eta_d, rec.nu, rec.nu_d, rec.nu_cmd,
+                              rec.dnu_cmd, rec.thrust])
+        self.signals.append(row)
+        self.trail.append(rec.eta[:3])
+        self.predicted = None if rec.predicted is None else np.array(rec.predicted, dtype=float)
+        self.solve_times.append(rec.solve_time_s)
+        self.step_times.append(rec.step_time_s)
+        self.solve_max = (rec.solve_time_s if not self.solve_max >= rec.solve_time_s
+                          else self.solve_max)
+        self.status = rec.status
+        self.not_solved += rec.status.lower() not in _OK_STATUS
+        self.failures = failures
+        self.violations += int(limit_violations(rec.nu_cmd[None], rec.dnu_cmd[None],
+                                                cfg.limits)[0])
+        peak = np.abs(rec.thrust)
+        i = int(np.argmax(peak))
+        if peak[i] > self.peak_thrust:
+            self.peak_thrust, self.peak_thruster = float(peak[i]), i
+
+    @property
+    def steps(self) -> int:
+        return self.signals.count
+
+    def view(self) -> RunView:
+        """An immutable copy for the render loop."""
+        rows = self.signals.array()
+        cols = {k: rows[:, a:b] for k, (a, b) in _COLS.items()}
+        error = cols["eta_d"] - cols["eta"]
+        error[:, 3] = ssa(error[:, 3])
+        error.flags.writeable = False
+        predicted = self.predicted
+        if predicted is not None:
+            predicted = predicted.copy()
+            predicted.flags.writeable = False
+        solve = np.asarray(self.solve_times)
+        step = np.asarray(self.step_times)
+        p50, p95 = np.percentile(solve, [50, 95]) if len(solve) else (np.nan, np.nan)
+        s50, s95 = np.percentile(step, [50, 95]) if len(step) else (np.nan, np.nan)
+        return RunView(
+            controller=self.controller, t=cols["t"][:, 0], eta=cols["eta"], eta_d=cols["eta_d"],
+            nu=cols["nu"], nu_d=cols["nu_d"], nu_cmd=cols["nu_cmd"], dnu_cmd=cols["dnu_cmd"],
+            thrust=cols["thrust"], error=error, trail=self.trail.array(), predicted=predicted,
+            steps=self.steps, solve_p50=float(p50), solve_p95=float(p95),
+            solve_max=self.solve_max, step_p50=float(s50), step_p95=float(s95),
+            status=self.status, not_solved=self.not_solved, failures=self.failures,
+            violations=self.violations, peak_thrust=self.peak_thrust,
+            peak_thruster=self.peak_thruster, halted=self.halted,
+        )

@@ -1,0 +1,279 @@
+"""The control panel: folders of config-bound widgets, run controls, export and import.
+
+Who does what (see ``runner.py`` for the simulation side):
+
+* A widget callback (viser's thread pool) only records the new value with its client and a
+  timestamp (:meth:`Panels._record`). Run buttons and dropdowns queue a runner command.
+* The render loop calls :meth:`Panels.tick` at ~30 Hz. An edit that has been quiet for
+  ``settle_s`` is committed: proposed to the runner, which validates it against the whole config
+  first. Sliders send every intermediate value while dragged, so this is "commit on release"
+  and coalesces a drag into one change. A rejected edit (e.g. Nc > Np) raises a notification
+  with the ConfigError text to the client who made it, and the widget is set back to the
+  running value here, in the render thread (the simulation thread never writes widgets).
+* When the config changes for any other reason (another browser, a preset, an upload), ``tick``
+  shows the new values in every widget that has no edit in flight.
+
+Programmatic writes (``handle.value = x``) fire callbacks synchronously with ``client=None``;
+those are ignored, so showing a value never proposes it back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import viser
+
+from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig
+from uuv_dash.dashboard import files
+from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
+from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, pair, slider
+
+DOF_LABELS = ("u", "v", "w", "r")
+POSE_LABELS = ("x", "y", "z", "psi")
+SPEED_LABELS = {f"x{s:g}": s for s in SPEEDS} | {"max": None}
+NO_COMPARISON = "none"
+UPLOADED = "(uploaded)"
+
+
+def notify(client: viser.ClientHandle | None, title: str, body: str, level: str = "info") -> None:
+    """A notification to one browser (ignored if it has gone)."""
+    if client is None:
+        return
+    color = {"error": "red", "warning": "yellow"}.get(level, "blue")
+    # A client that disconnected meanwhile has nobody to tell.
+    with contextlib.suppress(Exception):
+        client.add_notification(title, body, color=color, with_close_button=True,
+                                auto_close_seconds=10.0 if level != "error" else 20.0)
+
+
+@dataclass
+class _Edit:
+    binding: Binding
+    client: viser.ClientHandle | None
+    stamp: float
+
+
+class Panels:
+    """Builds the control panel on ``server.gui`` (shared by every browser) and runs its edits."""
+
+    def __init__(self, server: viser.ViserServer, runner: SimRunner, presets_dir: Path,
+                 settle_s: float = 0.3) -> None:
+        self.server, self.runner = server, runner
+        self.presets_dir = presets_dir
+        self.settle_s = settle_s
+        self.bindings: list[Binding] = []
+        self._edits: dict[str, _Edit] = {}
+        self._reverts: set[str] = set()
+        self._lock = threading.Lock()
+        self._shown_cfg: RunConfig | None = None
+        self._shown_state: tuple[Any, ...] = ()
+        snap = runner.snapshot()
+        cfg = runner.latest_config()
+        gui = server.gui
+        with gui.add_folder("Run"):
+            self._build_run(gui, snap)
+        with gui.add_folder("Scenario"):
+            self._build_scenario(gui, cfg, snap)
+        with gui.add_folder("MPC"):
+            self._build_mpc(gui, cfg)
+        with gui.add_folder("SMC", expand_by_default=False):
+            self._build_smc(gui, cfg)
+        with gui.add_folder("Limits", expand_by_default=False):
+            self._build_limits(gui, cfg)
+        with gui.add_folder("Plant", expand_by_default=False):
+            self._build_plant(gui, cfg)
+        with gui.add_folder("Config"):
+            self._build_config(gui)
+        self._shown_cfg = cfg
+
+    # --- building ------------------------------------------------------------------------------
+
+    def _bind(self, binding: Binding) -> Binding:
+        self.bindings.append(binding)
+        binding.handle.on_update(lambda event, b=binding: self._record(b, event.client))
+        return binding
+
+    @staticmethod
+    def _on_click(handle: Any, action: Callable[[viser.ClientHandle | None], None]) -> None:
+        handle.on_click(lambda event: action(event.client))
+
+    def _build_run(self, gui: viser.GuiApi, snap: Snapshot) -> None:
+        self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+        self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+        self.step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT,
+                                   hint="Pause and advance one control period")
+        self.reset = gui.add_button("Reset", icon=viser.Icon.REFRESH,
+                                    hint="Back to the initial state at t = 0")
+        self._on_click(self.play, lambda _c: self.runner.play())
+        self._on_click(self.pause, lambda _c: self.runner.pause())
+        self._on_click(self.step, lambda _c: self.runner.step())
+        self._on_click(self.reset, lambda _c: self.runner.reset())
+        self.speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS),
+                                      initial_value=self._speed_label(snap.speed),
+                                      hint="Simulated seconds per wall-clock second")
+        self.speed.on_update(self._on_speed)
+
+    def _build_scenario(self, gui: viser.GuiApi, cfg: RunConfig, snap: Snapshot) -> None:
+        names = files.list_presets(self.presets_dir)
+        options = (*names, UPLOADED)
+        self.preset = gui.add_dropdown("Preset", options,
+                                       initial_value=snap.preset if snap.preset in names
+                                       else options[-1],
+                                       hint=f"Configs in {self.presets_dir}; choosing one restarts")
+        self.preset.on_update(lambda event: self._load_preset(event.client))
+        self.reload = gui.add_button("Reload preset", icon=viser.Icon.FILE_IMPORT,
+                                     hint="Discard edits: load the selected preset again")
+        self._on_click(self.reload, self._load_preset)
+        self._bind(dropdown(gui, "Controller", "controller", cfg))
+        self._bind(number(gui, "Duration (s)", "sim.duration", cfg, step=1.0))
+        ghost = snap.ghost.controller if snap.ghost else NO_COMPARISON
+        self.comparison = gui.add_dropdown(
+            "Compare with", (NO_COMPARISON, *CONTROLLERS), initial_value=ghost,
+            hint="A second controller in lock-step from the same start and disturbances "
+                 "(dashed in plots, purple in 3D); changing it restarts both runs")
+        self.comparison.on_update(self._on_comparison)
+
+    def _build_mpc(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
+        self._bind(slider(gui, "Np", "mpc.np", cfg, step=1))
+        self._bind(slider(gui, "Nc", "mpc.nc", cfg, step=1))
+        for i, name in enumerate(POSE_LABELS):
+            self._bind(number(gui, f"Q {name}", f"mpc.q[{i}]", cfg, step=1.0, precision=6))
+        for i, name in enumerate(DOF_LABELS):
+            self._bind(number(gui, f"R {name}", f"mpc.r[{i}]", cfg, step=0.1, precision=9))
+
+    def _build_smc(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
+        for field, label, step in (("lam", "Lambda", 0.1), ("k", "K", 10.0),
+                                   ("gamma", "Gamma", 1.0)):
+            for i, dof in enumerate(DOF_LABELS):
+                self._bind(number(gui, f"{label} {dof}", f"smc.{field}[{i}]", cfg, step=step,
+                                  precision=4))
+
+    def _build_limits(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
+        for i, dof in enumerate(DOF_LABELS):
+            self._bind(pair(gui, f"{dof} min/max", f"limits.nu_min[{i}]", f"limits.nu_max[{i}]",
+                            cfg, step=0.05))
+        for i, dof in enumerate(DOF_LABELS):
+            self._bind(pair(gui, f"d{dof} min/max", f"limits.dnu_min[{i}]",
+                            f"limits.dnu_max[{i}]", cfg, step=0.01))
+
+    def _build_plant(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
+        for i, axis in enumerate(("x", "y", "z")):
+            self._bind(slider(gui, f"Current {axis} (m/s)", f"disturbance.current[{i}]", cfg,
+                              step=0.05))
+        self._bind(slider(gui, "Mass mismatch", "disturbance.mass_mismatch", cfg, step=0.01))
+        self._bind(slider(gui, "Damping mismatch", "disturbance.damping_mismatch", cfg,
+                          step=0.01))
+        self._bind(checkbox(gui, "Thrust saturation", "thrusters.saturate", cfg))
+
+    def _build_config(self, gui: viser.GuiApi) -> None:
+        self.export = gui.add_button("Export config", icon=viser.Icon.DOWNLOAD,
+                                     hint="Download the running config as JSON (re-runnable "
+                                          "with python -m uuv_dash run FILE)")
+        self._on_click(self.export, self._on_export)
+        self.upload = gui.add_upload_button("Import config", icon=viser.Icon.UPLOAD,
+                                            mime_type="application/json",
+                                            hint="Load a config JSON (max 1 MB); restarts the run")
+        self.upload.on_upload(self._on_upload)
+
+    @staticmethod
+    def _speed_label(speed: float | None) -> str:
+        return next(k for k, v in SPEED_LABELS.items() if v == speed)
+
+    # --- callbacks (viser's thread pool: record or queue only) -----------------------------------
+
+    def _record(self, binding: Binding, client: viser.ClientHandle | None) -> None:
+        if client is None:  # our own programmatic write
+            return
+        with self._lock:
+            self._edits[binding.key] = _Edit(binding, client, time.monotonic())
+
+    def _on_speed(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            self.runner.set_speed(SPEED_LABELS[self.speed.value])
+
+    def _on_comparison(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            value = self.comparison.value
+            self.runner.set_comparison(None if value == NO_COMPARISON else value)
+
+    def _load_preset(self, client: viser.ClientHandle | None) -> None:
+        if client is None:
+            return
+        if self.preset.value == UPLOADED:  # not a file: show what is really running
+            with self._lock:
+                self._reverts.add("preset")
+            return
+        try:
+            cfg = files.load_preset(self.presets_dir, self.preset.value)
+        except ConfigError as err:
+            notify(client, "Preset not loaded", str(err), "error")
+            with self._lock:
+                self._reverts.add("preset")
+            return
+        self.runner.load_config(cfg, preset=self.preset.value)
+
+    def _on_export(self, client: viser.ClientHandle | None) -> None:
+        if client is None:
+            return
+        preset = self.runner.snapshot().preset
+        data = files.export_bytes(self.runner.latest_config(), preset)
+        client.send_file_download(files.export_name(preset), data, save_immediately=True)
+
+    def _on_upload(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return
+        upload = self.upload.value
+        try:
+            cfg = files.import_bytes(upload.content)
+        except ConfigError as err:
+            notify(event.client, f"Import rejected: {upload.name}", str(err), "error")
+            return
+        self.runner.load_config(cfg, preset=cfg.meta.preset or UPLOADED)
+        notify(event.client, "Config imported", f"{upload.name}: the run restarted with it.")
+
+    # --- render thread ---------------------------------------------------------------------------
+
+    def tick(self, snap: Snapshot, now: float | None = None) -> None:
+        """Commit settled edits, revert rejected ones, show config changes (render thread)."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            settled = [e for e in self._edits.values() if now - e.stamp >= self.settle_s]
+            for e in settled:
+                del self._edits[e.binding.key]
+            in_flight = set(self._edits)
+            reverts, self._reverts = self._reverts, set()
+        for edit in sorted(settled, key=lambda e: e.stamp):
+            self._commit(edit, reverts)
+        cfg = self.runner.latest_config()
+        if cfg is not self._shown_cfg or reverts:
+            for b in self.bindings:
+                if b.key not in in_flight and (cfg is not self._shown_cfg or b.key in reverts):
+                    b.show(cfg)
+            self._shown_cfg = cfg
+        # Mirror runner state only when it changes, so a choice the runner has not applied yet
+        # is not flipped back in the meantime.
+        state = (snap.speed, snap.ghost.controller if snap.ghost else NO_COMPARISON, snap.preset,
+                 snap.run_id)
+        if state != self._shown_state or "preset" in reverts:
+            self._shown_state = state
+            self._show_run_state(snap)
+
+    def _commit(self, edit: _Edit, reverts: set[str]) -> None:
+        try:
+            self.runner.propose(edit.binding.proposal(edit.binding.handle.value))
+        except ConfigError as err:
+            notify(edit.client, "Change rejected", str(err), "error")
+            reverts.add(edit.binding.key)
+
+    def _show_run_state(self, snap: Snapshot) -> None:
+        """Dropdowns that mirror runner state (speed, comparison, preset)."""
+        self.speed.value = self._speed_label(snap.speed)
+        self.comparison.value = snap.ghost.controller if snap.ghost else NO_COMPARISON
+        options = self.preset.options
+        self.preset.value = snap.preset if snap.preset in options else UPLOADED

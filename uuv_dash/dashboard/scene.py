@@ -1,0 +1,308 @@
+"""3D view: nodes created once, then updated in place from a snapshot.
+
+Frames. The model is NED-like (x forward/north, y starboard/east, z down). three.js draws with
+z up, so every position is shown in ENU, ``display = (y, x, -z)``: a proper rotation (not a
+mirror), so a turn to starboard still looks like one and "deeper" is drawn lower. The vehicle's
+body (forward, starboard, down) frame is the node ``/vehicle``; its children are in body
+coordinates.
+
+Drawn: the FALCON hull (1.0 x 0.6 x 0.5 m, translucent so the thrusters show) with a heading
+arrow; the five thrusters as arrows along their force, scaled by the demanded normalised thrust
+and coloured green -> amber -> red as |T| approaches and passes 1; the full reference path
+(grey), the travelled trail (blue), the MPC predicted path (orange, dashed, with sample dots),
+the current reference point (red); optionally a comparison ghost (purple) with its trail.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+
+from uuv_dash.config import RunConfig, ThrusterConfig
+from uuv_dash.dashboard.history import RunView
+from uuv_dash.dashboard.runner import Snapshot
+
+Array = np.ndarray
+HULL = (1.0, 0.6, 0.5)
+"""FALCON length, width, height (m)."""
+NED_TO_DISPLAY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+ARROW_PER_UNIT = 0.5
+"""Arrow length (m) of a thruster at |T| = 1."""
+ARROW_MAX = 1.0
+"""Longest thruster arrow (m); larger demands are still shown red."""
+PREDICTION_POINTS = 101  # Np <= 100
+REFERENCE_POINTS = 4000  # see runner.reference_points
+
+GREEN, AMBER, RED = np.array([40, 180, 70]), np.array([255, 170, 0]), np.array([220, 30, 30])
+REF_GREY, TRAIL_BLUE = (150, 150, 150), (30, 110, 220)
+PRED_ORANGE, GHOST_PURPLE, REF_RED = (255, 120, 0), (150, 80, 200), (230, 20, 20)
+
+
+def to_display(p: Array) -> Array:
+    """Earth-frame (NED) positions (..., 3) -> display (ENU) positions (..., 3)."""
+    return np.asarray(p, dtype=float) @ NED_TO_DISPLAY.T
+
+
+def body_wxyz(psi: float) -> Array:
+    """Quaternion (4,) of the body (forward, starboard, down) frame in display coordinates."""
+    c, s = np.cos(psi), np.sin(psi)
+    r_ned = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return vtf.SO3.from_matrix(NED_TO_DISPLAY @ r_ned).wxyz
+
+
+def thrust_colors(thrust: Array) -> Array:
+    """RGB uint8 (n, 3) for normalised thrusts (n,): green below 0.6, amber at 0.85, red >= 1."""
+    a = np.abs(np.nan_to_num(np.asarray(thrust, dtype=float), nan=0.0))
+    g_to_a = np.clip((a - 0.6) / 0.25, 0.0, 1.0)[:, None]
+    a_to_r = np.clip((a - 0.85) / 0.15, 0.0, 1.0)[:, None]
+    rgb = GREEN + g_to_a * (AMBER - GREEN)
+    rgb = rgb + a_to_r * (RED - rgb)
+    return np.round(rgb).astype(np.uint8)
+
+
+def thruster_geometry(cfg: ThrusterConfig) -> tuple[Array, Array]:
+    """Body-frame positions (5, 3) and unit force directions (5, 3) of T1..T5 (allocation.py)."""
+    a = np.deg2rad(cfg.alpha_deg)
+    c, s = np.cos(a), np.sin(a)
+    lx, ly = cfg.lx, cfg.ly
+    pos = np.array([[lx, -ly, 0.0], [lx, ly, 0.0], [-lx, ly, 0.0], [-lx, -ly, 0.0],
+                    [0.0, 0.0, 0.0]])
+    direction = np.array([[c, s, 0.0], [c, -s, 0.0], [c, s, 0.0], [c, -s, 0.0],
+                          [0.0, 0.0, 1.0]])
+    return pos, direction
+
+
+def thruster_arrows(cfg: ThrusterConfig, thrust: Array) -> Array:
+    """Arrow segments (5, 2, 3) in body coordinates, along each thruster's force.
+
+    So that they are not hidden in the hull, the horizontal thrusters' arrows start on the top
+    face above their mounting points, and T5's on the face it pushes away from (bottom for a
+    downward force).
+    """
+    pos, direction = thruster_geometry(cfg)
+    t = np.nan_to_num(np.asarray(thrust, dtype=float), nan=0.0)
+    sign = np.where(t < 0, -1.0, 1.0)
+    length = np.clip(np.abs(t) * ARROW_PER_UNIT, 0.02, ARROW_MAX) * sign
+    start = pos.copy()
+    half = HULL[2] / 2.0 + 0.02
+    start[:4, 2] = -half  # body z is down: the top face is at -height/2
+    start[4, 2] = half * sign[4]
+    return np.stack([start, start + direction * length[:, None]], axis=1)
+
+
+def polyline_segments(points: Array, capacity: int, dashed: bool = False) -> Array:
+    """(capacity, 2, 3) segments through ``points`` (n, 3); unused slots repeat the last point.
+
+    A fixed segment count keeps the message shape constant (no client re-allocation). Dashed
+    lines keep every other segment.
+    """
+    p = np.asarray(points, dtype=np.float32)
+    out = np.empty((capacity, 2, 3), dtype=np.float32)
+    out[:] = p[-1] if len(p) else 0.0
+    seg = np.stack([p[:-1], p[1:]], axis=1) if len(p) > 1 else np.empty((0, 2, 3))
+    if dashed:
+        seg = seg[::2]
+    seg = seg[-capacity:]
+    out[: len(seg)] = seg
+    return out
+
+
+class Trail:
+    """A travelled path drawn as fixed-size chunks: finished chunks are never sent again.
+
+    Re-sending a whole long trail at every refresh costs the browser a geometry rebuild of
+    thousands of segments each time (with software WebGL that made the page sluggish); here only
+    the newest chunk of ``chunk`` segments changes. Chunks whose points have left the history's
+    ring are removed, so the node count stays bounded.
+    """
+
+    def __init__(self, scene: viser.SceneApi, name: str, color: tuple[int, int, int],
+                 thickness: float, chunk: int = 64) -> None:
+        self.scene, self.name, self.color = scene, name, color
+        self.thickness, self.chunk = thickness, chunk
+        self.chunks: dict[int, viser.LineSegmentsHandle] = {}
+        self.complete: set[int] = set()
+        """Chunks drawn with all their points: never sent again."""
+        self.run_id = -1
+        self.visible = True
+
+    def _draw(self, k: int, points: Array) -> None:
+        segments = polyline_segments(to_display(points), self.chunk)
+        handle = self.chunks.get(k)
+        if handle is None:
+            self.chunks[k] = self.scene.add_line_segments(
+                f"{self.name}/{k}", segments, self.color, thickness=self.thickness,
+                thickness_units="screen", visible=self.visible)
+        else:
+            handle.points = segments
+
+    def clear(self) -> None:
+        for handle in self.chunks.values():
+            handle.remove()
+        self.chunks.clear()
+        self.complete.clear()
+
+    def set_visible(self, visible: bool) -> None:
+        self.visible = visible
+        for handle in self.chunks.values():
+            handle.visible = visible
+
+    def update(self, trail: Array, total: int, run_id: int) -> None:
+        """Draw ``trail`` (n, 3), the newest n of ``total`` positions ever appended (NED)."""
+        if run_id != self.run_id:
+            self.clear()
+            self.run_id = run_id
+        n, c = len(trail), self.chunk
+        if n < 2:
+            return
+        first = total - n  # absolute index of trail[0]
+        # Chunk k joins absolute points k*c .. (k+1)*c: c segments, neighbours share a point.
+        for k in [k for k in self.chunks if (k + 1) * c < first]:
+            self.chunks.pop(k).remove()  # its points have left the ring
+            self.complete.discard(k)
+        for k in range(first // c, (total - 2) // c + 1):
+            if k in self.complete:
+                continue
+            lo, hi = max(k * c, first), min((k + 1) * c, total - 1)
+            self._draw(k, trail[lo - first: hi - first + 1])
+            if hi == (k + 1) * c:
+                self.complete.add(k)
+
+
+class _Craft:
+    """A hull with a heading arrow (and optionally thrusters) under one body-frame node."""
+
+    def __init__(self, scene: viser.SceneApi, name: str, color: tuple[int, int, int],
+                 opacity: float, cfg: ThrusterConfig | None) -> None:
+        self.frame = scene.add_frame(name, show_axes=False)
+        scene.add_box(f"{name}/hull", color=color, dimensions=HULL, opacity=opacity,
+                      cast_shadow=False, receive_shadow=False)
+        scene.add_arrows(f"{name}/heading", np.array([[[0.5, 0.0, 0.0], [0.85, 0.0, 0.0]]]),
+                         (255, 210, 0), shaft_radius=0.02, head_radius=0.05, head_length=0.1)
+        self.thrusters = None
+        if cfg is not None:
+            self.thrusters = scene.add_arrows(
+                f"{name}/thrusters", thruster_arrows(cfg, np.zeros(5)), thrust_colors(np.zeros(5)),
+                shaft_radius=0.02, head_radius=0.05, head_length=0.08)
+
+    def place(self, eta: Array) -> None:
+        if not np.all(np.isfinite(eta)):
+            return
+        self.frame.position = to_display(eta[:3])
+        self.frame.wxyz = body_wxyz(float(eta[3]))
+
+
+class SceneView:
+    """The 3D scene of one dashboard; :meth:`update` is called by the render loop only."""
+
+    def __init__(self, server: viser.ViserServer, cfg: RunConfig) -> None:
+        scene = server.scene
+        self.server = server
+        scene.set_up_direction("+z")
+        # No shadows: they mean nothing under water and triple the cost of a software-rendered
+        # frame (headless browsers, remote desktops).
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
+        scene.add_grid("/surface", width=40.0, height=40.0, cell_size=1.0, section_size=5.0,
+                       plane="xy", fade_distance=60.0, shadow_opacity=0.0)
+        self._axes(scene)
+        self.reference = scene.add_line_segments(
+            "/reference", polyline_segments(np.zeros((1, 3)), REFERENCE_POINTS), REF_GREY,
+            thickness=2.0,
+            thickness_units="screen")
+        self.trail = Trail(scene, "/trail", TRAIL_BLUE, 3.0)
+        self.predicted = scene.add_line_segments(
+            "/predicted", polyline_segments(np.zeros((1, 3)), PREDICTION_POINTS, dashed=True),
+            PRED_ORANGE, thickness=4.0, thickness_units="screen")
+        self.predicted_dots = scene.add_point_cloud(
+            "/predicted_dots", np.zeros((PREDICTION_POINTS, 3), dtype=np.float32), PRED_ORANGE,
+            point_size=0.035, point_shape="circle")
+        self.target = scene.add_icosphere("/reference_point", radius=0.08, color=REF_RED,
+                                          cast_shadow=False, receive_shadow=False)
+        self.vehicle = _Craft(scene, "/vehicle", (240, 200, 40), 0.35, cfg.thrusters)
+        self.ghost = _Craft(scene, "/ghost", GHOST_PURPLE, 0.3, None)
+        self.ghost_trail = Trail(scene, "/ghost_trail", GHOST_PURPLE, 2.0)
+        self._set_ghost_visible(False)
+        self._ref_source: Array | None = None
+        self._thrusters_cfg = cfg.thrusters
+        self._tick = 0
+
+    @staticmethod
+    def _axes(scene: viser.SceneApi) -> None:
+        """North (x), east (y) and down (z) arrows at the origin, labelled in model terms."""
+        ends = to_display(np.eye(3)) * 0.8
+        scene.add_arrows("/axes", np.stack([np.zeros((3, 3)), ends], axis=1),
+                         np.array([[220, 60, 60], [60, 170, 60], [60, 90, 220]]),
+                         shaft_radius=0.01, head_radius=0.03, head_length=0.08)
+        for name, end in zip(("x (N)", "y (E)", "z (down)"), ends, strict=True):
+            scene.add_label(f"/axes/{name}", name, position=end * 1.1, font_screen_scale=0.8)
+
+    def _set_ghost_visible(self, visible: bool) -> None:
+        self.ghost.frame.visible = visible
+        self.ghost_trail.set_visible(visible)
+
+    def camera_for(self, snap: Snapshot) -> tuple[Array, Array]:
+        """A (position, look_at) pair (display coordinates) framing the first minute of the path.
+
+        (All of a long run's path would make the vehicle a dot.) The path is sampled evenly
+        from t = 0 to the duration.
+        """
+        path = snap.reference_path
+        k = max(2, int(np.ceil(len(path) * min(1.0, 60.0 / snap.cfg.sim.duration))))
+        start = np.asarray(snap.cfg.initial_state.eta[:3])[None]
+        pts = to_display(np.vstack([path[:k], start]))
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        centre = (lo + hi) / 2.0
+        size = max(float(np.max(hi - lo)), 2.0)
+        return centre + np.array([-0.9, -1.3, 0.9]) * size, centre
+
+    def update(self, snap: Snapshot) -> None:
+        """Move everything to ``snap`` (a few small messages inside one atomic block)."""
+        self._tick += 1
+        heavy = self._tick % 3 == 1  # trails and paths at a third of the pose rate
+        main = snap.main
+        with self.server.atomic():
+            if snap.reference_path is not self._ref_source:
+                self._ref_source = snap.reference_path
+                self.reference.points = polyline_segments(to_display(snap.reference_path),
+                                                          REFERENCE_POINTS)
+            if snap.cfg.thrusters != self._thrusters_cfg:
+                self._thrusters_cfg = snap.cfg.thrusters
+            self._update_craft(main, snap)
+            if heavy:
+                self.trail.update(main.trail, main.steps + 1, snap.run_id)
+                self._update_prediction(main)
+            self._update_ghost(snap, heavy)
+
+    def _update_craft(self, main: RunView, snap: Snapshot) -> None:
+        eta = main.eta_now if main.steps else np.asarray(snap.cfg.initial_state.eta)
+        self.vehicle.place(eta)
+        thrust = main.thrust_now
+        assert self.vehicle.thrusters is not None
+        self.vehicle.thrusters.points = thruster_arrows(self._thrusters_cfg, thrust)
+        self.vehicle.thrusters.colors = thrust_colors(thrust)
+        target = main.eta_d[-1, :3] if main.steps else snap.reference_path[0]
+        self.target.position = to_display(target)
+
+    def _update_prediction(self, main: RunView) -> None:
+        visible = main.predicted is not None
+        self.predicted.visible = visible
+        self.predicted_dots.visible = visible
+        if main.predicted is None:
+            return
+        pts = to_display(main.predicted[:, :3])
+        self.predicted.points = polyline_segments(pts, PREDICTION_POINTS, dashed=True)
+        dots = np.empty((PREDICTION_POINTS, 3), dtype=np.float32)
+        dots[:] = pts[-1]
+        dots[: len(pts)] = pts
+        self.predicted_dots.points = dots
+
+    def _update_ghost(self, snap: Snapshot, heavy: bool) -> None:
+        ghost = snap.ghost
+        self._set_ghost_visible(ghost is not None)
+        if ghost is None:
+            self.ghost_trail.clear()
+            return
+        self.ghost.place(ghost.eta_now if ghost.steps else np.asarray(snap.cfg.initial_state.eta))
+        if heavy:
+            self.ghost_trail.update(ghost.trail, ghost.steps + 1, snap.run_id)

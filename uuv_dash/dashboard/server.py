@@ -1,0 +1,202 @@
+"""The web app: a viser server, the simulation runner, and the render loop that joins them.
+
+Threads: the runner's simulation thread; viser's own threads (websocket, callback pool); and
+the render loop (the main thread under ``serve_forever``, a helper thread under ``start``). The
+render loop reads the runner's latest snapshot, commits settled GUI edits, moves the scene at
+~30 Hz inside short ``server.atomic()`` blocks and refreshes one plot at a time so that each
+refreshes at ``plot_hz``. Several browsers share one simulation and one set of widgets; a browser
+that leaves changes nothing.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import viser
+
+from uuv_dash.config import RunConfig
+from uuv_dash.dashboard.panels import Panels, notify
+from uuv_dash.dashboard.plots import PLOTS
+from uuv_dash.dashboard.runner import SimRunner, Snapshot
+from uuv_dash.dashboard.scene import SceneView
+from uuv_dash.dashboard.status import status_markdown
+
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+# viser 1.1's client sizes a plot as height = width * aspect (its docstring says width/height).
+PLOT_ASPECT = {"thrust": 0.55, "velocity": 0.95, "jump": 0.8, "error": 0.6}
+
+
+class Dashboard:
+    """The dashboard of one simulation.
+
+    Args:
+        cfg: Initial config; ``preset`` names the preset it came from.
+        presets_dir: Folder whose ``*.json`` files the preset dropdown offers.
+        host, port: Where to listen (port 0: any free port, see :attr:`port`).
+        comparison: Start with this baseline running beside the main controller.
+        speed, playing: Initial pacing (see :class:`SimRunner`).
+        scene_hz, plot_hz: Render rates of the 3D scene and of each plot.
+    """
+
+    def __init__(self, cfg: RunConfig, *, preset: str = "", presets_dir: Path = Path("presets"),
+                 host: str = "127.0.0.1", port: int = 8080, comparison: str | None = None,
+                 speed: float | None = 1.0, playing: bool = True, scene_hz: float = 30.0,
+                 plot_hz: float = 5.0) -> None:
+        if host not in LOCAL_HOSTS:
+            print(f"warning: the dashboard listens on {host}: anyone who can reach this port "
+                  "can watch and change the simulation", file=sys.stderr)
+        self.runner = SimRunner(cfg, preset=preset, comparison=comparison, speed=speed,
+                                playing=playing)
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server.gui.configure_theme(control_width="medium", show_share_button=False,
+                                        brand_color=(20, 110, 180))
+        self.server.gui.set_panel_label("UUV MPC-SMC dashboard")
+        self.scene_period = 1.0 / scene_hz
+        self.plot_period = 1.0 / plot_hz
+        self.plot_ms: deque[float] = deque(maxlen=200)
+        """Recent plot refresh times (fill + serialise), ms."""
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._framed_reference: object = None
+
+        self.server.gui.main_panel.dock_left()
+        self.server.gui.main_panel.set_width(330)
+        self.panels = Panels(self.server, self.runner, presets_dir)
+        self._build_plot_panel()
+        self.scene = SceneView(self.server, cfg)
+        self.server.on_client_connect(self._on_connect)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    def _build_plot_panel(self) -> None:
+        gui = self.server.gui
+        panel = gui.add_panel()
+        snap = self.runner.snapshot()
+        with panel.add_tab("Status and plots", viser.Icon.CHART_LINE):
+            self.status = gui.add_markdown(status_markdown(snap))
+            self.figures = {}
+            self.plots = {}
+            for key, (new, fill) in PLOTS.items():
+                fig = fill(new(), snap)
+                self.figures[key] = fig
+                self.plots[key] = gui.add_plotly(fig, aspect=PLOT_ASPECT[key],
+                                                 config={"displayModeBar": False})
+        panel.dock_right()
+        panel.set_width(480)
+        self._plot_seq = {key: -1 for key in PLOTS}
+
+    # --- lifecycle -------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start the simulation and the render loop in background threads (tests, notebooks)."""
+        self.runner.start()
+        self._thread = threading.Thread(target=self._render_loop, name="uuv-render", daemon=True)
+        self._thread.start()
+
+    def serve_forever(self) -> None:
+        """Run until Ctrl-C, with the render loop on the calling thread."""
+        self.runner.start()
+        print(f"dashboard: http://{self.server.get_host()}:{self.port}", file=sys.stderr)
+        try:
+            self._render_loop()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    def stop(self) -> None:
+        """Stop the render loop, the simulation thread and the server."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(2.0)
+        self.runner.stop()
+        self.server.stop()
+
+    # --- render loop -----------------------------------------------------------------------------
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        position, look_at = self.scene.camera_for(self.runner.snapshot())
+        client.camera.position = position
+        client.camera.look_at = look_at
+
+    def _render_loop(self) -> None:
+        self._next_plot = time.monotonic()
+        self._turn = 0
+        self._last_status = 0.0
+        last_error = ""
+        while not self._stop.is_set():
+            start = time.monotonic()
+            try:
+                self._tick(start)
+            except Exception as err:  # keep drawing: one bad frame must not freeze the page
+                if repr(err) != last_error:
+                    last_error = repr(err)
+                    traceback.print_exc(file=sys.stderr)
+            self._stop.wait(max(0.0, self.scene_period - (time.monotonic() - start)))
+
+    def _tick(self, start: float) -> None:
+        """One render-loop turn: edits, notices, scene, at most one plot, the status."""
+        snap = self.runner.snapshot()
+        self.panels.tick(snap, start)
+        for notice in self.runner.drain_notices():
+            for client in list(self.server.get_clients().values()):
+                notify(client, notice.title, notice.body, notice.level)
+        if not self.server.get_clients():
+            return  # nobody is watching: a browser that connects gets the state replayed
+        self._frame_cameras(snap)
+        self.scene.update(snap)
+        if start >= self._next_plot:
+            # One plot per turn: the cost is spread out and each refreshes at plot_hz.
+            keys = list(PLOTS)
+            self._refresh_plot(keys[self._turn % len(keys)], snap)
+            self._turn += 1
+            # Fixed cadence (not "now + interval") so slow turns do not lower the rate; after a
+            # long stall, start afresh instead of bursting.
+            self._next_plot = max(self._next_plot + self.plot_period / len(keys), start - 0.5)
+        if start - self._last_status >= 0.25:
+            self._last_status = start
+            text = status_markdown(snap)
+            if text != self.status.content:
+                self.status.content = text
+
+    def _refresh_plot(self, key: str, snap: Snapshot) -> None:
+        if self._plot_seq[key] == snap.seq:
+            return
+        t0 = time.perf_counter()
+        fig = PLOTS[key][1](self.figures[key], snap)
+        self.plots[key].figure = fig  # reassigning the same mutated figure sends it once
+        self.plot_ms.append((time.perf_counter() - t0) * 1e3)
+        self._plot_seq[key] = snap.seq
+
+    def _frame_cameras(self, snap: Snapshot) -> None:
+        """Point every camera at a new reference path (after a preset or config load)."""
+        ref = snap.cfg.reference
+        if self._framed_reference is None:
+            self._framed_reference = ref
+        if ref == self._framed_reference:
+            return
+        self._framed_reference = ref
+        position, look_at = self.scene.camera_for(snap)
+        for client in list(self.server.get_clients().values()):
+            client.camera.position = position
+            client.camera.look_at = look_at
+
+    def plot_timing(self) -> tuple[float, float]:
+        """(median, max) plot refresh time in ms over the recent refreshes."""
+        if not self.plot_ms:
+            return float("nan"), float("nan")
+        values = np.asarray(self.plot_ms)
+        return float(np.median(values)), float(values.max())
+
+
+def serve(cfg: RunConfig, **kwargs: object) -> None:
+    """Build a :class:`Dashboard` and serve it until Ctrl-C."""
+    Dashboard(cfg, **kwargs).serve_forever()  # type: ignore[arg-type]
