@@ -32,11 +32,13 @@ VIEWPORT = {"width": 1280, "height": 800}
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
 
+if os.environ.get("CI") and not CHROMIUM.exists():
+    # CI installs Chromium (.ci/run): a missing browser there is a broken setup, not a skip.
+    raise RuntimeError(f"CI is set but there is no Chromium at {CHROMIUM}")
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 pytestmark = [
     pytest.mark.e2e,
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
-    pytest.mark.skipif(not (PRESETS / "spiral.json").exists(), reason="presets/ not present"),
 ]
 
 
