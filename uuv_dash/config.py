@@ -17,6 +17,7 @@ All quantities are SI with angles in radians, except ``thrusters.alpha_deg``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import types
@@ -163,11 +164,17 @@ def _check_value(path: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
     raise TypeError(f"unsupported config type {tp!r} at {path}")  # programming error
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """Resolved field types of a section (cached: resolving them dominated validation time)."""
+    return typing.get_type_hints(cls)
+
+
 class Section:
     """Mixin: type and range checks of every field at construction, then ``_consistency``."""
 
     def __post_init__(self) -> None:
-        hints = typing.get_type_hints(type(self))
+        hints = _hints(type(self))
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             value = _check_value(f.name, hints[f.name], getattr(self, f.name), dict(f.metadata))
             object.__setattr__(self, f.name, value)
@@ -442,7 +449,7 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
     dup = getattr(data, "duplicate", None)
     if dup is not None:
         raise ConfigError(f"{path}.{dup}" if path else dup, "duplicate key")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:

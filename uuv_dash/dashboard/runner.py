@@ -128,6 +128,8 @@ Command = _Play | _Pause | _Step | _Reset | _Speed | _Load | _Compare
 _COLD_FIELDS = ("controller", "initial_state", "sim.seed", "sim.inner_dt", "mpc.sample_time")
 
 
+MAX_STEP = 1000
+"""Largest single-step burst: 100 s of simulation, a fraction of a second of compute."""
 MAX_DISTANCE = 1e5
 """m: a pose farther than this from the origin is treated as a blown-up run."""
 MAX_SPEED = 1e3
@@ -257,7 +259,9 @@ class SimRunner:
         self._send(_Pause())
 
     def step(self, n: int = 1) -> None:
-        """Pause, then advance ``n`` control periods."""
+        """Pause, then advance ``n`` control periods (1..MAX_STEP, so the loop stays responsive)."""
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_STEP:
+            raise ValueError(f"n must be an integer in 1..{MAX_STEP}, got {n!r}")
         self._send(_Step(n))
 
     def reset(self) -> None:
@@ -375,7 +379,7 @@ class SimRunner:
         elif isinstance(cmd, _Step):
             self._playing = False
             for _ in range(cmd.n):
-                if self._sim.done or self._halted:
+                if self._sim.done or self._halted or self._stop.is_set():
                     break
                 self._step_once()
         elif isinstance(cmd, _Reset):

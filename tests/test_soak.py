@@ -1,0 +1,329 @@
+"""Soak: the whole dashboard at maximum speed with two headless Chromium pages tuning at random.
+
+One in-process dashboard (viser on 127.0.0.1, any free port) runs the spiral preset as fast as
+it can while two browser pages drag sliders with the keyboard, type numbers (some out of range),
+open folders, pick dropdown entries and press Play / Pause / Step / Reset. Every second the soak
+records the process's resident memory, its thread count and the simulation's progress.
+
+Every ``calib_every_s`` the tuning stops for a few seconds and the spiral preset is reloaded at
+maximum speed with both pages still attached: the steps per second in these identical windows
+are comparable across the run, whatever the random tuning did in between. Promises checked:
+
+* memory is flat after warm-up (growth below a generous bound), and so is the thread count;
+* the step rate does not decay (late calibration windows against early ones, same run);
+* the simulation and render threads, the server and both pages are alive at the end.
+
+``test_soak_short`` (35 s of soak once the pages have loaded) runs by default;
+``test_soak_long`` is ``slow``: run it with ``pytest -m slow tests/test_soak.py``
+(``SOAK_SECONDS``, default 600), or ``python -m benchmarks.soak --minutes 15`` for a JSON report.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import random
+import statistics
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PRESETS = ROOT / "presets"
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run"]
+MB = 1024 * 1024
+TIMEOUT_MS = 5000
+
+
+def _chromium_rss(pid: int) -> float:
+    """Resident memory (MB) of the browser processes started by this process."""
+    import psutil
+
+    total = 0
+    for child in psutil.Process(pid).children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            if "chrom" in child.name():
+                total += child.memory_info().rss
+    return total / MB
+
+
+def _thread_cpu(proc: Any, thread: threading.Thread | None) -> float:
+    """CPU seconds one thread of this process has used (0 if it is gone)."""
+    if thread is None or thread.native_id is None:
+        return 0.0
+    for t in proc.threads():
+        if t.id == thread.native_id:
+            return float(t.user_time + t.system_time)
+    return 0.0
+
+
+class Tuner:
+    """Random GUI actions on one page; counts what it did and what the page could not do."""
+
+    KEYS = ("ArrowRight", "ArrowLeft", "ArrowUp", "ArrowDown", "PageUp", "PageDown", "Home")
+    FOLDERS = ("SMC", "Limits", "Plant", "MPC")
+
+    def __init__(self, page: Any, rng: random.Random) -> None:
+        self.page, self.rng = page, rng
+        self.done: Counter[str] = Counter()
+        self.page_errors: list[str] = []
+        page.on("pageerror", lambda exc: self.page_errors.append(str(exc)))
+
+    def _pick(self, selector: str) -> Any | None:
+        items = self.page.locator(f"{selector} >> visible=true")
+        n = items.count()
+        return items.nth(self.rng.randrange(n)) if n else None
+
+    def slider(self) -> None:
+        thumb = self._pick("[role=slider]")
+        if thumb is not None:
+            thumb.focus(timeout=TIMEOUT_MS)
+            for _ in range(self.rng.randint(1, 4)):
+                self.page.keyboard.press(self.rng.choice(self.KEYS))
+
+    def number(self) -> None:
+        box = self._pick("input.mantine-NumberInput-input")
+        if box is not None:
+            r = self.rng.random()
+            value = (self.rng.choice(["-5", "0", "1e12", "abc"]) if r < 0.15
+                     else f"{10 ** self.rng.uniform(-2, 3):.4g}")
+            box.fill(value, timeout=TIMEOUT_MS)
+            box.press("Enter", timeout=TIMEOUT_MS)
+
+    def select(self) -> None:
+        box = self._pick("input.mantine-Select-input")
+        if box is not None:
+            box.click(timeout=TIMEOUT_MS)
+            option = self._pick("[role=option]")
+            if option is not None:
+                option.click(timeout=TIMEOUT_MS)
+            else:
+                self.page.keyboard.press("Escape")
+
+    def folder(self) -> None:
+        self.page.get_by_text(self.rng.choice(self.FOLDERS), exact=True).first.click(
+            timeout=TIMEOUT_MS)
+
+    def button(self) -> None:
+        name = self.rng.choice(["Play", "Play", "Play", "Pause", "Step", "Reset"])
+        self.page.get_by_role("button", name=name, exact=True).click(timeout=TIMEOUT_MS)
+
+    def act(self) -> None:
+        kind = self.rng.choices(["slider", "number", "select", "folder", "button"],
+                                weights=[4, 4, 1, 1, 3])[0]
+        try:
+            getattr(self, kind)()
+            self.done[kind] += 1
+        except Exception as err:  # an element moved or closed under the pointer: not a failure
+            self.done[f"{kind} (page could not)"] += 1
+            if "Target page, context or browser has been closed" in str(err):
+                raise
+
+
+def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
+             warmup_s: float | None = None, calib_every_s: float | None = None,
+             calib_len_s: float = 3.0, sample_s: float = 1.0,
+             log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the soak for ``duration_s`` wall seconds and return its measurements."""
+    import psutil
+    from playwright.sync_api import sync_playwright
+
+    from uuv_dash import config as conf
+    from uuv_dash.dashboard.files import load_preset
+    from uuv_dash.dashboard.server import Dashboard
+
+    warmup_s = min(60.0, 0.3 * duration_s) if warmup_s is None else warmup_s
+    calib_every_s = max(10.0, duration_s / 12) if calib_every_s is None else calib_every_s
+    spiral = conf.with_values(load_preset(PRESETS, "spiral"), {"sim.duration": 1e5})
+    proc = psutil.Process()
+    with contextlib.redirect_stdout(io.StringIO()):
+        dash = Dashboard(spiral, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
+                         speed=None, playing=True)
+    dash.start()
+    samples: list[dict[str, float]] = []
+    calibrations: list[dict[str, float]] = []
+    steps_total, last_steps, last_run, sim_total, last_t = 0, 0, -1, 0.0, 0.0
+    versions0 = dash.runner.snapshot().cfg_version
+
+    def sample(now: float) -> None:
+        nonlocal steps_total, last_steps, last_run, sim_total, last_t
+        snap = dash.runner.snapshot()
+        steps, same_run = snap.main.steps, snap.run_id == last_run and snap.t >= last_t
+        steps_total += steps - last_steps if same_run else steps
+        sim_total += snap.t - last_t if same_run else snap.t
+        last_steps, last_run, last_t = steps, snap.run_id, snap.t
+        samples.append({"t": now, "rss_mb": proc.memory_info().rss / MB,
+                        "threads": proc.num_threads(), "py_threads": threading.active_count(),
+                        "steps": steps_total, "sim_s": sim_total,
+                        "chromium_mb": _chromium_rss(proc.pid),
+                        "clients": len(dash.server.get_clients())})
+
+    def calibrate(now: float) -> None:
+        runner = dash.runner
+        runner.load_config(spiral, preset="spiral")
+        runner.set_comparison(None)
+        runner.set_speed(None)
+        runner.play()
+        t_end = time.monotonic() + 10.0
+        while time.monotonic() < t_end:  # until the reload has happened
+            snap = runner.snapshot()
+            if snap.cfg is spiral and snap.playing and snap.main.steps > 0:
+                break
+            time.sleep(0.01)
+        sim_thread, render_thread = runner._thread, dash._thread
+        s0, w0, run0 = snap.main.steps, time.monotonic(), snap.run_id
+        c0, r0 = _thread_cpu(proc, sim_thread), _thread_cpu(proc, render_thread)
+        time.sleep(calib_len_s)
+        snap = runner.snapshot()
+        wall = time.monotonic() - w0
+        cpu = _thread_cpu(proc, sim_thread) - c0
+        if snap.run_id == run0 and snap.playing and cpu > 0:
+            # Steps per wall second depend on what else the machine runs; steps per CPU
+            # second of the simulation thread measure the loop's own cost.
+            calibrations.append({"t": now, "steps_per_s": (snap.main.steps - s0) / wall,
+                                 "steps_per_cpu_s": (snap.main.steps - s0) / cpu,
+                                 "render_cpu_share": (_thread_cpu(proc, render_thread) - r0)
+                                 / wall})
+
+    result: dict[str, Any] = {}
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=ARGS)
+            tuners = []
+            for i in range(clients):
+                ctx = browser.new_context(viewport={"width": 1000, "height": 700})
+                page = ctx.new_page()
+                page.goto(f"http://127.0.0.1:{dash.port}")
+                page.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
+                # The first plotly payload and scene take a while in software WebGL: the page is
+                # ready once a button responds.
+                page.get_by_role("button", name="Play", exact=True).click(timeout=90_000)
+                tuners.append(Tuner(page, random.Random(seed * 100 + i)))
+            end = time.monotonic() + 60
+            while len(dash.server.get_clients()) < clients and time.monotonic() < end:
+                time.sleep(0.05)
+            start = time.monotonic()
+            next_sample, next_calib, turn = start, start + warmup_s, 0
+            while (now := time.monotonic()) - start < duration_s:
+                if now >= next_sample:
+                    sample(now - start)
+                    next_sample += sample_s
+                    if log and len(samples) % 30 == 0:
+                        s = samples[-1]
+                        log(f"{s['t']:6.0f} s  rss {s['rss_mb']:6.1f} MB  threads "
+                            f"{s['threads']:3.0f}  steps {s['steps']:8.0f}  clients "
+                            f"{s['clients']:.0f}  chromium {s['chromium_mb']:6.0f} MB")
+                if now >= next_calib:
+                    calibrate(now - start)
+                    next_calib += calib_every_s
+                    continue
+                tuners[turn % len(tuners)].act()  # the pages take turns
+                turn += 1
+            sample(time.monotonic() - start)
+            result = {
+                "duration_s": time.monotonic() - start, "clients": clients,
+                "warmup_s": warmup_s, "samples": samples, "calibrations": calibrations,
+                "actions": sum((t.done for t in tuners), Counter()),
+                "actions_per_page": [sum(v for k, v in t.done.items() if "could not" not in k)
+                                     for t in tuners],
+                "page_errors": [e for t in tuners for e in t.page_errors],
+                "config_versions": dash.runner.snapshot().cfg_version - versions0,
+                "clients_at_end": len(dash.server.get_clients()),
+                "pages_open": sum(not t.page.is_closed() for t in tuners),
+                "runner_alive": dash.runner.alive,
+                "render_alive": dash._thread is not None and dash._thread.is_alive(),
+            }
+            browser.close()
+    finally:
+        dash.stop()
+    return result
+
+
+def summarize(r: dict[str, Any]) -> dict[str, Any]:
+    """Warm-up-free figures: memory and thread growth, rates early vs late."""
+    after = [s for s in r["samples"] if s["t"] >= r["warmup_s"]]
+    tail = max(3, len(after) // 10)
+    head_rss = statistics.median(s["rss_mb"] for s in after[:tail])
+    tail_rss = statistics.median(s["rss_mb"] for s in after[-tail:])
+    calib = [c["steps_per_s"] for c in r["calibrations"]]
+    per_cpu = [c["steps_per_cpu_s"] for c in r["calibrations"]]
+    render = [c["render_cpu_share"] for c in r["calibrations"]]
+    k = max(1, len(calib) // 3)
+    # Early: the median of the first third. Late: the best of the last third, so that a burst
+    # of load from elsewhere on a shared machine is not taken for decay; a leak or a growing
+    # cost slows every late window and still shows.
+    span_h = (after[-1]["t"] - after[0]["t"]) / 3600 if len(after) > 1 else float("nan")
+    return {
+        "wall_s": round(r["duration_s"], 1),
+        "rss_after_warmup_mb": round(head_rss, 1), "rss_end_mb": round(tail_rss, 1),
+        "rss_growth_mb": round(tail_rss - head_rss, 1),
+        "rss_growth_mb_per_h": round((tail_rss - head_rss) / span_h, 1) if span_h else None,
+        "rss_max_mb": round(max(s["rss_mb"] for s in r["samples"]), 1),
+        "threads_after_warmup": max(s["threads"] for s in after[:tail]),
+        "threads_max_after_warmup": max(s["threads"] for s in after),
+        "threads_end": after[-1]["threads"],
+        "calib_steps_per_s_early": round(statistics.median(calib[:k]), 1) if calib else None,
+        "calib_steps_per_s_late": round(max(calib[-k:]), 1) if calib else None,
+        "calib_steps_per_s_all": [round(c) for c in calib],
+        "calib_steps_per_cpu_s_early": round(statistics.median(per_cpu[:k]), 1) if calib else None,
+        "calib_steps_per_cpu_s_late": round(statistics.median(per_cpu[-k:]), 1) if calib else None,
+        "calib_steps_per_cpu_s_all": [round(c) for c in per_cpu],
+        "render_cpu_share_early": round(statistics.median(render[:k]), 3) if calib else None,
+        "render_cpu_share_late": round(statistics.median(render[-k:]), 3) if calib else None,
+        "calibrations": len(calib),
+        "steps": r["samples"][-1]["steps"],
+        "sim_hours": round(r["samples"][-1]["sim_s"] / 3600, 2),
+        "chromium_mb_end": round(r["samples"][-1]["chromium_mb"]),
+        "actions": dict(r["actions"]), "actions_per_page": r["actions_per_page"],
+        "config_versions": r["config_versions"],
+        "page_errors": len(r["page_errors"]),
+    }
+
+
+def check(r: dict[str, Any], s: dict[str, Any], rss_bound_mb: float) -> None:
+    assert r["runner_alive"] and r["render_alive"]
+    assert r["clients_at_end"] == r["clients"] and r["pages_open"] == r["clients"]
+    assert r["page_errors"] == []
+    # Both pages really tuned (software WebGL on a shared machine makes each action slow).
+    assert min(r["actions_per_page"]) >= 1 and sum(r["actions_per_page"]) >= 4, r["actions"]
+    assert r["config_versions"] >= 3
+    assert s["rss_growth_mb"] < rss_bound_mb, s
+    assert s["threads_end"] <= s["threads_after_warmup"] + 4, s
+    assert s["calibrations"] >= 2, s
+    # Same run, same config, same clients: a late window must not be much slower, in wall time
+    # (generous: the machine is shared) nor in the simulation thread's own CPU time per step.
+    assert s["calib_steps_per_s_late"] >= 0.5 * s["calib_steps_per_s_early"], s
+    assert s["calib_steps_per_cpu_s_late"] >= 0.6 * s["calib_steps_per_cpu_s_early"], s
+
+
+needs_browser = pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}")
+
+
+@needs_browser
+@pytest.mark.e2e
+def test_soak_short() -> None:
+    pytest.importorskip("playwright.sync_api")
+    r = run_soak(35.0, warmup_s=10.0, calib_every_s=7.0, calib_len_s=2.0)
+    s = summarize(r)
+    print(f"\nsoak (short): {s}")
+    check(r, s, rss_bound_mb=60.0)
+
+
+@needs_browser
+@pytest.mark.e2e
+@pytest.mark.slow
+def test_soak_long() -> None:
+    pytest.importorskip("playwright.sync_api")
+    seconds = float(os.environ.get("SOAK_SECONDS", "600"))
+    r = run_soak(seconds, log=print)
+    s = summarize(r)
+    print(f"\nsoak (long): {s}")
+    check(r, s, rss_bound_mb=80.0)
