@@ -8,6 +8,7 @@ x forward, y starboard, z down (NED body axes); N positive turns the bow to star
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +53,8 @@ class Thrusters:
         self.B = thrust_matrix(cfg)
         self.B_pinv = np.linalg.pinv(self.B)
         self.f_max = cfg.f_max
+        self._rows = tuple(tuple(row) for row in self.B.tolist())  # for allocate_floats
+        self._pinv_rows = tuple(tuple(row) for row in self.B_pinv.tolist())
 
     def allocate(self, tau: Array) -> Allocation:
         """Allocate tau (4,) to the five thrusters; the demand is kept whatever happens."""
@@ -59,6 +62,21 @@ class Thrusters:
         applied = np.clip(f, -self.f_max, self.f_max) if self.cfg.saturate else f
         tau_applied = tau if applied is f else self.B @ applied
         return Allocation(f, applied, tau_applied, f / self.f_max)
+
+    def allocate_floats(self, tau: Sequence[float]) -> tuple[list[float], Sequence[float]]:
+        """:meth:`allocate` on plain floats for the simulator's inner loop: (normalised demand
+        (5), delivered tau (4)), the same arithmetic written out (numpy's cost per call on
+        these tiny matrices is many times the work)."""
+        t0, t1, t2, t3 = tau
+        f = [b0 * t0 + b1 * t1 + b2 * t2 + b3 * t3 for b0, b1, b2, b3 in self._pinv_rows]
+        f_max = self.f_max
+        norm = [x / f_max for x in f]
+        if not self.cfg.saturate:
+            return norm, tau
+        # a NaN demand stays NaN, as np.clip leaves it
+        a0, a1, a2, a3, a4 = [f_max if x > f_max else -f_max if x < -f_max else x for x in f]
+        return norm, [b0 * a0 + b1 * a1 + b2 * a2 + b3 * a3 + b4 * a4
+                      for b0, b1, b2, b3, b4 in self._rows]
 
     def max_tau(self) -> Array:
         """Largest pure force per DOF (4,) reachable without saturating any thruster."""

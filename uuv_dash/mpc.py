@@ -62,6 +62,8 @@ _CH = 10
 """Cumulative-sum channels, sums over j < m of: 0 cos psi_d, 1 sin psi_d, 2 -y_d_dot, 3 x_d_dot,
 4 j (-y_d_dot), 5 j x_d_dot, 6 z_d_dot, 7 psi_d_dot, 8 (-y_d_dot) S7(j), 9 x_d_dot S7(j)."""
 _PHASE = np.array([0.0, 0.5 * math.pi])  # cos(psi - pi/2) = sin(psi): both in one ufunc call
+_RATE_COLUMNS = np.array([1, 0, 1, 0, 2, 3])
+"""eta_d_dot's columns behind channels 2-7 (y_dot, x_dot, y_dot, x_dot, z_dot, psi_dot)."""
 _ONE = np.ones(1)
 
 
@@ -213,22 +215,24 @@ class KinematicMpc:
             self.rebuilds += 1
             self.solver = None  # created and set up at the next step, with that step's data
             self._G = _frozen(np.asfortranarray(np.kron(np.tril(np.ones((nc, nc))), np.eye(4))))
-            # Per sample j: eta_d_dot (4,) -> (-y_dot, x_dot, -j y_dot, j x_dot, z_dot, psi_dot).
-            self._pick = np.zeros((N, 4, 6))
-            for row, col, w in ((1, 0, -1.0), (0, 1, 1.0), (1, 2, -np.arange(N)),
-                                (0, 3, np.arange(N)), (2, 4, 1.0), (3, 5, 1.0)):
-                self._pick[:, row, col] = w
+            # Per sample j: eta_d_dot (4,) -> (-y_dot, x_dot, -j y_dot, j x_dot, z_dot, psi_dot),
+            # channels 2-7: a gather of eta_d_dot's columns times these weights.
+            j = np.arange(N, dtype=float)
+            self._rate_weight = np.column_stack([-np.ones(N), np.ones(N), -j, j, np.ones(N),
+                                                 np.ones(N)])
             if self._plan is not None:  # keep the old plan for a shift, resized to Nc
                 old = self._plan[:nc]
                 self._plan = np.vstack([old, np.zeros((nc - len(old), 4))])
         if rebuild or mpc.sample_time != self._T:
             self._map = _prediction_map(N, nc, mpc.sample_time)
+            self._offsets = mpc.sample_time * np.arange(N + 1)  # the horizon's sample times - t
         self._shape, self._T = (N, nc), mpc.sample_time
         self.cfg, self.limits = mpc, limits
         self._qbar2 = np.tile(2.0 * np.asarray(mpc.q, dtype=float), N)
         self._rbar2 = np.diag(np.tile(2.0 * np.asarray(mpc.r, dtype=float), nc))
-        self._nu_min, self._nu_max = np.array(limits.nu_min), np.array(limits.nu_max)
+        self._nu_limits = np.array([limits.nu_max, limits.nu_min], dtype=float)
         self._dnu_min, self._dnu_max = np.array(limits.dnu_min), np.array(limits.dnu_max)
+        self._ones = np.ones(4 * nc)
         self._x_l = _frozen(np.tile(self._dnu_min, nc))
         self._x_u = _frozen(np.tile(self._dnu_max, nc))
         kk = np.arange(1.0, nc + 1)[:, None]
@@ -245,24 +249,31 @@ class KinematicMpc:
 
     def build_qp(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> QpData:
         """The condensed QP at time ``t`` (s) for pose ``eta`` (4,) and last command (4,)."""
-        return self._build(t, eta, nu_prev, reference)[0]
+        P, c, h_l, h_u, theta, rest, z, eta_d, _ = self._build(t, eta, nu_prev, reference)
+        return QpData(P, c, self._x_l, self._x_u, self._G, h_l, h_u, rest[:, :8], theta,
+                      rest[:, 8], z[:8], eta_d)
 
-    def _build(self, t: float, eta: Array, nu_prev: Array,
-               reference: Reference) -> tuple[QpData, Array]:
-        """(QP data, free response Psi xi0 + offset (4 Np,))."""
-        N, T, n = self._shape[0], self._T, 4 * self._shape[1]
+    def _build(self, t: float, eta: Array, nu_prev: Array, reference: Reference,
+               ) -> tuple[Array, Array, Array, Array, Array, Array, Array, Array, Array]:
+        """(P, c, h_l, h_u, Theta, [Psi | offset], [xi0; 1], eta_d, free response (4 Np,)).
+
+        A plain tuple, not a QpData: ``step`` runs at the solver's own speed, where building a
+        dataclass and every numpy call more is a measurable share (docs/performance.md).
+        """
+        N, n = self._shape[0], 4 * self._shape[1]
         eta, nu_prev = np.asarray(eta, dtype=float), np.asarray(nu_prev, dtype=float)
         if eta.shape != (4,) or nu_prev.shape != (4,):
             raise ValueError(f"eta and nu_prev must have shape (4,), got {eta.shape}, "
                              f"{nu_prev.shape}")
-        win = reference.horizon(t, T, N)
-        eta_d, rate = win.eta, win.eta_dot  # J(psi_d) nu_d = eta_d_dot, so A_k, w_k use it
+        # J(psi_d) nu_d = eta_d_dot, so A_k and w_k use the earth-frame rate directly.
+        eta_d, rate = reference.sample(t + self._offsets)
         src = np.empty((N, 8))  # channels 0-7 per sample, see _CH
         np.cos(eta_d[:N, 3:4] - _PHASE, out=src[:, 0:2])  # cos psi_d, sin psi_d
-        np.matmul(rate[:N, None, :], self._pick, out=src[:, None, 2:])  # rates, j-weighted
+        np.multiply(rate[:N, _RATE_COLUMNS], self._rate_weight, out=src[:, 2:])
         cum = np.zeros((N + 1, _CH))
-        np.cumsum(src, axis=0, out=cum[1:, :8])
-        np.cumsum(src[:, 2:4] * cum[:N, 7:8], axis=0, out=cum[1:, 8:])
+        # add.accumulate is cumsum without its wrapper, a few microseconds less at these sizes
+        np.add.accumulate(src, axis=0, out=cum[1:, :8])
+        np.add.accumulate(src[:, 2:4] * cum[:N, 7:8], axis=0, out=cum[1:, 8:])
         buf0, pos, idx, coef = self._map
         buf = buf0.copy()
         buf[pos] = np.einsum("ij,ij->i", cum.ravel()[idx], coef)
@@ -272,11 +283,10 @@ class KinematicMpc:
         w2 = self._qbar2[:, None] * theta
         P = theta.T @ w2 + self._rbar2
         y_free = rest @ z
-        h_u = np.maximum(self._nu_max - nu_prev, self._ramp_dn).ravel()
-        h_l = np.minimum(self._nu_min - nu_prev, self._ramp_up).ravel()
-        qp = QpData(P, w2.T @ y_free, self._x_l, self._x_u, self._G, h_l, h_u, rest[:, :8],
-                    theta, rest[:, 8], z[:8], eta_d)
-        return qp, y_free
+        room = self._nu_limits - nu_prev  # (nu_max - nu_prev, nu_min - nu_prev)
+        h_u = np.maximum(room[0], self._ramp_dn).ravel()
+        h_l = np.minimum(room[1], self._ramp_up).ravel()
+        return P, w2.T @ y_free, h_l, h_u, theta, rest, z, eta_d, y_free
 
     # -- stepping ----------------------------------------------------------------------------
 
@@ -284,16 +294,17 @@ class KinematicMpc:
         """One period: ``eta`` (4,) measured pose (m, rad) at ``t`` (s), ``nu_prev`` (4,) the last
         period's command (m/s, rad/s). Never raises on a solver failure (see module docstring)."""
         start = time.perf_counter()
-        qp, y_free = self._build(t, eta, nu_prev, reference)
-        nu_prev = qp.xi0[4:]
-        x, solver_status, iters, solve_time = self._solve(qp)
+        P, c, h_l, h_u, theta, _, z, eta_d, y_free = self._build(t, eta, nu_prev, reference)
+        nu_prev = z[4:8]
+        x, solver_status, iters, solve_time = self._solve(P, c, h_l, h_u)
         nc = self._shape[1]
-        lo, hi = qp.h_l.reshape(nc, 4), qp.h_u.reshape(nc, 4)  # ramp bounds relative to nu_prev
+        lo, hi = h_l.reshape(nc, 4), h_u.reshape(nc, 4)  # ramp bounds relative to nu_prev
         if x is not None:
             status, plan = "solved", x.reshape(nc, 4)
             # Interior-point solutions meet bounds to ~eps: make the applied one exact.
-            plan[0] = np.minimum(np.maximum(plan[0], np.maximum(lo[0], self._dnu_min)),
-                                 np.minimum(hi[0], self._dnu_max))
+            row = plan[0]
+            np.maximum(row, np.maximum(lo[0], self._dnu_min), out=row)
+            np.minimum(row, np.minimum(hi[0], self._dnu_max), out=row)
         else:
             self.failures += 1
             status = "fallback-hold" if self._plan is None else "fallback-shift"
@@ -303,9 +314,9 @@ class KinematicMpc:
         plan.setflags(write=False)  # shared by the result and the next fallback shift
         self._plan = plan
         dnu = plan[0].copy()
-        y = y_free + qp.Theta @ plan.ravel()
-        predicted = qp.eta_d + np.concatenate([qp.xi0[:4], y]).reshape(-1, 4)
-        cum = np.cumsum(plan, axis=0)  # nu_c(k) - nu_prev
+        y = y_free + theta @ plan.ravel()
+        predicted = eta_d + np.concatenate((z[:4], y)).reshape(-1, 4)
+        cum = np.add.accumulate(plan, axis=0)  # nu_c(k) - nu_prev
         active_nu = np.minimum(hi - cum, cum - lo) <= ACTIVE_TOL
         active_dnu = np.minimum(self._dnu_max - plan, plan - self._dnu_min) <= ACTIVE_TOL
         return MpcResult(nu_prev + dnu, dnu, plan, predicted, active_nu, active_dnu, status,
@@ -320,32 +331,33 @@ class KinematicMpc:
                               np.minimum(self._dnu_max, hi[k] - cum))
             cum = cum + plan[k]
 
-    def _solve(self, qp: QpData) -> tuple[Array | None, str, int, float]:
+    def _solve(self, P: Array, c: Array, h_l: Array, h_u: Array,
+               ) -> tuple[Array | None, str, int, float]:
         """(x or None on failure, status name, iterations, PIQP solve time in s)."""
         n = 4 * self._shape[1]
         # PIQP neither raises on wrong shapes nor rejects NaN reliably: check here first.
-        if (qp.P.shape, qp.G.shape, qp.c.shape, qp.x_l.shape, qp.x_u.shape, qp.h_l.shape,
-                qp.h_u.shape) != ((n, n), (n, n), (n,), (n,), (n,), (n,), (n,)):
+        if (P.shape, c.shape, h_l.shape, h_u.shape) != ((n, n), (n,), (n,), (n,)):
             return None, "bad-shape", 0, 0.0
         # A NaN or inf anywhere in Theta or the free response reaches c (0 * nan is nan), and
         # one in the sum makes it non-finite; P is finite when Theta is.
-        if not math.isfinite(qp.c.sum() + qp.h_l.sum() + qp.h_u.sum()):
+        # (The sums as dot products with ones: a third of the cost of .sum() at these sizes.)
+        if not math.isfinite(self._ones @ c + self._ones @ h_l + self._ones @ h_u):
             return None, "non-finite-data", 0, 0.0
         # P is symmetric up to rounding; its transpose is the Fortran-ordered view PIQP takes
         # without a copy (PIQP reads the upper triangle).
-        P = qp.P.T
+        P = P.T
+        x_l, x_u, G = self._x_l, self._x_u, self._G
         try:
             if self.solver is None:
                 solver = self._factory()
                 for name, value in self._options.items():
                     setattr(solver.settings, name, value)
-                solver.setup(P=P, c=qp.c, G=qp.G, h_l=qp.h_l, h_u=qp.h_u, x_l=qp.x_l,
-                             x_u=qp.x_u)
+                solver.setup(P=P, c=c, G=G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
                 self.solver = solver
             elif self._limits_dirty:
-                self.solver.update(P=P, c=qp.c, h_l=qp.h_l, h_u=qp.h_u, x_l=qp.x_l, x_u=qp.x_u)
+                self.solver.update(P=P, c=c, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
             else:
-                self.solver.update(P=P, c=qp.c, h_l=qp.h_l, h_u=qp.h_u)
+                self.solver.update(P=P, c=c, h_l=h_l, h_u=h_u)
             self._limits_dirty = False
             status = self.solver.solve()
             result = self.solver.result
@@ -358,6 +370,6 @@ class KinematicMpc:
         except Exception as err:  # a solver error must not stop the loop
             self.solver = None  # start from a fresh setup next step
             return None, f"exception: {type(err).__name__}: {err}", 0, 0.0
-        if x.shape != (n,) or not math.isfinite(x.sum()):
+        if x.shape != (n,) or not math.isfinite(self._ones @ x):
             return None, "non-finite-solution", iters, solve_time
         return x, name, iters, solve_time

@@ -29,8 +29,10 @@ class RefWindow:
 def body_velocity(eta: Array, eta_dot: Array) -> Array:
     """nu_d = J(psi_d)^T eta_d_dot, row-wise for shapes (n, 4)."""
     c, s = np.cos(eta[:, 3]), np.sin(eta[:, 3])
-    return np.column_stack([c * eta_dot[:, 0] + s * eta_dot[:, 1],
-                            -s * eta_dot[:, 0] + c * eta_dot[:, 1], eta_dot[:, 2], eta_dot[:, 3]])
+    nu = eta_dot.copy()  # heave and yaw rates are the same in both frames
+    nu[:, 0] = c * eta_dot[:, 0] + s * eta_dot[:, 1]
+    nu[:, 1] = c * eta_dot[:, 1] - s * eta_dot[:, 0]
+    return nu
 
 
 class Reference:
@@ -48,14 +50,19 @@ class Reference:
         eta, eta_dot = self._evaluate(t)
         return RefWindow(t, eta, eta_dot, body_velocity(eta, eta_dot))
 
+    def sample(self, t: Array) -> tuple[Array, Array]:
+        """(eta, eta_dot), each (n, 4), at the times ``t``, a float array (n,): the window
+        without the body-frame velocity, for callers that do not need it (the MPC)."""
+        return self._evaluate(t)
+
     def horizon(self, t0: float, dt: float, n: int) -> RefWindow:
         """Samples at t0, t0 + dt, ..., t0 + n dt (n + 1 rows): what the MPC predicts against."""
         return self.window(t0 + dt * np.arange(n + 1))
 
     def at(self, t: float) -> tuple[Array, Array, Array]:
-        """(eta_d, eta_d_dot, nu_d), each (4,), at one time."""
-        w = self.window(np.array([t]))
-        return w.eta[0], w.eta_dot[0], w.nu[0]
+        """(eta_d, eta_d_dot, nu_d), each (4,), at one time (the same values as a window row)."""
+        eta, eta_dot = self._evaluate(np.array([t], dtype=float))
+        return eta[0], eta_dot[0], body_velocity(eta, eta_dot)[0]
 
     def path(self, t_end: float, n: int = 600) -> Array:
         """Positions (n, 3) from t = 0 to ``t_end`` for drawing."""
@@ -67,16 +74,23 @@ class Spiral(Reference):
 
     def __init__(self, cfg: SpiralReference) -> None:
         self.cfg = cfg
+        self._offset = np.array([*cfg.center, np.pi if cfg.omega < 0 else 0.0])
+        self._rate = np.array([0.0, 0.0, cfg.climb_rate, cfg.omega])
 
     def _evaluate(self, t: Array) -> tuple[Array, Array]:
         c = self.cfg
         w, rad = c.omega, c.radius
         ph = w * t
-        eta = np.column_stack([c.center[0] + rad * np.sin(ph), c.center[1] - rad * np.cos(ph),
-                               c.center[2] + c.climb_rate * t,
-                               ph + (np.pi if w < 0 else 0.0)])
-        eta_dot = np.column_stack([rad * w * np.cos(ph), rad * w * np.sin(ph),
-                                   np.full_like(t, c.climb_rate), np.full_like(t, w)])
+        sin, cos = np.sin(ph), np.cos(ph)
+        # The terms linear in t in one broadcast, the circle added per column: numpy's fixed
+        # cost per call is most of the time at MPC sizes, so the fewer calls the better.
+        eta = self._offset + t[:, None] * self._rate  # (cx, cy, cz + climb t, psi_0 + w t)
+        eta[:, 0] += rad * sin
+        eta[:, 1] -= rad * cos
+        eta_dot = np.empty((len(t), 4))
+        eta_dot[:] = self._rate  # (., ., climb, w)
+        eta_dot[:, 0] = rad * w * cos
+        eta_dot[:, 1] = rad * w * sin
         return eta, eta_dot
 
 
@@ -106,20 +120,25 @@ class Waypoints(Reference):
         else:
             self.seg_heading = np.full(len(seg), heading)
         self.duration = float(self.t_knots[-1])
+        # Per segment, laid out so that a sample's eta and eta_dot are slices of its row:
+        # start time, duration, start pose (x, y, z, psi), rate (x, y, z, psi = 0).
+        n = len(seg)
+        self._segments = np.column_stack([self.t_knots[:-1], self.seg_time, self.points[:-1],
+                                          self.seg_heading, self.seg_vel, np.zeros(n)])
 
     @classmethod
     def from_config(cls, cfg: WaypointsReference) -> Waypoints:
         return cls(np.array(cfg.points), np.array(cfg.speeds), cfg.heading_mode, cfg.heading)
 
     def _evaluate(self, t: Array) -> tuple[Array, Array]:
-        n_seg = len(self.seg_time)
-        i = np.clip(np.searchsorted(self.t_knots, t, side="right") - 1, 0, n_seg - 1)
-        tau = np.clip(t - self.t_knots[i], 0.0, self.seg_time[i])
-        pos = self.points[i] + self.seg_vel[i] * tau[:, None]
-        moving = (t < self.duration)[:, None]
-        vel = np.where(moving, self.seg_vel[i], 0.0)
-        eta = np.column_stack([pos, self.seg_heading[i]])
-        eta_dot = np.column_stack([vel, np.zeros_like(t)])
+        # The segment of each sample: the number of inner knots at or before it, which is the
+        # clipped searchsorted(t_knots) - 1 in one call. One gather of the segment rows then,
+        # as numpy's cost per call is most of the time here.
+        seg = self._segments[np.searchsorted(self.t_knots[1:-1], t, side="right")]
+        tau = np.minimum(np.maximum(t - seg[:, 0], 0.0), seg[:, 1])  # time into the segment
+        eta = seg[:, 2:6].copy()
+        eta[:, :3] += seg[:, 6:9] * tau[:, None]
+        eta_dot = np.where((t < self.duration)[:, None], seg[:, 6:10], 0.0)
         return eta, eta_dot
 
 

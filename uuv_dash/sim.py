@@ -13,6 +13,8 @@ Measurement noise (seeded) corrupts what the controllers see, never the plant's 
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -163,6 +165,18 @@ class Simulation:
             nu = nu + self.rng.normal(0.0, d.noise_nu_std)
         return eta, nu
 
+    def _measure_floats(self, eta: list[float], nu: list[float]) -> tuple[list[float],
+                                                                        list[float]]:
+        """:meth:`_measure` on lists, drawing the same noise in the same order."""
+        d = self.cfg.disturbance
+        if any(d.noise_eta_std):
+            eta = [a + b for a, b in zip(eta, self.rng.normal(0.0, d.noise_eta_std).tolist(),
+                                         strict=True)]
+        if any(d.noise_nu_std):
+            nu = [a + b for a, b in zip(nu, self.rng.normal(0.0, d.noise_nu_std).tolist(),
+                                        strict=True)]
+        return eta, nu
+
     def step(self) -> StepRecord:
         """Advance one control period and return its record."""
         if self.diverged:
@@ -184,55 +198,70 @@ class Simulation:
         else:
             cmd = np.full(4, np.nan)
         ramp = cfg.smc.command_hold == "ramp"
-        cmd_rate = (cmd - prev_cmd) / period if ramp else np.zeros(4)
+        dnu = cmd - prev_cmd
+        cmd_rate = (dnu / period if ramp else np.zeros(4)).tolist()
 
-        eta, nu, smc_state = self.eta, self.nu, self.smc_state
-        tau_sum = np.zeros(4)
-        peak = np.zeros(5)
-        sat = np.zeros(5, dtype=int)
-        s = np.zeros(4)
+        # The inner loop runs on plain floats: on 4- and 5-vectors numpy's fixed cost per call
+        # is many times the arithmetic (see docs/performance.md). Same operations, same order.
+        eta, nu = self.eta.tolist(), self.nu.tolist()
+        eta_mf, nu_mf = eta_m.tolist(), nu_m.tolist()
+        if ramp:  # nu_c at each inner step, ramped from the previous command to the new one
+            fracs = np.arange(1, n_inner + 1) / n_inner
+            commands = (prev_cmd + fracs[:, None] * dnu).tolist()
+        else:
+            commands = [cmd.tolist()] * n_inner
+        st = self.smc_state
+        smc = (st.sigma1.tolist(), st.sigma2.tolist(), st.tau_est.tolist())
+        current, tau_d = self.current.tolist(), self.tau_d.tolist()
+        # The loop's callees, looked up once (ten times a period adds up at this rate).
+        plant_step, allocate = _float_step(self.plant), self.thrusters.allocate_floats
+        control, pid = self.smc.control_floats, self.pid
+        if pid is not None:  # the reference at every inner step, in one evaluation
+            ref = self.reference.window(self.t + dt * np.arange(n_inner))
+        forces: list[list[float]] = []  # demanded tau and normalised thrust per inner step
+        demands: list[list[float]] = []
+        s = [0.0] * 4
         saturated = self._saturated
+        saturate = cfg.thrusters.saturate
+        noisy = any(cfg.disturbance.noise_eta_std) or any(cfg.disturbance.noise_nu_std)
         for i in range(n_inner):
-            t_i = self.t + i * dt
             if i > 0:
-                eta_m, nu_m = self._measure(eta, nu)
-            if self.pid is not None:
-                eta_d, eta_d_dot, _ = self.reference.at(t_i)
-                tau = self.pid.force(eta_d, eta_d_dot, eta_m, nu_m, dt)
+                eta_mf, nu_mf = self._measure_floats(eta, nu) if noisy else (eta, nu)
+            if pid is not None:
+                tau = pid.force(ref.eta[i], ref.eta_dot[i], np.array(eta_mf), np.array(nu_mf),
+                                dt).tolist()
             else:
-                nu_c = prev_cmd + (i + 1) / n_inner * (cmd - prev_cmd) if ramp else cmd
-                out = self.smc.control(smc_state, nu_c, cmd_rate, nu_m, dt, saturated)
-                tau, s, smc_state = out.tau, out.s, out.state
-            alloc = self.thrusters.allocate(tau)
-            bigger = np.abs(alloc.norm_demand) > np.abs(peak)
-            peak = np.where(bigger, alloc.norm_demand, peak)
-            over = np.abs(alloc.norm_demand) > 1.0
-            sat += over
-            saturated = self.cfg.thrusters.saturate and bool(over.any())
-            tau_sum += tau
-            eta, nu = self.plant.step(eta, nu, alloc.tau_applied, dt, self.current, self.tau_d)
+                tau, s, smc = control(smc, commands[i], cmd_rate, nu_mf, dt, saturated)
+            demand, tau_applied = allocate(tau)
+            forces.append(tau)
+            demands.append(demand)
+            saturated = saturate and any([abs(x) > 1.0 for x in demand])
+            eta, nu = plant_step(eta, nu, tau_applied, dt, current, tau_d)
+        peak, sat = _thrust_summary(np.array(demands))
 
         self.k += 1
         self.t = self.k * period
-        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu))):
+        eta_a, nu_a = np.array(eta), np.array(nu)
+        if not (all(map(math.isfinite, eta)) and all(map(math.isfinite, nu))):
             self.diverged = True
             status = "diverged"
         else:
             status = plan.status if plan is not None else "ok"
-        self.eta, self.nu, self.smc_state = eta, nu, smc_state
+        self.eta, self.nu = eta_a, nu_a
+        if self.pid is None:
+            self.smc_state = SmcState(*(np.array(v) for v in smc))
         self._saturated = saturated
-        dnu = cmd - prev_cmd
         if self.outer is not None:
             self.nu_cmd = cmd
         eta_d, _, nu_d = self.reference.at(self.t)
         return StepRecord(
-            t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-            tau=tau_sum / n_inner, thrust=peak, sat_steps=sat,
+            t=self.t, eta=eta_a, nu=nu_a, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
+            tau=np.add.reduce(np.array(forces), axis=0) / n_inner, thrust=peak, sat_steps=sat,
             predicted=getattr(plan, "predicted_eta", None),
             solve_time_s=float(getattr(plan, "solve_time_s", 0.0)),
             step_time_s=float(getattr(plan, "step_time_s", 0.0)),
             status=status, iterations=int(getattr(plan, "iterations", 0)),
-            s=s, tau_est=smc_state.tau_est,
+            s=np.array(s), tau_est=self.smc_state.tau_est,
         )
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
@@ -247,6 +276,36 @@ class Simulation:
         """Current distance (m) to the reference point."""
         eta_d, _, _ = self.reference.at(self.t)
         return float(np.linalg.norm(pose_error(eta_d, self.eta)[:3]))
+
+
+def _thrust_summary(demand: Array) -> tuple[Array, Array]:
+    """(peak, saturated steps) of a period's normalised thrust demand (inner steps, 5).
+
+    The peak is per thruster the entry of largest magnitude (the first of equal ones), 0 if all
+    are 0; NaN entries are passed over, as a running ``|x| > |peak|`` would. The count is of
+    the steps with |demand| > 1.
+    """
+    mag = np.abs(demand)
+    sat = (mag > 1.0).sum(axis=0)
+    mag[np.isnan(mag)] = -1.0
+    rows, cols = mag.argmax(axis=0), np.arange(demand.shape[1])
+    return np.where(mag[rows, cols] > 0.0, demand[rows, cols], 0.0), sat
+
+
+def _float_step(plant: Any) -> Callable[..., tuple[list[float], list[float]]]:
+    """The plant's integrator on lists of floats (``VehicleModel.step_floats``). A stand-in
+    plant with only the array ``step`` (tests inject faults so) is wrapped to the same form."""
+    fast = getattr(plant, "step_floats", None)
+    if fast is not None:
+        return fast
+
+    def step(eta: list[float], nu: list[float], tau: Sequence[float], dt: float,
+             current: list[float], tau_d: list[float]) -> tuple[list[float], list[float]]:
+        e, n = plant.step(np.array(eta), np.array(nu), np.array(tau), dt, np.array(current),
+                          np.array(tau_d))
+        return np.asarray(e, dtype=float).tolist(), np.asarray(n, dtype=float).tolist()
+
+    return step
 
 
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:

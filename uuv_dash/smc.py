@@ -17,6 +17,7 @@ decoupled, neutrally buoyant model, so eq. 24's C/(2 Lambda) term vanishes.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,10 @@ class AdaptiveSmc:
         self.lam = np.asarray(cfg.lam)
         self.k = np.asarray(cfg.k)
         self.gamma = np.asarray(cfg.gamma)
+        # Per DOF, for control_floats: 2 lambda, lambda^2, M_hat, D_hat's two terms, K, Gamma.
+        self._dof = tuple(zip((2.0 * self.lam).tolist(), (self.lam**2).tolist(),
+                              *model.coefficients, self.k.tolist(),
+                              self.gamma.tolist(), strict=True))
 
     def control(self, state: SmcState, nu_c: Array, nu_c_dot: Array, nu: Array,
                 dt: float, saturated: bool = False) -> SmcOutput:
@@ -67,16 +72,41 @@ class AdaptiveSmc:
         the thrusters are ``saturated``: then they hold (conditional-integration anti-windup),
         because integrating an error the actuators cannot remove only stores up an overshoot.
         """
-        lam = self.lam
-        e = nu_c - nu
-        s = e + 2.0 * lam * state.sigma1 + lam**2 * state.sigma2
-        ff = nu_c_dot if self.cfg.feedforward else 0.0
-        tau_eq = self.model.m_diag * (ff + 2.0 * lam * e + lam**2 * state.sigma1) \
-            + self.model.damping(nu)
-        tau = tau_eq + state.tau_est + self.k * s
+        tau, s, nxt = self.control_floats(
+            (state.sigma1.tolist(), state.sigma2.tolist(), state.tau_est.tolist()),
+            _floats(nu_c), _floats(nu_c_dot), _floats(nu), dt, saturated)
         if saturated:
-            return SmcOutput(tau, s, state)
-        nxt = SmcState(sigma1=state.sigma1 + dt * e,
-                       sigma2=state.sigma2 + dt * state.sigma1,
-                       tau_est=state.tau_est + dt * self.gamma * s)
-        return SmcOutput(tau, s, nxt)
+            return SmcOutput(np.array(tau), np.array(s), state)
+        return SmcOutput(np.array(tau), np.array(s), SmcState(*(np.array(v) for v in nxt)))
+
+    def control_floats(self, state: tuple[Sequence[float], Sequence[float], Sequence[float]],
+                       nu_c: Sequence[float], nu_c_dot: Sequence[float], nu: Sequence[float],
+                       dt: float, saturated: bool = False,
+                       ) -> tuple[list[float], list[float], tuple[list[float], ...]]:
+        """:meth:`control` on plain floats, one DOF at a time (the simulator's inner loop:
+        numpy's cost per call on 4-vectors is many times this arithmetic).
+
+        ``state`` is (sigma1, sigma2, tau_est); returns (tau, s, next state), the state as given
+        while ``saturated``.
+        """
+        sigma1, sigma2, tau_est = state
+        ff = nu_c_dot if self.cfg.feedforward else (0.0, 0.0, 0.0, 0.0)
+        tau, surface, nxt1, nxt2, nxt_est = [], [], [], [], []
+        for (two_lam, lam2, m, d_lin, d_quad, k, gamma), c, c_dot, v, s1, s2, est in zip(
+                self._dof, nu_c, ff, nu, sigma1, sigma2, tau_est, strict=True):
+            e = c - v
+            s = e + two_lam * s1 + lam2 * s2
+            tau_eq = m * (c_dot + two_lam * e + lam2 * s1) + (d_lin + d_quad * abs(v)) * v
+            tau.append(tau_eq + est + k * s)
+            surface.append(s)
+            nxt1.append(s1 + dt * e)
+            nxt2.append(s2 + dt * s1)
+            nxt_est.append(est + dt * gamma * s)
+        if saturated:
+            return tau, surface, (list(sigma1), list(sigma2), list(tau_est))
+        return tau, surface, (nxt1, nxt2, nxt_est)
+
+
+def _floats(v: Array | Sequence[float]) -> list[float]:
+    """A vector as a list of Python floats."""
+    return np.broadcast_to(np.asarray(v, dtype=float), (4,)).tolist()
