@@ -1,0 +1,183 @@
+"""``python -m benchmarks [--quick] [--out PATH] [--tables NAMES] [--show RESULTS]``, run from
+the repository root: measures, prints Markdown tables, writes the results as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+# As the CLI does (uuv_dash/__main__.py): the QPs are small, and a threaded BLAS only adds
+# hand-off latency, which on a loaded 2-core machine stalls a step by milliseconds. Before numpy
+# loads; an explicit setting wins. The dashboard child processes get the caller's own value.
+CALLER_BLAS_THREADS = os.environ.get("OPENBLAS_NUM_THREADS")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+# (after the environment is set: these import numpy)
+from benchmarks import closed_loop, mpc_step, peers, runner_cpu, step_split  # noqa: E402
+from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
+
+TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner")
+"""Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
+DEFAULT_OUT = ROOT / "benchmarks" / "results.json"
+
+
+def _settings(quick: bool) -> dict[str, Any]:
+    """Repetition counts: ``quick`` only checks that everything runs (CI), it proves nothing."""
+    if quick:
+        return {"call_stride": 15, "step_reps": 2, "peer_reps": 1, "closed_loop_reps": 1,
+                "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"]}
+    return {"call_stride": 1, "step_reps": 5, "peer_reps": 1, "closed_loop_reps": 5,
+            "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS)}
+
+
+def _log(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """The goals of the performance work, each with the measured value and whether it holds
+    (None when its table was not run or its peer was skipped)."""
+    out: list[dict[str, Any]] = []
+
+    def add(name: str, value: float | None, op: str, threshold: float) -> None:
+        met = None if value is None else (value <= threshold if op == "<=" else
+                                          value >= threshold if op == ">=" else value < threshold)
+        out.append({"target": name, "value": value, "op": op, "threshold": threshold,
+                    "met": met})
+
+    step = {(r["np"], r["nc"]): r for r in results.get("mpc_step", [])}
+    paper = step.get((10, 5))
+    add("MPC step / bare PIQP solve, median, (Np, Nc) = (10, 5)",
+        paper["ratio_median"] if paper else None, "<=", 1.5)
+
+    def peer_ratio(names: tuple[str, ...]) -> float | None:
+        # Several formulations of one tool: the fastest is the fair one to compare with.
+        ratios = [r["ratio_to_our_step"] for r in results.get("peers", [])
+                  if r["peer"] in names and (r["np"], r["nc"]) == (10, 5)
+                  and r.get("status") == "solved"]
+        return min(ratios) if ratios else None
+
+    add("cvxpy + OSQP / our MPC step, median, (10, 5)",
+        peer_ratio((peers.CvxpyOsqp.name,)), ">=", 15.0)
+    add("CasADi + IPOPT (faster of nlpsol, qpsol) / our MPC step, median, (10, 5)",
+        peer_ratio((peers.CasadiNlpsolIpopt.name, peers.CasadiQpsolIpopt.name)), ">=", 30.0)
+    rtf = [r["rtf_median"] for r in results.get("closed_loop", [])
+           if r["controller"] == "mpc-smc"]
+    add("mpc-smc real-time factor, worst preset", min(rtf) if rtf else None, ">=", 300.0)
+    cpu = [r["cpu_fraction"] for r in results.get("dashboard_runner", [])
+           if r["kind"] == "runner" and r.get("status") == "measured"]
+    add("dashboard runner at x1, CPU fraction of one core, worst preset",
+        max(cpu) if cpu else None, "<", 0.25)
+    return out
+
+
+TARGET_COLUMNS = [("target", "target"), ("value", "measured"), ("op", ""),
+                  ("threshold", "goal"), ("met", "met")]
+
+
+def report(results: dict[str, Any]) -> str:
+    """Every table of a results document, as Markdown (what the run prints, and --show)."""
+    m = results["machine"]
+    v = m["versions"]
+    head = [f"Machine: {m['cpu_model']}, {m['logical_cores']} logical cores, load average "
+            f"{m['load_average_at_start']} at the start; Python {m['python']}, numpy "
+            f"{v['numpy']}, PIQP {v['piqp']}, cvxpy {v['cvxpy']}, OSQP {v['osqp']}, CasADi "
+            f"{v['casadi']}; OPENBLAS_NUM_THREADS={results['settings']['openblas_num_threads']};"
+            f" {m['date']}" + (" (--quick: counts too small to mean anything)"
+                               if results["quick"] else ""), ""]
+    parts = ["\n".join(head)]
+    sections = [("mpc_step", "MPC step vs PIQP's bare update + solve", mpc_step.COLUMNS),
+                ("mpc_step_split", "Where the MPC step's time goes, (Np, Nc) = (10, 5)",
+                 step_split.COLUMNS),
+                ("peers", "Peers on the same QP sequence", peers.COLUMNS),
+                ("closed_loop", "Closed loop, headless", closed_loop.COLUMNS),
+                ("closed_loop_split", "Where a closed-loop run's time goes (spiral, mpc-smc)",
+                 closed_loop.SPLIT_COLUMNS),
+                ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
+                ("targets", "Targets", TARGET_COLUMNS)]
+    for key, title, columns in sections:
+        rows = results.get(key)
+        if not rows:
+            continue
+        parts.append(table(title, columns, rows))
+        skipped = [r for r in rows if r.get("status") == "skipped"]
+        if skipped:
+            parts.append("\n".join(f"- skipped: {_row_name(r)}: {r['reason']}"
+                                   for r in skipped) + "\n")
+    return "\n".join(parts)
+
+
+def _row_name(row: dict[str, Any]) -> str:
+    what = row.get("peer") or row.get("kind") or row.get("stage", "")
+    where = f"({row['np']}, {row['nc']})" if "np" in row else row.get("preset", "")
+    return f"{what} {where}".strip()
+
+
+def run(chosen: list[str], quick: bool) -> dict[str, Any]:
+    """Measure the ``chosen`` tables; the results document (see docs/performance.md)."""
+    settings = _settings(quick)
+    settings["openblas_num_threads"] = os.environ["OPENBLAS_NUM_THREADS"]
+    results: dict[str, Any] = {"schema": 1, "quick": quick, "machine": machine_info(),
+                               "settings": settings}
+    started = time.perf_counter()
+    if "mpc_step" in chosen or "peers" in chosen:
+        _log("recording MPC calls from closed-loop runs of " + ", ".join(PRESETS))
+        calls = record_mpc_calls()[:: settings["call_stride"]]
+        settings["mpc_calls"] = len(calls)
+        _log(f"mpc_step: {len(calls)} calls x {settings['step_reps']} repetitions per size")
+        results["mpc_step"], cases = mpc_step.run(calls, settings["step_reps"])
+        try:
+            results["mpc_step_split"] = step_split.run(calls, settings["step_reps"])
+        except AttributeError as err:  # the MPC's internals were renamed
+            results["mpc_step_split"] = [{"stage": "-", "status": "skipped", "reason": str(err)}]
+    if "peers" in chosen:
+        _log("peers:")
+        results["peers"] = peers.run(cases, results["mpc_step"], settings["peer_reps"],
+                                     log=_log)
+    if "closed_loop" in chosen:
+        _log(f"closed_loop: {settings['closed_loop_reps']} runs per preset and controller")
+        results["closed_loop"] = closed_loop.run(settings["closed_loop_reps"])
+        results["closed_loop_split"] = closed_loop.split(settings["closed_loop_reps"])
+    if "dashboard_runner" in chosen:
+        _log(f"dashboard_runner: {settings['runner_window_s']:g} s windows at speed x1")
+        results["dashboard_runner"] = runner_cpu.run(
+            settings["runner_window_s"], settings["runner_warmup_s"],
+            presets=settings["runner_presets"], blas_threads=CALLER_BLAS_THREADS)
+    results["targets"] = targets(results)
+    results["elapsed_s"] = time.perf_counter() - started
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
+    parser.add_argument("--quick", action="store_true",
+                        help="small repetition counts: checks that it runs (CI), < 60 s")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"where to write the JSON results (default: {DEFAULT_OUT})")
+    parser.add_argument("--tables", default=",".join(TABLES),
+                        help=f"comma-separated subset of {', '.join(TABLES)}")
+    parser.add_argument("--show", type=Path, metavar="RESULTS",
+                        help="print the tables of a results file instead of measuring")
+    args = parser.parse_args(argv)
+    if args.show is not None:
+        print(report(json.loads(args.show.read_text(encoding="utf-8"))))
+        return 0
+    chosen = [t.strip() for t in args.tables.split(",") if t.strip()]
+    unknown = sorted(set(chosen) - set(TABLES))
+    if unknown:
+        parser.error(f"unknown table(s): {', '.join(unknown)}")
+    results = run(chosen, args.quick)
+    print(report(results))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    _log(f"wrote {args.out} in {results['elapsed_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

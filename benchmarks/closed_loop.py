@@ -1,0 +1,111 @@
+"""Headless closed-loop speed: simulated seconds per wall second of whole preset runs."""
+
+from __future__ import annotations
+
+import gc
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import PRESETS, preset
+from uuv_dash.config import CONTROLLERS
+from uuv_dash.sim import Simulation
+
+
+def run(reps: int, presets: Sequence[str] = PRESETS,
+        controllers: Sequence[str] = CONTROLLERS) -> list[dict[str, Any]]:
+    """The ``closed_loop`` table: one row per (preset, controller), ``reps`` whole runs each.
+
+    Runs of different controllers are interleaved repetition by repetition so that a noisy
+    spell of the machine spreads over all of them instead of hitting one row.
+    """
+    cfgs = {name: preset(name) for name in presets}
+    walls: dict[tuple[str, str], list[float]] = {(p, c): [] for p in presets for c in controllers}
+    cpus: dict[tuple[str, str], list[float]] = {key: [] for key in walls}
+    outer: dict[tuple[str, str], list[float]] = {key: [] for key in walls}
+    steps: dict[tuple[str, str], int] = {}
+    for _ in range(reps):
+        for (name, ctl), times in walls.items():
+            sim = Simulation(cfgs[name], ctl)
+            gc.collect()
+            t0, c0 = time.perf_counter(), time.process_time()
+            records = sim.run()
+            times.append(time.perf_counter() - t0)
+            cpus[name, ctl].append(time.process_time() - c0)
+            outer[name, ctl].append(sum(r.step_time_s for r in records))
+            steps[name, ctl] = len(records)
+    rows = []
+    for (name, ctl), times in walls.items():
+        duration = cfgs[name].sim.duration
+        wall = float(np.median(times))
+        rows.append({
+            "preset": name, "controller": ctl, "sim_s": duration, "periods": steps[name, ctl],
+            "reps": reps, "wall_median_s": wall, "wall_p95_s": float(np.percentile(times, 95)),
+            "rtf_median": duration / wall,
+            "rtf_p95": duration / float(np.percentile(times, 95)),  # the slow end of the runs
+            # on CPU time: what the run costs when it has a core to itself (shared machine)
+            "rtf_cpu_median": duration / float(np.median(cpus[name, ctl])),
+            "period_median_ms": 1e3 * wall / steps[name, ctl],
+            # the outer controller's share of the run (MPC or backstepping step; 0 for PID)
+            "outer_share": float(np.median(outer[name, ctl])) / wall,
+        })
+    return rows
+
+
+class _Timed:
+    """Stands in for an object and adds the wall time of one of its methods to ``spent``."""
+
+    def __init__(self, inner: Any, method: str, spent: dict[str, float], key: str) -> None:
+        self._inner, self._method, self._spent, self._key = inner, method, spent, key
+        self._spent.setdefault(key, 0.0)
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._inner, name)
+        if name != self._method:
+            return attr
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            out = attr(*args, **kwargs)
+            self._spent[self._key] += time.perf_counter() - t0
+            return out
+
+        return timed
+
+
+def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[dict[str, Any]]:
+    """The ``closed_loop_split`` table: where a whole run's time goes, by wrapping the parts the
+    simulation calls (each wrapped call adds ~0.5 us, so the total is a little above a plain
+    run's). The fastest of ``reps`` runs; "rest" is the simulator's own loop and records."""
+    cfg = preset(name)
+    best: tuple[float, dict[str, float]] | None = None
+    for _ in range(reps):
+        sim = Simulation(cfg, controller)
+        spent: dict[str, float] = {}
+        sim.outer = _Timed(sim.outer, "step", spent, "outer controller step (MPC)")
+        sim.reference = _Timed(sim.reference, "at", spent, "reference.at (records)")
+        sim.smc = _Timed(sim.smc, "control_floats", spent, "SMC (inner)")
+        sim.thrusters = _Timed(sim.thrusters, "allocate_floats", spent, "allocation (inner)")
+        sim.plant = _Timed(sim.plant, "step_floats", spent, "RK4 plant step (inner)")
+        gc.collect()
+        t0 = time.perf_counter()
+        sim.run()
+        total = time.perf_counter() - t0
+        if best is None or total < best[0]:
+            best = (total, spent)
+    assert best is not None
+    total, spent = best
+    parts = {**spent, "rest (loop, conversions, records)": total - sum(spent.values())}
+    rows = [{"part": k, "ms": 1e3 * v, "share": v / total} for k, v in parts.items()]
+    return [*rows, {"part": f"whole {name} {controller} run", "ms": 1e3 * total, "share": 1.0}]
+
+
+SPLIT_COLUMNS = [("part", "part"), ("ms", "ms per 30 s run"), ("share", "share")]
+
+COLUMNS = [("preset", "preset"), ("controller", "controller"), ("sim_s", "sim s"),
+           ("wall_median_s", "wall median s"), ("wall_p95_s", "wall p95 s"),
+           ("rtf_median", "real-time factor (median)"), ("rtf_p95", "RTF (p95 wall)"),
+           ("rtf_cpu_median", "RTF on CPU time"),
+           ("period_median_ms", "ms per control period"), ("outer_share", "outer step share")]

@@ -1,0 +1,89 @@
+"""The benchmark runs end to end (``python -m benchmarks --quick``) and writes complete results.
+
+Only that it runs and what it reports: no timing is asserted (CI machines are shared and noisy).
+Peers that are not installed (the ``bench`` extra) must be reported as skipped, not fail.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+TABLES = ("mpc_step", "mpc_step_split", "peers", "closed_loop", "closed_loop_split",
+          "dashboard_runner", "targets")
+SIZES = [(10, 5), (20, 10), (30, 30)]
+
+
+@pytest.fixture(scope="module")
+def results(root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("bench") / "results.json"
+    committed = root / "benchmarks" / "results.json"
+    before = committed.read_bytes() if committed.exists() else None
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(out)],
+                          cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    # --out is honoured: the committed results are left alone
+    assert (committed.read_bytes() if committed.exists() else None) == before
+    return json.loads(out.read_text(encoding="utf-8"))
+
+
+def test_every_table_and_the_machine_are_there(results: dict[str, Any]) -> None:
+    for name in TABLES:
+        assert results[name], name
+    machine = results["machine"]
+    for key in ("cpu_model", "logical_cores", "python", "date"):
+        assert machine[key]
+    assert machine["versions"]["numpy"] and machine["versions"]["piqp"]
+    assert results["quick"] is True
+
+
+def test_mpc_step_rows_cover_every_size(results: dict[str, Any]) -> None:
+    rows = results["mpc_step"]
+    assert [(r["np"], r["nc"]) for r in rows] == SIZES
+    for r in rows:
+        assert r["step_median_ms"] > 0 and r["bare_median_ms"] > 0
+        assert r["ratio_median"] == pytest.approx(r["step_median_ms"] / r["bare_median_ms"])
+        # the step solves the very QP the bare solver is given
+        assert r["step_vs_bare_max_abs_dev"] < 1e-6
+
+
+def test_every_peer_solved_to_tolerance_or_is_skipped(results: dict[str, Any]) -> None:
+    rows = results["peers"]
+    assert {r["peer"] for r in rows} >= {"cvxpy + OSQP", "CasADi nlpsol + IPOPT"}
+    for r in rows:
+        assert (r["np"], r["nc"]) in SIZES
+        if r["status"] == "skipped":
+            assert r["reason"]
+            continue
+        assert r["status"] == "solved", r
+        # |x - x_PIQP| <= 1e-5 + 1e-5 |x_PIQP| elementwise, as a fraction of the allowance
+        assert r["tolerance_used"] <= 1.0, r
+        assert r["max_abs_dev"] < 1e-4
+        assert r["ratio_to_our_step"] > 0
+
+
+def test_closed_loop_has_every_controller_on_both_presets(results: dict[str, Any]) -> None:
+    got = {(r["preset"], r["controller"]) for r in results["closed_loop"]}
+    assert got == {(p, c) for p in ("spiral", "polyline")
+                   for c in ("mpc-smc", "backstepping", "pid")}
+    assert all(r["rtf_median"] > 0 for r in results["closed_loop"])
+
+
+def test_dashboard_runner_was_measured(results: dict[str, Any]) -> None:
+    runner = [r for r in results["dashboard_runner"] if r["kind"] == "runner"]
+    assert runner
+    for r in runner:
+        assert r["status"] in ("measured", "skipped")
+        if r["status"] == "measured":
+            assert r["cpu_fraction"] >= 0.0 and r["achieved_speed"] > 0
+
+
+def test_targets_name_a_goal_and_a_verdict(results: dict[str, Any]) -> None:
+    for t in results["targets"]:
+        assert t["target"] and t["op"] in ("<=", ">=", "<")
+        assert t["met"] in (True, False, None)
