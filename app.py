@@ -7,8 +7,13 @@ in 3D, live plots and every MPC/SMC/limit/plant setting as a widget.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# Small QPs: a threaded BLAS only adds hand-off latency and, under load, millisecond stalls of
+# the simulation thread (see docs/performance.md). Must be set before numpy is imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from uuv_dash import config
 from uuv_dash.dashboard.runner import SPEEDS
