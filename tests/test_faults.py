@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import time
 import types
 import warnings
 from collections.abc import Callable, Iterator
@@ -26,6 +25,7 @@ from typing import Any
 import numpy as np
 import piqp
 import pytest
+from support import poll, run_cli
 
 from uuv_dash import cli
 from uuv_dash import config as conf
@@ -43,16 +43,6 @@ SHORT = conf.with_values(SPIRAL, {"sim.duration": 2.0})
 STIFF = conf.with_values(SHORT, {"vehicle.mass": 1.0, "vehicle.added_mass": [0.0] * 4,
                                  "vehicle.linear_damping": [1e5] * 4,
                                  "sim.inner_dt": 0.05})
-
-
-def poll(what: str, pred: Callable[[], Any], timeout: float = 10.0) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.005)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def finite(rec: Any, controller: str = "mpc-smc") -> bool:
@@ -338,15 +328,6 @@ def test_divergence_is_silent_and_never_raises() -> None:
         warnings.simplefilter("error")
         records = sim.run()
     assert records[-1].status == "diverged"
-
-
-def run_cli(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
-            warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        code = cli.main(argv)
-    return code, out.getvalue(), err.getvalue()
 
 
 def test_cli_exits_3_with_a_message_when_the_plant_diverges(tmp_path: Path) -> None:

@@ -16,10 +16,8 @@ run try the same inputs. The bugs it found are pinned as regression tests at the
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import dataclasses
-import io
 import json
 import math
 import tempfile
@@ -33,6 +31,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
+from support import run_cli
 
 from uuv_dash import cli
 from uuv_dash import config as conf
@@ -473,15 +472,6 @@ def test_with_values_errors_name_the_field(item: tuple[int, Leaf], data: st.Data
 # ---------------------------------------------------------------------------------------------
 # The CLI: exit 2 and one line naming the field, never a traceback
 # ---------------------------------------------------------------------------------------------
-
-
-def run_cli(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
-            warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        code = cli.main(argv)
-    return code, out.getvalue(), err.getvalue()
 
 
 def _bad_doc() -> st.SearchStrategy[tuple[str, str]]:

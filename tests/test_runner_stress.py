@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from support import poll
 
 from uuv_dash import config as conf
 from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig
@@ -40,16 +41,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
 PRESET_NAMES = dash_files.list_presets(PRESETS)
 START = dash_files.load_preset(PRESETS, "spiral")
-
-
-def poll(what: str, pred: Callable[[], Any], timeout: float = 20.0) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.005)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def revalidates(cfg: RunConfig) -> bool:

@@ -14,12 +14,13 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from support import poll
 
 from uuv_dash import config
 from uuv_dash.dashboard.files import load_preset
@@ -40,17 +41,6 @@ pytestmark = [
     pytest.mark.e2e,
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
-
-
-def poll(what: str, pred: Callable[[], Any], timeout: float = 30.0) -> Any:
-    """Wait until ``pred()`` is truthy and return it (fails with ``what`` after ``timeout``)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture(scope="module")
