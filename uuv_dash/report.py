@@ -47,7 +47,7 @@ def fig_3d(runs: list[Run]) -> go.Figure:
         fig.add_trace(go.Scatter3d(x=eta[:, 0], y=eta[:, 1], z=eta[:, 2], mode="lines",
                                    name=r.controller, line={"color": COLOURS[r.controller]}))
     fig.update_layout(scene={"xaxis_title": "x (m)", "yaxis_title": "y (m)",
-                             "zaxis_title": "z (m)"}, height=520)
+                             "zaxis_title": "z (m)", "aspectmode": "data"}, height=520)
     return fig
 
 
@@ -63,35 +63,21 @@ def _limit_lines(fig: go.Figure, row: int, lo: float, hi: float) -> None:
         fig.add_hline(y=v, line={"color": "grey", "dash": "dot"}, row=row, col=1)
 
 
-def fig_per_dof(runs: list[Run], field: str, lo: tuple, hi: tuple, t_end: float | None
-                ) -> go.Figure:
-    fig = make_subplots(rows=4, cols=1, shared_xaxes=True, subplot_titles=DOF)
-    for i in range(4):
+def fig_rows(runs: list[Run], field: str, titles: tuple[str, ...], lo: tuple, hi: tuple,
+             t_end: float | None) -> go.Figure:
+    """One subplot per column of record ``field`` (up to ``t_end``), with its limit lines."""
+    n = len(titles)
+    fig = make_subplots(rows=n, cols=1, shared_xaxes=True, subplot_titles=titles)
+    for i in range(n):
         for r in runs:
-            if r.controller == "pid":
+            if r.controller == "pid":  # no velocity command; its thrust is not in the tables
                 continue
             t = stack(r.records, "t")
             keep = t <= t_end if t_end else slice(None)
             fig.add_trace(_line(r, t[keep], stack(r.records, field)[keep, i], i == 0),
                           row=i + 1, col=1)
         _limit_lines(fig, i + 1, lo[i], hi[i])
-    fig.update_layout(height=760, xaxis4_title="time (s)")
-    return fig
-
-
-def fig_thrust(runs: list[Run], t_end: float | None) -> go.Figure:
-    fig = make_subplots(rows=5, cols=1, shared_xaxes=True,
-                        subplot_titles=[f"T{i}" for i in range(1, 6)])
-    for i in range(5):
-        for r in runs:
-            if r.controller == "pid":
-                continue
-            t = stack(r.records, "t")
-            keep = t <= t_end if t_end else slice(None)
-            fig.add_trace(_line(r, t[keep], stack(r.records, "thrust")[keep, i], i == 0),
-                          row=i + 1, col=1)
-        _limit_lines(fig, i + 1, -1.0, 1.0)
-    fig.update_layout(height=900, xaxis5_title="time (s)")
+    fig.update_layout(height=180 * n + 40, **{f"xaxis{n}_title": "time (s)"})
     return fig
 
 
@@ -101,9 +87,10 @@ def scenario_figures(runs: list[Run]) -> dict[str, go.Figure]:
     t_end = 5.0 if runs[0].scenario == "spiral" else None  # the paper zooms the spiral to 5 s
     return {
         "3d": fig_3d(runs), "error": fig_error(runs),
-        "velocity": fig_per_dof(runs, "nu_cmd", lim.nu_min, lim.nu_max, None),
-        "dvelocity": fig_per_dof(runs, "dnu_cmd", lim.dnu_min, lim.dnu_max, t_end),
-        "thrust": fig_thrust(runs, t_end),
+        "velocity": fig_rows(runs, "nu_cmd", DOF, lim.nu_min, lim.nu_max, None),
+        "dvelocity": fig_rows(runs, "dnu_cmd", DOF, lim.dnu_min, lim.dnu_max, t_end),
+        "thrust": fig_rows(runs, "thrust", tuple(f"T{i}" for i in range(1, 6)), (-1.0,) * 5,
+                           (1.0,) * 5, t_end),
     }
 
 
