@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from uuv_dash.config import LimitsConfig, RunConfig
-from uuv_dash.sim import StepRecord
+from uuv_dash.sim import StepRecord, signed_peak
 from uuv_dash.vehicle import ssa
 
 Array = np.ndarray
@@ -23,14 +23,6 @@ LIMIT_TOL = 1e-9
 def stack(records: Sequence[StepRecord], name: str) -> Array:
     """One field of every record as an array, shape (n, ...)."""
     return np.array([getattr(r, name) for r in records], dtype=float)
-
-
-def signed_peak(values: Array) -> Array:
-    """Per column, the signed value at the largest magnitude: (n, m) -> (m,)."""
-    if len(values) == 0:
-        return np.zeros(values.shape[1:])
-    idx = np.argmax(np.abs(values), axis=0)
-    return values[idx, np.arange(values.shape[1])]
 
 
 def limit_violations(nu_cmd: Array, dnu_cmd: Array, limits: LimitsConfig,

@@ -165,18 +165,6 @@ class Simulation:
             nu = nu + self.rng.normal(0.0, d.noise_nu_std)
         return eta, nu
 
-    def _measure_floats(self, eta: list[float], nu: list[float]) -> tuple[list[float],
-                                                                        list[float]]:
-        """:meth:`_measure` on lists, drawing the same noise in the same order."""
-        d = self.cfg.disturbance
-        if any(d.noise_eta_std):
-            eta = [a + b for a, b in zip(eta, self.rng.normal(0.0, d.noise_eta_std).tolist(),
-                                         strict=True)]
-        if any(d.noise_nu_std):
-            nu = [a + b for a, b in zip(nu, self.rng.normal(0.0, d.noise_nu_std).tolist(),
-                                        strict=True)]
-        return eta, nu
-
     def step(self) -> StepRecord:
         """Advance one control period and return its record."""
         if self.diverged:
@@ -226,7 +214,11 @@ class Simulation:
         noisy = any(cfg.disturbance.noise_eta_std) or any(cfg.disturbance.noise_nu_std)
         for i in range(n_inner):
             if i > 0:
-                eta_mf, nu_mf = self._measure_floats(eta, nu) if noisy else (eta, nu)
+                if noisy:
+                    e_m, n_m = self._measure(np.array(eta), np.array(nu))
+                    eta_mf, nu_mf = e_m.tolist(), n_m.tolist()
+                else:
+                    eta_mf, nu_mf = eta, nu
             if pid is not None:
                 tau = pid.force(ref.eta[i], ref.eta_dot[i], np.array(eta_mf), np.array(nu_mf),
                                 dt).tolist()
@@ -278,18 +270,20 @@ class Simulation:
         return float(np.linalg.norm(pose_error(eta_d, self.eta)[:3]))
 
 
-def _thrust_summary(demand: Array) -> tuple[Array, Array]:
-    """(peak, saturated steps) of a period's normalised thrust demand (inner steps, 5).
-
-    The peak is per thruster the entry of largest magnitude (the first of equal ones), 0 if all
-    are 0; NaN entries are passed over, as a running ``|x| > |peak|`` would. The count is of
-    the steps with |demand| > 1.
-    """
-    mag = np.abs(demand)
-    sat = (mag > 1.0).sum(axis=0)
+def signed_peak(values: Array) -> Array:
+    """Per column of ``values`` (n, m) the entry of largest magnitude (the first of equal ones),
+    0 where all are 0 or there are no rows; NaN entries are passed over."""
+    if len(values) == 0:
+        return np.zeros(values.shape[1:])
+    mag = np.abs(values)
     mag[np.isnan(mag)] = -1.0
-    rows, cols = mag.argmax(axis=0), np.arange(demand.shape[1])
-    return np.where(mag[rows, cols] > 0.0, demand[rows, cols], 0.0), sat
+    rows, cols = mag.argmax(axis=0), np.arange(values.shape[1])
+    return np.where(mag[rows, cols] > 0.0, values[rows, cols], 0.0)
+
+
+def _thrust_summary(demand: Array) -> tuple[Array, Array]:
+    """(signed peak, steps with |demand| > 1) of a period's normalised thrust (inner steps, 5)."""
+    return signed_peak(demand), (np.abs(demand) > 1.0).sum(axis=0)
 
 
 def _float_step(plant: Any) -> Callable[..., tuple[list[float], list[float]]]:
