@@ -1,10 +1,11 @@
 """Where the MPC step's time goes: reference window, condensing, solve, result.
 
 The recorded calls are replayed through a ``KinematicMpc`` whose internal stages are timed by
-wrapping them on the instance: ``reference.sample`` (the horizon window), ``_build`` (window +
-condensing), ``_solve`` (the checks and PIQP's update + solve); the rest of ``step`` is the
-result (clipping, prediction, active bounds). PIQP's own ``solve_time`` and a bare
-``update + solve`` of the same QP, interleaved, show how much of the solve stage is PIQP.
+wrapping them on the instance: ``_window`` (the horizon's reference samples), ``_build`` (window +
+the condensing kernel), ``_solve`` (PIQP's update + solve and the checks); the rest of ``step``
+is the result (the ``_finish`` kernel: clipping, prediction, active bounds; and the record).
+PIQP's own ``solve_time`` and a bare ``update + solve`` of the same QP, interleaved, show how
+much of the solve stage is PIQP.
 
 It names private methods of ``uuv_dash.mpc``: if they are renamed, the table is skipped.
 """
@@ -51,8 +52,8 @@ def run(calls: Sequence[MpcCall], reps: int, np_: int = 10, nc: int = 5) -> list
     t: dict[str, list[float]] = {k: [] for k in ("sample", "build", "solve", "step", "bare",
                                                  "piqp")}
     for name in names:
-        ref, mpc = refs[name], mpcs[name]
-        ref.sample = _timed(ref.sample, t["sample"])  # type: ignore[method-assign]
+        mpc = mpcs[name]
+        mpc._window = _timed(mpc._window, t["sample"])  # type: ignore[method-assign]
         mpc._build = _timed(mpc._build, t["build"])  # type: ignore[method-assign]
         mpc._solve = _timed(mpc._solve, t["solve"])  # type: ignore[method-assign]
     for c in calls:  # warm-up: solvers set up, caches warm
@@ -79,10 +80,10 @@ def run(calls: Sequence[MpcCall], reps: int, np_: int = 10, nc: int = 5) -> list
 
     sample, build, solve, step = (np.array(t[k]) for k in ("sample", "build", "solve", "step"))
     rows = [
-        {"stage": "reference window (reference.sample)", "median_us": us("sample")},
-        {"stage": "condensing (rest of _build)", "median_us": us_of(build - sample)},
-        {"stage": "checks + PIQP update + solve (_solve)", "median_us": us("solve")},
-        {"stage": "result (clip, prediction, active sets)",
+        {"stage": "reference window (_window)", "median_us": us("sample")},
+        {"stage": "condensing kernel (rest of _build)", "median_us": us_of(build - sample)},
+        {"stage": "PIQP update + solve + checks (_solve)", "median_us": us("solve")},
+        {"stage": "result (_finish kernel, MpcResult)",
          "median_us": us_of(step - build - solve)},
         {"stage": "whole step", "median_us": us("step")},
         {"stage": "bare PIQP update + solve, same QP", "median_us": us("bare")},

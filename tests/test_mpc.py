@@ -126,6 +126,68 @@ def test_condensed_prediction_matches_rollout(ref: Reference, t: float, n_p: int
     np.testing.assert_array_equal(qp.G, np.kron(np.tril(np.ones((n_c, n_c))), np.eye(4)))
 
 
+@pytest.mark.parametrize(("ref", "t"), [(SPIRAL, 3.3), (POLYLINE, 9.55)], ids=["spiral", "jump"])
+@pytest.mark.parametrize(("n_p", "n_c"), [(10, 5), (7, 3), (12, 12), (1, 1)])
+def test_hessian_and_gradient_are_the_dense_products(ref: Reference, t: float, n_p: int,
+                                                     n_c: int) -> None:
+    """The kernel skips Theta's structural zeros; the dense formula of eqs. 18-19 must agree."""
+    rng = np.random.default_rng(7 * n_p + n_c)
+    q, r = tuple(rng.uniform(0.5, 5.0, 4)), tuple(rng.uniform(0.5, 30.0, 4))
+    mpc = KinematicMpc(cfg(n_p, n_c, q=q, r=r), limits())
+    qp = mpc.build_qp(t, rng.normal(size=4), rng.normal(size=4), ref)
+    Q, R = np.diag(np.tile(q, n_p)), np.diag(np.tile(r, n_c))
+    np.testing.assert_allclose(qp.P, 2.0 * (qp.Theta.T @ Q @ qp.Theta + R), rtol=1e-13,
+                               atol=1e-12)
+    y_free = qp.Psi @ qp.xi0 + qp.offset
+    np.testing.assert_allclose(qp.c, 2.0 * qp.Theta.T @ Q @ y_free, rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.parametrize("ref", [SPIRAL, POLYLINE], ids=["spiral", "polyline"])
+def test_result_is_the_plans_rollout_with_exact_active_sets(ref: Reference) -> None:
+    """predicted_eta, nu_cmd and the active flags of ``step`` recomputed in numpy from its QP."""
+    lim = limits(nu_min=(-0.3,) * 4, nu_max=(0.3,) * 4)
+    mpc = KinematicMpc(cfg(), lim)
+    rng = np.random.default_rng(3)
+    n_active = 0
+    for k in range(40):
+        t = 0.5 * k
+        eta = ref.at(t)[0] + rng.normal(scale=0.5, size=4)
+        nu_prev = rng.uniform(-0.3, 0.3, 4)
+        qp = mpc.build_qp(t, eta, nu_prev, ref)
+        res = mpc.step(t, eta, nu_prev, ref)
+        x = res.plan_dnu.ravel()
+        y = qp.Psi @ qp.xi0 + qp.Theta @ x + qp.offset
+        np.testing.assert_allclose(res.predicted_eta[1:], qp.eta_d[1:] + y.reshape(-1, 4),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(res.predicted_eta[0], qp.eta_d[0] + qp.xi0[:4], atol=1e-15)
+        np.testing.assert_array_equal(res.nu_cmd, nu_prev + res.dnu)
+        cum = np.cumsum(res.plan_dnu, axis=0)
+        lo, hi = qp.h_l.reshape(5, 4), qp.h_u.reshape(5, 4)
+        np.testing.assert_array_equal(res.active_nu, np.minimum(hi - cum, cum - lo) <= 1e-7)
+        np.testing.assert_array_equal(
+            res.active_dnu, np.minimum(qp.x_u.reshape(5, 4) - res.plan_dnu,
+                                       res.plan_dnu - qp.x_l.reshape(5, 4)) <= 1e-7)
+        n_active += int(res.active_nu.sum() + res.active_dnu.sum())
+    assert n_active > 20  # the comparison saw active bounds, not only inactive ones
+
+
+@pytest.mark.parametrize("ref", [SPIRAL, POLYLINE], ids=["spiral", "polyline"])
+def test_grid_window_matches_the_direct_sample(ref: Reference) -> None:
+    """On the grid (t = k T) the step reads the reference's cached blocks; off it, it samples
+    directly. Both must give the same step, whatever was asked before."""
+    eta, nu_prev = np.array([0.3, -0.2, 0.1, 0.2]), np.array([0.1, 0.0, 0.05, 0.02])
+    on, off = KinematicMpc(cfg(), limits()), KinematicMpc(cfg(), limits())
+    for k in (130, 3, 64, 63, 0, 129):  # out of order, across block edges
+        t = k * T
+        a = on.step(t, eta, nu_prev, ref)
+        b = off.step(t + 1e-7, eta, nu_prev, ref)  # off the grid by 1e-6 T
+        np.testing.assert_allclose(a.plan_dnu, b.plan_dnu, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(a.predicted_eta, b.predicted_eta, rtol=0, atol=1e-6)
+        eta_d, _ = ref.sample(t + T * np.arange(11))
+        np.testing.assert_allclose(on.build_qp(t, eta, nu_prev, ref).eta_d, eta_d, rtol=0,
+                                   atol=1e-12)
+
+
 def test_initial_error_wraps_heading_and_bounds_reduce_to_eq12() -> None:
     mpc = KinematicMpc(cfg(), limits())
     eta_d = SPIRAL.at(4.0)[0]

@@ -239,3 +239,21 @@ def test_path_heading_turns_the_short_way(root: Path) -> None:
     # 0 -> 90 deg left -> 135 deg left: 225 deg, not -135 deg (unwrapped, no 2 pi spin)
     np.testing.assert_allclose(ref.seg_heading, [0.0, np.pi / 2, 5 * np.pi / 4], atol=1e-12)
     assert np.all(np.abs(np.diff(ref.seg_heading)) <= np.pi)
+
+
+@pytest.mark.parametrize("name", ["spiral", "polyline"])
+def test_sample_grid_is_the_sample_at_grid_times_in_any_order(name: str,
+                                                                request: pytest.FixtureRequest,
+                                                                ) -> None:
+    ref: Reference = request.getfixturevalue(name)
+    dt, n = 0.1, 10
+    first = {k: tuple(a.copy() for a in ref.sample_grid(k, n, dt)) for k in (0, 70, 63, 64)}
+    for k in (64, 0, 63, 70, 5, 127, 128):  # again, in another order and across block edges
+        eta, eta_dot = ref.sample_grid(k, n, dt)
+        assert eta.shape == eta_dot.shape == (n + 1, 4) and not eta.flags.writeable
+        e2, d2 = ref.sample(dt * np.arange(k, k + n + 1, dtype=float))
+        np.testing.assert_allclose(eta, e2, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(eta_dot, d2, rtol=0, atol=1e-12)
+        if k in first:  # the same floats whatever was asked in between
+            np.testing.assert_array_equal(eta, first[k][0])
+            np.testing.assert_array_equal(eta_dot, first[k][1])

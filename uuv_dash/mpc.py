@@ -17,7 +17,8 @@ Y = Psi xi0 + Theta x + offset, Y the stacked eta_err(1..Np) (4 Np,).
 Because A_k - I has only the entries [0,3] and [1,3] and the psi error is a pure integrator, any
 product of A_k is I + (sum of those entries) e_psi^T. Every varying entry of [Theta | Psi | offset]
 is therefore a combination of at most four entries of ten cumulative sums over the window
-(``_prediction_map``): condensing is two cumsums, one gather and one scatter, with no loop.
+(``_prediction_map``, built once per shape): condensing is those sums, one gather and the
+products below, done by one compiled kernel (``_condense``) into buffers owned by the controller.
 
 Cost (eq. 11, indices corrected): sum_{k=1..Np} eta_err(k)' Q eta_err(k) + sum_{k=0..Nc-1}
 dnu(k)' R dnu(k), i.e. the QP (eqs. 18-19) min 1/2 x'Px + c'x with P = 2 (Theta' Qbar Theta + Rbar),
@@ -49,6 +50,7 @@ import numpy as np
 import piqp
 
 from uuv_dash.config import LimitsConfig, MpcConfig
+from uuv_dash.jit import kernel
 from uuv_dash.reference import Reference
 
 Array = np.ndarray
@@ -61,10 +63,14 @@ DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
 _CH = 10
 """Cumulative-sum channels, sums over j < m of: 0 cos psi_d, 1 sin psi_d, 2 -y_d_dot, 3 x_d_dot,
 4 j (-y_d_dot), 5 j x_d_dot, 6 z_d_dot, 7 psi_d_dot, 8 (-y_d_dot) S7(j), 9 x_d_dot S7(j)."""
-_PHASE = np.array([0.0, 0.5 * math.pi])  # cos(psi - pi/2) = sin(psi): both in one ufunc call
-_RATE_COLUMNS = np.array([1, 0, 1, 0, 2, 3])
-"""eta_d_dot's columns behind channels 2-7 (y_dot, x_dot, y_dot, x_dot, z_dot, psi_dot)."""
-_ONE = np.ones(1)
+_ROW_USES = np.array([[1, 1, 0, 1], [1, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.bool_)
+"""Theta's pattern inside a 4x4 block: row (x, y, z, psi error) by increment (u, v, w, r).
+Surge and sway move x and y; heave moves z alone; the yaw increment moves psi and, through the
+heading, x and y. The products in ``_condense`` skip the zeros."""
+_SOLVED_NAME = str(getattr(piqp.PIQP_SOLVED, "name", piqp.PIQP_SOLVED))
+GRID_TOL = 1e-9
+"""A step time within this fraction of T of a multiple of T is on the controller's grid and
+uses ``Reference.sample_grid``."""
 
 
 def _frozen(a: Array) -> Array:
@@ -132,6 +138,143 @@ def _prediction_map(N: int, nc: int, T: float) -> tuple[Array, Array, Array, Arr
     return buf, np.concatenate(pos), np.concatenate(idx), np.concatenate(coef)
 
 
+@kernel
+def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
+    """Offsets in the controller's flat buffers, for Np = N and n = 4 Nc variables.
+
+    ``work`` (written by ``_condense``): [Theta | Psi, offset] (4 N (n + 9)), z (9), y (4 N),
+    P (n n), c, h_l, h_u (n each); ends at the last offset. ``consts`` (set by ``configure``):
+    2 Qbar's diagonal (4 N), 2 Rbar's (n), nu_max, nu_min (4 each), the ramp terms
+    (k + 1) dnu_min and (k + 1) dnu_max (n each), dnu_min, dnu_max (4 each).
+    Returns (z, y, P, c, h_l, h_u, end) offsets of ``work``; ``consts``' follow from N and n.
+    One flat array each, because every array a kernel takes or returns costs ~0.1-0.4 us.
+    """
+    o_z = 4 * N * (n + 9)
+    o_y = o_z + 9
+    o_P = o_y + 4 * N
+    o_c = o_P + n * n
+    return o_z, o_y, o_P, o_c, o_c + n, o_c + 2 * n, o_c + 3 * n
+
+
+@kernel
+def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, buf0: Array,
+              gather: Array, coef: Array, consts: Array, work: Array) -> bool:
+    """Condense the QP of one step into ``work`` (``_layout``); True if c, h_l, h_u are finite.
+
+    In: the reference window eta_d, rate = eta_d_dot (Np + 1, 4) (rows 0..Np-1 used), the pose
+    and last command (4,), the plan of ``_prediction_map`` (buf0, gather = [pos | idx], coef)
+    and ``consts``. Out: Theta, [Psi | offset], z = [xi0; 1], the free response
+    y = Psi xi0 + offset, P, c, h_l, h_u, as in the module docstring.
+    """
+    N = eta_d.shape[0] - 1
+    rows = 4 * N
+    n = (consts.shape[0] - rows - 16) // 3
+    o_z, o_y, o_P, o_c, o_hl, o_hu, _ = _layout(N, n)
+    qbar2, r2 = consts[:rows], consts[rows:rows + n]
+    nu_max, nu_min = consts[rows + n:rows + n + 4], consts[rows + n + 4:rows + n + 8]
+    ramp_dn = consts[rows + n + 8:rows + 2 * n + 8]
+    ramp_up = consts[rows + 2 * n + 8:rows + 3 * n + 8]
+    z, y = work[o_z:o_y], work[o_y:o_P]
+    P, c = work[o_P:o_c].reshape(n, n), work[o_c:o_hl]
+    h_l, h_u = work[o_hl:o_hu], work[o_hu:o_hu + n]
+    cum = np.zeros((N + 1, _CH))  # the channels of _CH, cumulated over the window
+    for j in range(N):
+        # J(psi_d) nu_d = eta_d_dot, so A_k and w_k use the earth-frame rate directly.
+        y_dot, x_dot = rate[j, 1], rate[j, 0]
+        src = (math.cos(eta_d[j, 3]), math.sin(eta_d[j, 3]), -y_dot, x_dot, -j * y_dot,
+               j * x_dot, rate[j, 2], rate[j, 3])
+        for ch in range(8):
+            cum[j + 1, ch] = cum[j, ch] + src[ch]
+        cum[j + 1, 8] = cum[j, 8] + src[2] * cum[j, 7]
+        cum[j + 1, 9] = cum[j, 9] + src[3] * cum[j, 7]
+    flat = cum.ravel()
+    buf = work[:o_z]
+    buf[:] = buf0
+    for e in range(gather.shape[0]):
+        acc = 0.0
+        for t in range(coef.shape[1]):
+            acc += flat[gather[e, t + 1]] * coef[e, t]
+        buf[gather[e, 0]] = acc
+    theta, rest = buf[:rows * n].reshape(rows, n), buf[rows * n:].reshape(rows, 9)
+    for i in range(4):
+        z[i], z[4 + i] = eta[i] - eta_d[0, i], nu_prev[i]
+    z[8] = 1.0
+    z[3] = (z[3] + math.pi) % (2.0 * math.pi) - math.pi  # vehicle.ssa
+    for r in range(rows):
+        acc = 0.0
+        for m in range(9):
+            acc += rest[r, m] * z[m]
+        y[r] = acc
+    # P = Theta' 2 Qbar Theta + 2 Rbar and c = Theta' 2 Qbar y over the non-zero rows only:
+    # block i of Theta starts at step i + 1, and inside a block _ROW_USES says which rows count.
+    finite = 0.0
+    for i in range(n):
+        di, bi = i % 4, i // 4
+        for j in range(i, n):
+            dj, acc = j % 4, 0.0
+            for row in range(4):
+                if _ROW_USES[row, di] and _ROW_USES[row, dj]:
+                    for r in range(4 * (j // 4) + row, rows, 4):
+                        acc += theta[r, i] * qbar2[r] * theta[r, j]
+            P[i, j] = P[j, i] = acc
+        P[i, i] += r2[i]
+        acc = 0.0
+        for row in range(4):
+            if _ROW_USES[row, di]:
+                for r in range(4 * bi + row, rows, 4):
+                    acc += theta[r, i] * qbar2[r] * y[r]
+        c[i] = acc
+        h_u[i] = max(nu_max[di] - nu_prev[di], ramp_dn[i])
+        h_l[i] = min(nu_min[di] - nu_prev[di], ramp_up[i])
+        finite += acc + h_u[i] + h_l[i]
+    # A NaN or inf anywhere in Theta or y reaches c (0 * nan is nan); P is finite when Theta is.
+    return math.isfinite(finite)
+
+
+@kernel
+def _finish(x: Array, clip: bool, work: Array, consts: Array, eta_d: Array,
+            ) -> tuple[Array, Array, Array, Array, Array, Array, bool]:
+    """The step's result from the increments ``x`` (4 Nc,) and the condensed ``work``, as fresh
+    arrays: (plan (Nc, 4), dnu (4,), nu_cmd (4,), predicted eta (Np + 1, 4), active ramp bounds,
+    active increment bounds (Nc, 4) bool, whether x is finite). With ``clip`` the first
+    increment is clipped into the exact box and ramp bounds first (PIQP meets them only to its
+    tolerance: a change of ~1e-9)."""
+    N, n = eta_d.shape[0] - 1, x.shape[0]
+    nc, rows = n // 4, 4 * N
+    o_z, o_y, _, _, o_hl, o_hu, _ = _layout(N, n)
+    theta, z, y = work[:rows * n].reshape(rows, n), work[o_z:o_y], work[o_y:o_y + rows]
+    h_l, h_u = work[o_hl:o_hu], work[o_hu:o_hu + n]
+    dnu_min, dnu_max = consts[rows + 3 * n + 8:rows + 3 * n + 12], consts[rows + 3 * n + 12:]
+    plan = x.copy().reshape(nc, 4)
+    if clip:
+        for d in range(4):
+            plan[0, d] = min(max(plan[0, d], max(h_l[d], dnu_min[d])), min(h_u[d], dnu_max[d]))
+    flat = plan.ravel()
+    predicted = np.empty((N + 1, 4))
+    for d in range(4):
+        predicted[0, d] = eta_d[0, d] + z[d]
+    finite = 0.0
+    for r in range(rows):  # y + Theta x, over Theta's non-zero blocks (i <= k - 1)
+        acc = y[r]
+        for i in range(min(4 * (r // 4 + 1), n)):
+            acc += theta[r, i] * flat[i]
+        predicted[r // 4 + 1, r % 4] = eta_d[r // 4 + 1, r % 4] + acc
+    active_nu = np.empty((nc, 4), dtype=np.bool_)
+    active_dnu = np.empty((nc, 4), dtype=np.bool_)
+    dnu, nu_cmd = plan[0].copy(), np.empty(4)
+    for d in range(4):
+        nu_cmd[d] = z[4 + d] + dnu[d]
+        cum = 0.0  # nu_c(k) - nu_prev
+        for k in range(nc):
+            step = plan[k, d]
+            cum += step
+            finite += step
+            i = 4 * k + d
+            active_nu[k, d] = min(h_u[i] - cum, cum - h_l[i]) <= ACTIVE_TOL
+            active_dnu[k, d] = min(dnu_max[d] - step, step - dnu_min[d]) <= ACTIVE_TOL
+    return plan, dnu, nu_cmd, predicted, active_nu, active_dnu, math.isfinite(finite)
+
+
 @dataclass(frozen=True)
 class QpData:
     """The condensed QP of one step: min 1/2 x'Px + c'x, x_l <= x <= x_u, h_l <= G x <= h_u.
@@ -174,7 +317,7 @@ class MpcResult:
     status: str
     """"solved", "fallback-shift" or "fallback-hold"."""
     solver_status: str
-    """PIQP's status name, or "non-finite-data", "non-finite-solution", "bad-shape", "exception:..."
+    """PIQP's status name, or "non-finite-data", "non-finite-solution", "exception:..."
     when the failure happened around it."""
     iterations: int
     solve_time_s: float
@@ -215,28 +358,35 @@ class KinematicMpc:
             self.rebuilds += 1
             self.solver = None  # created and set up at the next step, with that step's data
             self._G = _frozen(np.asfortranarray(np.kron(np.tril(np.ones((nc, nc))), np.eye(4))))
-            # Per sample j: eta_d_dot (4,) -> (-y_dot, x_dot, -j y_dot, j x_dot, z_dot, psi_dot),
-            # channels 2-7: a gather of eta_d_dot's columns times these weights.
-            j = np.arange(N, dtype=float)
-            self._rate_weight = np.column_stack([-np.ones(N), np.ones(N), -j, j, np.ones(N),
-                                                 np.ones(N)])
+            # The condensing kernel's outputs, reused every step: PIQP copies what it is given,
+            # and the step's result is built from fresh arrays (``_finish``).
+            n = 4 * nc
+            o_z, o_y, o_P, o_c, o_hl, o_hu, end = _layout(N, n)
+            self._work = np.empty(end)
+            w = self._work
+            self._theta = w[:4 * N * n].reshape(4 * N, n)
+            self._rest = w[4 * N * n:o_z].reshape(4 * N, 9)
+            self._z, self._P = w[o_z:o_y], w[o_P:o_c].reshape(n, n)
+            self._c, self._h_l, self._h_u = w[o_c:o_hl], w[o_hl:o_hu], w[o_hu:end]
+            self._P_T = self._P.T  # P is symmetric: the Fortran-ordered view PIQP takes as is
             if self._plan is not None:  # keep the old plan for a shift, resized to Nc
                 old = self._plan[:nc]
                 self._plan = np.vstack([old, np.zeros((nc - len(old), 4))])
         if rebuild or mpc.sample_time != self._T:
-            self._map = _prediction_map(N, nc, mpc.sample_time)
+            buf0, pos, idx, coef = _prediction_map(N, nc, mpc.sample_time)
+            self._map = (buf0, np.column_stack([pos, idx]), coef)
             self._offsets = mpc.sample_time * np.arange(N + 1)  # the horizon's sample times - t
         self._shape, self._T = (N, nc), mpc.sample_time
         self.cfg, self.limits = mpc, limits
-        self._qbar2 = np.tile(2.0 * np.asarray(mpc.q, dtype=float), N)
-        self._rbar2 = np.diag(np.tile(2.0 * np.asarray(mpc.r, dtype=float), nc))
-        self._nu_limits = np.array([limits.nu_max, limits.nu_min], dtype=float)
         self._dnu_min, self._dnu_max = np.array(limits.dnu_min), np.array(limits.dnu_max)
-        self._ones = np.ones(4 * nc)
         self._x_l = _frozen(np.tile(self._dnu_min, nc))
         self._x_u = _frozen(np.tile(self._dnu_max, nc))
         kk = np.arange(1.0, nc + 1)[:, None]
-        self._ramp_dn, self._ramp_up = kk * self._dnu_min, kk * self._dnu_max
+        self._consts = np.concatenate([  # the layout of _layout's docstring
+            np.tile(2.0 * np.asarray(mpc.q, dtype=float), N),
+            np.tile(2.0 * np.asarray(mpc.r, dtype=float), nc), limits.nu_max, limits.nu_min,
+            (kk * self._dnu_min).ravel(), (kk * self._dnu_max).ravel(), self._dnu_min,
+            self._dnu_max])
         self._limits_dirty = True
         return rebuild
 
@@ -249,44 +399,34 @@ class KinematicMpc:
 
     def build_qp(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> QpData:
         """The condensed QP at time ``t`` (s) for pose ``eta`` (4,) and last command (4,)."""
-        P, c, h_l, h_u, theta, rest, z, eta_d, _ = self._build(t, eta, nu_prev, reference)
-        return QpData(P, c, self._x_l, self._x_u, self._G, h_l, h_u, rest[:, :8], theta,
-                      rest[:, 8], z[:8], eta_d)
+        eta_d, _ = self._build(t, eta, nu_prev, reference)
+        rest = self._rest.copy()
+        return QpData(self._P.copy(), self._c.copy(), self._x_l, self._x_u, self._G,
+                      self._h_l.copy(), self._h_u.copy(), rest[:, :8], self._theta.copy(),
+                      rest[:, 8], self._z[:8].copy(), np.array(eta_d))
+
+    def _window(self, t: float, reference: Reference) -> tuple[Array, Array]:
+        """(eta_d, eta_d_dot), each (Np + 1, 4), at t, t + T, ..., t + Np T. In a run t is a
+        multiple of T, and the window comes from the reference's cached grid."""
+        T = self._T
+        k = round(t / T)
+        if k >= 0 and abs(t - k * T) <= GRID_TOL * T:
+            return reference.sample_grid(k, self._shape[0], T)
+        return reference.sample(t + self._offsets)
 
     def _build(self, t: float, eta: Array, nu_prev: Array, reference: Reference,
-               ) -> tuple[Array, Array, Array, Array, Array, Array, Array, Array, Array]:
-        """(P, c, h_l, h_u, Theta, [Psi | offset], [xi0; 1], eta_d, free response (4 Np,)).
-
-        A plain tuple, not a QpData: ``step`` runs at the solver's own speed, where building a
-        dataclass and every numpy call more is a measurable share (docs/performance.md).
-        """
-        N, n = self._shape[0], 4 * self._shape[1]
+               ) -> tuple[Array, bool]:
+        """Condense the QP at ``t`` into the controller's buffers (``_condense``); returns the
+        reference window eta_d (Np + 1, 4) and whether the data are finite."""
         eta, nu_prev = np.asarray(eta, dtype=float), np.asarray(nu_prev, dtype=float)
         if eta.shape != (4,) or nu_prev.shape != (4,):
             raise ValueError(f"eta and nu_prev must have shape (4,), got {eta.shape}, "
                              f"{nu_prev.shape}")
-        # J(psi_d) nu_d = eta_d_dot, so A_k and w_k use the earth-frame rate directly.
-        eta_d, rate = reference.sample(t + self._offsets)
-        src = np.empty((N, 8))  # channels 0-7 per sample, see _CH
-        np.cos(eta_d[:N, 3:4] - _PHASE, out=src[:, 0:2])  # cos psi_d, sin psi_d
-        np.multiply(rate[:N, _RATE_COLUMNS], self._rate_weight, out=src[:, 2:])
-        cum = np.zeros((N + 1, _CH))
-        # add.accumulate is cumsum without its wrapper, a few microseconds less at these sizes
-        np.add.accumulate(src, axis=0, out=cum[1:, :8])
-        np.add.accumulate(src[:, 2:4] * cum[:N, 7:8], axis=0, out=cum[1:, 8:])
-        buf0, pos, idx, coef = self._map
-        buf = buf0.copy()
-        buf[pos] = np.einsum("ij,ij->i", cum.ravel()[idx], coef)
-        theta, rest = buf[:4 * N * n].reshape(4 * N, n), buf[4 * N * n:].reshape(4 * N, 9)
-        z = np.concatenate((eta - eta_d[0], nu_prev, _ONE))  # [xi0; 1]
-        z[3] = (z[3] + math.pi) % (2.0 * math.pi) - math.pi  # vehicle.ssa, scalar form
-        w2 = self._qbar2[:, None] * theta
-        P = theta.T @ w2 + self._rbar2
-        y_free = rest @ z
-        room = self._nu_limits - nu_prev  # (nu_max - nu_prev, nu_min - nu_prev)
-        h_u = np.maximum(room[0], self._ramp_dn).ravel()
-        h_l = np.minimum(room[1], self._ramp_up).ravel()
-        return P, w2.T @ y_free, h_l, h_u, theta, rest, z, eta_d, y_free
+        eta_d, rate = self._window(t, reference)
+        buf0, gather, coef = self._map
+        finite = _condense(eta_d, rate, eta, nu_prev, buf0, gather, coef, self._consts,
+                           self._work)
+        return eta_d, finite
 
     # -- stepping ----------------------------------------------------------------------------
 
@@ -294,32 +434,29 @@ class KinematicMpc:
         """One period: ``eta`` (4,) measured pose (m, rad) at ``t`` (s), ``nu_prev`` (4,) the last
         period's command (m/s, rad/s). Never raises on a solver failure (see module docstring)."""
         start = time.perf_counter()
-        P, c, h_l, h_u, theta, _, z, eta_d, y_free = self._build(t, eta, nu_prev, reference)
-        nu_prev = z[4:8]
-        x, solver_status, iters, solve_time = self._solve(P, c, h_l, h_u)
-        nc = self._shape[1]
-        lo, hi = h_l.reshape(nc, 4), h_u.reshape(nc, 4)  # ramp bounds relative to nu_prev
-        if x is not None:
-            status, plan = "solved", x.reshape(nc, 4)
-            # Interior-point solutions meet bounds to ~eps: make the applied one exact.
-            row = plan[0]
-            np.maximum(row, np.maximum(lo[0], self._dnu_min), out=row)
-            np.minimum(row, np.minimum(hi[0], self._dnu_max), out=row)
+        eta_d, finite = self._build(t, eta, nu_prev, reference)
+        if finite:
+            x, solver_status, iters, solve_time = self._solve()
         else:
+            x, solver_status, iters, solve_time = None, "non-finite-data", 0, 0.0
+        if x is not None:
+            result = _finish(x, True, self._work, self._consts, eta_d)
+            if not result[-1]:
+                x, solver_status = None, "non-finite-solution"
+        if x is None:
             self.failures += 1
+            nc = self._shape[1]
             status = "fallback-hold" if self._plan is None else "fallback-shift"
-            plan = np.zeros((nc, 4)) if self._plan is None else np.vstack(
+            fallback = np.zeros((nc, 4)) if self._plan is None else np.vstack(
                 [self._plan[1:], np.zeros((1, 4))])
-            self._project(plan, lo, hi)
+            self._project(fallback, self._h_l.reshape(nc, 4), self._h_u.reshape(nc, 4))
+            result = _finish(fallback.ravel(), False, self._work, self._consts, eta_d)
+        else:
+            status = "solved"
+        plan, dnu, nu_cmd, predicted, active_nu, active_dnu, _ = result
         plan.setflags(write=False)  # shared by the result and the next fallback shift
         self._plan = plan
-        dnu = plan[0].copy()
-        y = y_free + theta @ plan.ravel()
-        predicted = eta_d + np.concatenate((z[:4], y)).reshape(-1, 4)
-        cum = np.add.accumulate(plan, axis=0)  # nu_c(k) - nu_prev
-        active_nu = np.minimum(hi - cum, cum - lo) <= ACTIVE_TOL
-        active_dnu = np.minimum(self._dnu_max - plan, plan - self._dnu_min) <= ACTIVE_TOL
-        return MpcResult(nu_prev + dnu, dnu, plan, predicted, active_nu, active_dnu, status,
+        return MpcResult(nu_cmd, dnu, plan, predicted, active_nu, active_dnu, status,
                          solver_status, iters, solve_time, time.perf_counter() - start)
 
     def _project(self, plan: Array, lo: Array, hi: Array) -> None:
@@ -331,45 +468,33 @@ class KinematicMpc:
                               np.minimum(self._dnu_max, hi[k] - cum))
             cum = cum + plan[k]
 
-    def _solve(self, P: Array, c: Array, h_l: Array, h_u: Array,
-               ) -> tuple[Array | None, str, int, float]:
-        """(x or None on failure, status name, iterations, PIQP solve time in s)."""
-        n = 4 * self._shape[1]
-        # PIQP neither raises on wrong shapes nor rejects NaN reliably: check here first.
-        if (P.shape, c.shape, h_l.shape, h_u.shape) != ((n, n), (n,), (n,), (n,)):
-            return None, "bad-shape", 0, 0.0
-        # A NaN or inf anywhere in Theta or the free response reaches c (0 * nan is nan), and
-        # one in the sum makes it non-finite; P is finite when Theta is.
-        # (The sums as dot products with ones: a third of the cost of .sum() at these sizes.)
-        if not math.isfinite(self._ones @ c + self._ones @ h_l + self._ones @ h_u):
-            return None, "non-finite-data", 0, 0.0
-        # P is symmetric up to rounding; its transpose is the Fortran-ordered view PIQP takes
-        # without a copy (PIQP reads the upper triangle).
-        P = P.T
-        x_l, x_u, G = self._x_l, self._x_u, self._G
+    def _solve(self) -> tuple[Array | None, str, int, float]:
+        """Update PIQP with the condensed buffers and solve: (x or None on failure, status name,
+        iterations, PIQP's solve time in s)."""
+        P, c, h_l, h_u = self._P_T, self._c, self._h_l, self._h_u
         try:
             if self.solver is None:
                 solver = self._factory()
                 for name, value in self._options.items():
                     setattr(solver.settings, name, value)
-                solver.setup(P=P, c=c, G=G, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+                solver.setup(P=P, c=c, G=self._G, h_l=h_l, h_u=h_u, x_l=self._x_l,
+                             x_u=self._x_u)
                 self.solver = solver
             elif self._limits_dirty:
-                self.solver.update(P=P, c=c, h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+                self.solver.update(P=P, c=c, h_l=h_l, h_u=h_u, x_l=self._x_l, x_u=self._x_u)
             else:
                 self.solver.update(P=P, c=c, h_l=h_l, h_u=h_u)
             self._limits_dirty = False
             status = self.solver.solve()
             result = self.solver.result
             info = result.info
-            name = str(getattr(status, "name", status))
             iters, solve_time = int(info.iter), float(info.solve_time)
             if status != piqp.PIQP_SOLVED:
-                return None, name, iters, solve_time
-            x = np.array(result.x, dtype=float)  # a view PIQP overwrites on the next solve
+                return None, str(getattr(status, "name", status)), iters, solve_time
+            x = np.asarray(result.x, dtype=float)  # a view PIQP overwrites: _finish copies it
         except Exception as err:  # a solver error must not stop the loop
             self.solver = None  # start from a fresh setup next step
             return None, f"exception: {type(err).__name__}: {err}", 0, 0.0
-        if x.shape != (n,) or not math.isfinite(self._ones @ x):
+        if x.shape != (4 * self._shape[1],):  # a stand-in solver (tests) may get it wrong
             return None, "non-finite-solution", iters, solve_time
-        return x, name, iters, solve_time
+        return x, _SOLVED_NAME, iters, solve_time  # _finish checks that x is finite

@@ -14,6 +14,8 @@ import numpy as np
 from uuv_dash.config import LawnmowerReference, ReferenceConfig, SpiralReference, WaypointsReference
 
 Array = np.ndarray
+GRID_BLOCK = 64
+"""Steps per block of ``Reference.sample_grid``."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,8 @@ class Reference:
 
     duration: float | None = None
     """Natural end time (s) of a finite path, or None for an endless one."""
+    _grid_key: tuple[int, int, float] | None = None
+    _grid: tuple[Array, Array]
 
     def _evaluate(self, t: Array) -> tuple[Array, Array]:
         raise NotImplementedError
@@ -54,6 +58,26 @@ class Reference:
         """(eta, eta_dot), each (n, 4), at the times ``t``, a float array (n,): the window
         without the body-frame velocity, for callers that do not need it (the MPC)."""
         return self._evaluate(t)
+
+    def sample_grid(self, k: int, n: int, dt: float) -> tuple[Array, Array]:
+        """(eta, eta_dot), each (n + 1, 4), at the grid times (k, ..., k + n) dt, k >= 0.
+
+        What a controller of period ``dt`` needs at every step: the grid is evaluated in blocks
+        of ``GRID_BLOCK`` steps, and the last block is kept, so a run pays one evaluation per
+        block instead of one per step. A block is always evaluated on the same times, so the
+        values do not depend on which steps were asked for before. Returns read-only views.
+        """
+        b = k // GRID_BLOCK
+        key = (b, n, dt)
+        if self._grid_key != key:
+            times = dt * np.arange(b * GRID_BLOCK, (b + 1) * GRID_BLOCK + n, dtype=float)
+            eta, eta_dot = self._evaluate(times)
+            eta.setflags(write=False)
+            eta_dot.setflags(write=False)
+            self._grid_key, self._grid = key, (eta, eta_dot)
+        i = k - b * GRID_BLOCK
+        eta, eta_dot = self._grid
+        return eta[i:i + n + 1], eta_dot[i:i + n + 1]
 
     def horizon(self, t0: float, dt: float, n: int) -> RefWindow:
         """Samples at t0, t0 + dt, ..., t0 + n dt (n + 1 rows): what the MPC predicts against."""
