@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import gc
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from benchmarks.common import PRESETS, preset
+from uuv_dash import sim as sim_module
 from uuv_dash.config import CONTROLLERS
 from uuv_dash.sim import Simulation
 
@@ -19,9 +20,13 @@ def run(reps: int, presets: Sequence[str] = PRESETS,
     """The ``closed_loop`` table: one row per (preset, controller), ``reps`` whole runs each.
 
     Runs of different controllers are interleaved repetition by repetition so that a noisy
-    spell of the machine spreads over all of them instead of hitting one row.
+    spell of the machine spreads over all of them instead of hitting one row. One step of each
+    comes first, untimed: the compiled kernels are loaded (or compiled) on their first call.
     """
     cfgs = {name: preset(name) for name in presets}
+    for name in presets:
+        for ctl in controllers:
+            Simulation(cfgs[name], ctl).step()
     walls: dict[tuple[str, str], list[float]] = {(p, c): [] for p in presets for c in controllers}
     cpus: dict[tuple[str, str], list[float]] = {key: [] for key in walls}
     outer: dict[tuple[str, str], list[float]] = {key: [] for key in walls}
@@ -65,39 +70,50 @@ class _Timed:
         attr = getattr(self._inner, name)
         if name != self._method:
             return attr
+        return _timed(attr, self._spent, self._key)
 
-        def timed(*args: Any, **kwargs: Any) -> Any:
-            t0 = time.perf_counter()
-            out = attr(*args, **kwargs)
-            self._spent[self._key] += time.perf_counter() - t0
-            return out
 
-        return timed
+def _timed(fn: Callable[..., Any], spent: dict[str, float], key: str) -> Callable[..., Any]:
+    """``fn`` adding the wall time of each call to ``spent[key]``."""
+    spent.setdefault(key, 0.0)
+
+    def timed(*args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        spent[key] += time.perf_counter() - t0
+        return out
+
+    return timed
 
 
 def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[dict[str, Any]]:
     """The ``closed_loop_split`` table: where a whole run's time goes, by wrapping the parts the
     simulation calls (each wrapped call adds ~0.5 us, so the total is a little above a plain
-    run's). The fastest of ``reps`` runs; "rest" is the simulator's own loop and records."""
+    run's). The fastest of ``reps`` runs; "rest" is the simulator's own Python around them:
+    noise, conversions, the record."""
     cfg = preset(name)
+    Simulation(cfg, controller).step()  # the kernels compiled or loaded before any timing
+    kernel = sim_module.period_kernel
     best: tuple[float, dict[str, float]] | None = None
     for _ in range(reps):
         sim = Simulation(cfg, controller)
         spent: dict[str, float] = {}
         sim.outer = _Timed(sim.outer, "step", spent, "outer controller step (MPC)")
+        sim_module.period_kernel = _timed(kernel, spent,
+                                          "inner loop: period kernel (SMC, allocation, RK4)")
         sim.reference = _Timed(sim.reference, "at", spent, "reference.at (records)")
-        sim.smc = _Timed(sim.smc, "control_floats", spent, "SMC (inner)")
-        sim.thrusters = _Timed(sim.thrusters, "allocate_floats", spent, "allocation (inner)")
-        sim.plant = _Timed(sim.plant, "step_floats", spent, "RK4 plant step (inner)")
         gc.collect()
-        t0 = time.perf_counter()
-        sim.run()
-        total = time.perf_counter() - t0
+        try:
+            t0 = time.perf_counter()
+            sim.run()
+            total = time.perf_counter() - t0
+        finally:
+            sim_module.period_kernel = kernel
         if best is None or total < best[0]:
             best = (total, spent)
     assert best is not None
     total, spent = best
-    parts = {**spent, "rest (loop, conversions, records)": total - sum(spent.values())}
+    parts = {**spent, "rest (noise, conversions, records)": total - sum(spent.values())}
     rows = [{"part": k, "ms": 1e3 * v, "share": v / total} for k, v in parts.items()]
     return [*rows, {"part": f"whole {name} {controller} run", "ms": 1e3 * total, "share": 1.0}]
 

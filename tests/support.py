@@ -9,7 +9,11 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+import pytest
+
 from uuv_dash import cli
+from uuv_dash import sim as sim_module
 
 
 def poll(what: str, pred: Callable[[], Any], timeout: float = 30.0, every: float = 0.005
@@ -32,3 +36,27 @@ def run_cli(argv: list[str]) -> tuple[int, str, str]:
         warnings.simplefilter("ignore", RuntimeWarning)
         code = cli.main(argv)
     return code, out.getvalue(), err.getvalue()
+
+
+class PlantFault:
+    """A plant gone bad, injected into the compiled loop: from the ``first``-th control period
+    (0-based, counted from installation) on, ``uuv_dash.sim.period_kernel`` is handed a true
+    velocity with a NaN in component ``dof``, after the outer controller has measured a finite
+    one. The NaN then runs through the real kernel (controller, allocation, RK4) as a blow-up
+    would. ``repair()`` ends the fault (it is not in the config, so a reset alone keeps it).
+    """
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch, first: int, dof: int) -> None:
+        self.real, self.first, self.dof = sim_module.period_kernel, first, dof
+        self.calls, self.broken = 0, True
+        monkeypatch.setattr(sim_module, "period_kernel", self)
+
+    def __call__(self, eta: np.ndarray, nu: np.ndarray, *rest: Any) -> tuple[Any, ...]:
+        if self.broken and self.calls >= self.first:
+            nu = nu.copy()
+            nu[self.dof] = np.nan
+        self.calls += 1
+        return self.real(eta, nu, *rest)
+
+    def repair(self) -> None:
+        self.broken = False

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from uuv_dash.allocation import Thrusters, thrust_matrix
+from uuv_dash.allocation import Thrusters, allocate_thrust, thrust_matrix
 from uuv_dash.config import ThrusterConfig
 
 RNG = np.random.default_rng(7)
@@ -138,3 +138,43 @@ def test_normalisation_uses_f_max() -> None:
     np.testing.assert_allclose(alloc.norm_demand, [0, 0, 0, 0, 0.5], atol=1e-15)
     np.testing.assert_allclose(th.max_tau()[2], 50.0, rtol=1e-12)
 
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled allocation (what Thrusters.allocate and the simulator's period kernel run)
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("saturate", [True, False])
+def test_allocation_kernel_is_pinv_and_clip(saturate: bool) -> None:
+    """allocate_thrust against numpy's B^+ tau, np.clip and B f on random forces, most of them
+    past the limits; with saturation off the applied force is the demanded one."""
+    cfg = ThrusterConfig(alpha_deg=37.0, lx=0.4, ly=0.3, f_max=90.0, saturate=saturate)
+    th = Thrusters(cfg)
+    pinv = np.linalg.pinv(thrust_matrix(cfg))
+    for _ in range(300):
+        tau = RNG.uniform(-1.0, 1.0, 4) * [500.0, 500.0, 200.0, 150.0]
+        f, f_applied, tau_applied, norm = (np.full(n, np.nan) for n in (5, 5, 4, 5))
+        given = tau.copy()
+        allocate_thrust(tau, th.B, th.B_pinv, cfg.f_max, saturate, f, f_applied, tau_applied,
+                        norm)
+        np.testing.assert_array_equal(tau, given)
+        np.testing.assert_allclose(f, pinv @ tau, rtol=1e-12, atol=1e-11)
+        np.testing.assert_array_equal(norm, f / cfg.f_max)
+        if saturate:
+            np.testing.assert_array_equal(f_applied, np.clip(f, -cfg.f_max, cfg.f_max))
+            np.testing.assert_allclose(tau_applied, thrust_matrix(cfg) @ f_applied, rtol=1e-12,
+                                       atol=1e-11)
+        else:
+            np.testing.assert_array_equal(f_applied, f)
+            np.testing.assert_array_equal(tau_applied, tau)
+        alloc = th.allocate(tau)  # the array API gives the same numbers
+        for got, want in zip((alloc.f_demand, alloc.f_applied, alloc.tau_applied,
+                              alloc.norm_demand), (f, f_applied, tau_applied, norm), strict=True):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_allocation_kernel_keeps_a_nan_demand_nan() -> None:
+    alloc = Thrusters(ThrusterConfig(saturate=True)).allocate(np.array([np.nan, 0, 0, 0]))
+    assert np.isnan(alloc.f_demand[:4]).all() and np.isnan(alloc.f_applied[:4]).all()
+    assert np.isnan(alloc.norm_demand[:4]).all() and np.isnan(alloc.tau_applied).any()

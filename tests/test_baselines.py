@@ -13,12 +13,12 @@ import math
 import numpy as np
 import pytest
 
-from uuv_dash.baselines import Backstepping, Pid, PlanResult, pose_error
+from uuv_dash.baselines import Backstepping, Pid, PlanResult, pid_force, pose_error
 from uuv_dash.config import BacksteppingConfig, PidConfig, RunConfig, SpiralReference
 from uuv_dash.metrics import metrics, stack
 from uuv_dash.reference import Reference, Spiral, Waypoints, make_reference
 from uuv_dash.sim import Simulation
-from uuv_dash.vehicle import eta_dot, rotation
+from uuv_dash.vehicle import eta_dot, rotation, ssa, wrap_angle
 
 
 def test_pose_error_wraps_heading_only() -> None:
@@ -186,3 +186,28 @@ def test_pid_still_has_error_at_30s(pid_run: tuple[Simulation, list],
     err_pid = np.array([np.linalg.norm(r.eta[:3] - r.eta_d[:3]) for r in records[100:]])
     err_bs = np.array([np.linalg.norm(r.eta[:3] - r.eta_d[:3]) for r in backstepping_run[1][100:]])
     assert err_pid.mean() > 10 * err_bs.mean()
+
+
+def test_pid_kernel_is_the_documented_law() -> None:
+    """pid_force on random gains and states against tau = J^T (kp e + ki int e + kd (eta_d_dot
+    - J nu)) in numpy, e with the wrapped heading error; the integral advances in place."""
+    rng = np.random.default_rng(17)
+    for _ in range(300):
+        gains = rng.uniform(0.0, 200.0, (3, 4))
+        integral = rng.normal(0.0, 0.5, 4)
+        eta_d, eta_d_dot = rng.uniform(-20, 20, 4), rng.normal(0, 1, 4)
+        eta, nu, dt = rng.uniform(-20, 20, 4), rng.normal(0, 1, 4), rng.uniform(1e-3, 0.05)
+        e = pose_error(eta_d, eta)
+        j = rotation(eta[3])
+        want = j.T @ (gains[0] * e + gains[1] * integral + gains[2] * (eta_d_dot - j @ nu))
+        state, tau = integral.copy(), np.full(4, np.nan)
+        pid_force(gains, state, eta_d, eta_d_dot, eta, nu, dt, tau)
+        np.testing.assert_allclose(tau, want, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(state, integral + dt * e, rtol=1e-14, atol=1e-15)
+
+
+def test_compiled_angle_wrap_is_ssa_exactly() -> None:
+    x = np.concatenate([np.random.default_rng(2).uniform(-1e4, 1e4, 5000),
+                        np.arange(-20, 21) * math.pi, np.arange(-20, 21) * math.pi / 2,
+                        [np.nextafter(-math.pi, -4.0), math.pi, -math.pi, 0.0, 1e300]])
+    np.testing.assert_array_equal([wrap_angle(v) for v in x], ssa(x))

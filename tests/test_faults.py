@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import piqp
 import pytest
-from support import poll, run_cli
+from support import PlantFault, poll, run_cli
 
 from uuv_dash import cli
 from uuv_dash import config as conf
@@ -278,25 +278,11 @@ def test_failures_keep_commands_inside_tightened_limits(forced: Callable[..., No
 # ---------------------------------------------------------------------------------------------
 
 
-class NanAfter:
-    """Wraps a plant; from its ``n``-th step on, the surge velocity is NaN."""
-
-    def __init__(self, plant: Any, n: int) -> None:
-        self.plant, self.n, self.calls = plant, n, 0
-
-    def step(self, *args: Any, **kw: Any) -> tuple[np.ndarray, np.ndarray]:
-        eta, nu = self.plant.step(*args, **kw)
-        self.calls += 1
-        if self.calls >= self.n:
-            nu = nu * np.array([np.nan, 1.0, 1.0, 1.0])
-        return eta, nu
-
-
 @pytest.mark.parametrize("controller", ["mpc-smc", "backstepping", "pid"])
-def test_injected_nan_stops_the_run_and_reset_recovers(controller: str) -> None:
+def test_injected_nan_stops_the_run_and_reset_recovers(controller: str,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     sim = Simulation(SHORT, controller)
-    clean = sim.plant
-    sim.plant = NanAfter(clean, 10 * SHORT.inner_steps + 3)  # mid-way through period 11
+    fault = PlantFault(monkeypatch, first=10, dof=0)  # a NaN surge velocity in period 11
     records = sim.run()
     assert len(records) == 11 and sim.diverged
     assert records[-1].status == "diverged"
@@ -305,7 +291,7 @@ def test_injected_nan_stops_the_run_and_reset_recovers(controller: str) -> None:
     with pytest.raises(DivergedError, match="not finite"):
         sim.step()
     assert sim.run() == []
-    sim.plant = clean
+    fault.repair()
     sim.reset()
     again = sim.run()
     assert len(again) == 20 and not sim.diverged and all(finite(r, controller) for r in again)
@@ -358,9 +344,9 @@ def runner() -> Iterator[SimRunner]:
         r.stop(2.0)
 
 
-def test_runner_pauses_on_blow_up_and_reset_recovers(runner: SimRunner) -> None:
-    clean = runner._sim.plant
-    runner._sim.plant = NanAfter(clean, 25 * SPIRAL.inner_steps)
+def test_runner_pauses_on_blow_up_and_reset_recovers(runner: SimRunner,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    fault = PlantFault(monkeypatch, first=24, dof=0)  # the 25th period ends non-finite
     runner.start()
     runner.play()
     snap = poll("the halt", lambda: (s := runner.snapshot()).halted and s)
@@ -375,7 +361,7 @@ def test_runner_pauses_on_blow_up_and_reset_recovers(runner: SimRunner) -> None:
     poll("the refusal", lambda: any(n.title == "Cannot play" for n in runner.drain_notices()))
     assert runner.snapshot().t == snap.t and runner.alive
     # Reset recovers (the plant is repaired first: the injected fault is not in the config).
-    runner._sim.plant = clean
+    fault.repair()
     runner.reset()
     runner.play()
     poll("time to advance after reset", lambda: runner.snapshot().t > 3.0)

@@ -6,13 +6,15 @@ MPC's own tests live in test_mpc.py.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
 import pytest
+from support import PlantFault
 
 from uuv_dash import config
-from uuv_dash.baselines import Backstepping
+from uuv_dash.baselines import Backstepping, Pid
 from uuv_dash.config import BacksteppingConfig, RunConfig
 from uuv_dash.sim import DivergedError, Simulation, StepRecord, run_config
 
@@ -230,27 +232,121 @@ def test_blow_up_sets_diverged_and_further_steps_raise(spiral_cfg: RunConfig) ->
     assert np.all(np.isfinite(sim.step().eta))
 
 
-class NanPlant:
-    """Wraps the plant; its step returns a NaN sway velocity (a plant gone bad)."""
-
-    def __init__(self, plant: object) -> None:
-        self.plant = plant
-
-    def step(self, *args: object, **kwargs: object) -> tuple[np.ndarray, np.ndarray]:
-        eta, nu = self.plant.step(*args, **kwargs)  # type: ignore[attr-defined]
-        return eta, nu * np.array([1.0, np.nan, 1.0, 1.0])
-
-
 def test_non_finite_plant_output_is_caught(spiral_cfg: RunConfig,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
     sim = Simulation(spiral_cfg, "backstepping")
     assert all(r.status == "ok" for r in sim.run(0.3))
-    monkeypatch.setattr(sim, "plant", NanPlant(sim.plant))
+    PlantFault(monkeypatch, first=0, dof=1)  # a NaN sway velocity from the next period on
     record = sim.step()
     assert record.status == "diverged" and sim.diverged
     assert np.isnan(record.nu[1])
     with pytest.raises(DivergedError):
         sim.step()
+
+
+# ---------------------------------------------------------------------------------------------
+# The period kernel against the pieces' array APIs, inner step by inner step
+# ---------------------------------------------------------------------------------------------
+
+
+def stepwise_period(sim: Simulation, before: dict, cmd: np.ndarray) -> dict:
+    """The control period ``sim`` has just run, rebuilt from ``before`` (its state then) with
+    the array APIs, one inner step at a time: AdaptiveSmc.control or Pid.force,
+    Thrusters.allocate, VehicleModel.step. The noise is drawn per measurement with
+    ``rng.normal(0, std)``, eta then nu, from a copy of the generator as it was; ``cmd`` is
+    the period's outer command."""
+    cfg, d = sim.cfg, sim.cfg.disturbance
+    n, dt = cfg.inner_steps, cfg.sim.inner_dt
+    rng = before["rng"]
+
+    def measure(eta: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if any(d.noise_eta_std):
+            eta = eta + rng.normal(0.0, d.noise_eta_std)
+        if any(d.noise_nu_std):
+            nu = nu + rng.normal(0.0, d.noise_nu_std)
+        return eta, nu
+
+    eta, nu = before["eta"], before["nu"]
+    eta_m, nu_m = measure(eta, nu)
+    prev, ramp = before["nu_cmd"], cfg.smc.command_hold == "ramp"
+    dnu = cmd - prev
+    state, saturated, s = before["smc_state"], before["saturated"], np.zeros(4)
+    pid = None
+    if sim.pid is not None:
+        pid = Pid(cfg.pid)
+        pid.integral = before["integral"]
+        ref = sim.reference.window(before["t"] + dt * np.arange(n))
+    taus, demands = [], []
+    for i in range(n):
+        if i > 0:
+            eta_m, nu_m = measure(eta, nu)
+        if pid is not None:
+            tau = pid.force(ref.eta[i], ref.eta_dot[i], eta_m, nu_m, dt)
+        else:
+            nu_c = prev + (i + 1) / n * dnu if ramp else cmd
+            rate = dnu / (n * dt) if ramp else np.zeros(4)
+            out = sim.smc.control(state, nu_c, rate, nu_m, dt, saturated)
+            tau, s, state = out.tau, out.s, out.state
+        alloc = sim.thrusters.allocate(tau)
+        taus.append(tau)
+        demands.append(alloc.norm_demand)
+        saturated = cfg.thrusters.saturate and bool(np.any(np.abs(alloc.norm_demand) > 1.0))
+        eta, nu = sim.plant.step(eta, nu, alloc.tau_applied, dt, sim.current, sim.tau_d)
+    demand = np.array(demands)
+    peak_row = np.abs(demand).argmax(axis=0)  # the first of equal magnitudes
+    return {"eta": eta, "nu": nu, "tau": np.sum(taus, axis=0) / n, "s": s,
+            "thrust": demand[peak_row, np.arange(5)], "sat_steps": (np.abs(demand) > 1.0).sum(0),
+            "smc_state": state, "integral": None if pid is None else pid.integral,
+            "saturated": saturated}
+
+
+PERIOD_CASES = {
+    "backstepping": ("backstepping", {}),  # its speed jumps saturate the thrusters
+    "noise, held command, current, disturbance, mismatch": ("backstepping", {
+        **NOISE, "smc.command_hold": "step", "disturbance.current": [0.2, -0.1, 0.05],
+        "disturbance.tau": [5.0, -5.0, 2.0, 0.5], "disturbance.mass_mismatch": 0.2,
+        "disturbance.damping_mismatch": -0.3}),
+    "no feed-forward, pose noise only": ("backstepping", {
+        "smc.feedforward": False, "disturbance.noise_eta_std": [0.02, 0.0, 0.01, 0.0]}),
+    "mpc-smc, velocity noise only": ("mpc-smc", {
+        "disturbance.noise_nu_std": [0.0, 0.01, 0.0, 0.005]}),
+    "pid with noise": ("pid", NOISE),
+    "pid, no saturation": ("pid", {"thrusters.saturate": False}),
+}
+
+
+@pytest.mark.parametrize(("controller", "values"), PERIOD_CASES.values(), ids=PERIOD_CASES)
+def test_period_kernel_equals_the_pieces_step_by_step(spiral_cfg: RunConfig, controller: str,
+                                                      values: dict) -> None:
+    sim = Simulation(short(spiral_cfg, 2.0, **values), controller)
+    sat_steps = []
+    while not sim.done:
+        before = {"eta": sim.eta, "nu": sim.nu, "nu_cmd": sim.nu_cmd, "t": sim.t,
+                  "smc_state": sim.smc_state, "saturated": sim._saturated,
+                  "integral": None if sim.pid is None else sim.pid.integral.copy(),
+                  "rng": copy.deepcopy(sim.rng)}
+        record = sim.step()
+        want = stepwise_period(sim, before, record.nu_cmd)
+        for name in ("eta", "nu", "tau", "thrust", "s"):
+            np.testing.assert_allclose(getattr(record, name), want[name], rtol=1e-12,
+                                       atol=1e-12, err_msg=f"{name} at t = {record.t}")
+        np.testing.assert_array_equal(record.sat_steps, want["sat_steps"])
+        assert sim._saturated == want["saturated"]
+        if sim.pid is None:
+            for name in ("sigma1", "sigma2", "tau_est"):
+                np.testing.assert_allclose(getattr(sim.smc_state, name),
+                                           getattr(want["smc_state"], name), rtol=1e-12,
+                                           atol=1e-12)
+        else:
+            np.testing.assert_allclose(sim.pid.integral, want["integral"], rtol=1e-12,
+                                       atol=1e-15)
+        # the generator is where per-measurement draws would have left it
+        assert sim.rng.bit_generator.state == before["rng"].bit_generator.state
+        sat_steps.append(record.sat_steps)
+    if controller == "backstepping" and not values:
+        # saturation, and periods where only some inner steps saturate, were exercised
+        counts = np.array(sat_steps)
+        assert ((counts > 0) & (counts < sim.cfg.inner_steps)).any() and counts.max() > 0
 
 
 # ---------------------------------------------------------------------------------------------

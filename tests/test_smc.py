@@ -18,7 +18,7 @@ import pytest
 from scipy.linalg import expm
 
 from uuv_dash.config import SmcConfig, VehicleConfig
-from uuv_dash.smc import AdaptiveSmc, SmcState
+from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel
 
 DT = 0.01
@@ -216,3 +216,54 @@ def test_adaptation_is_what_reaches_the_sliding_surface() -> None:
     assert np.abs(on.s[-1]).max() < 1e-6
     assert np.abs(off.e[-1]).max() < 1e-5  # no steady-state velocity error either way
 
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled law (what AdaptiveSmc.control and the simulator's period kernel run)
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("feedforward", [True, False])
+@pytest.mark.parametrize("saturated", [False, True])
+def test_smc_kernel_is_the_law_of_the_docstring(feedforward: bool, saturated: bool) -> None:
+    """smc_law on random gains, mismatched models and states against the module docstring's
+    formulas evaluated here with numpy; it writes tau and s and advances the state in place
+    (holds it while saturated), touching nothing else."""
+    rng = np.random.default_rng(3 + 2 * feedforward + saturated)
+    for _ in range(100):
+        cfg = SmcConfig(lam=tuple(rng.uniform(0.1, 5.0, 4)), k=tuple(rng.uniform(0.0, 500.0, 4)),
+                        gamma=tuple(rng.uniform(0.0, 100.0, 4)), feedforward=feedforward)
+        model = VehicleModel.from_config(VCFG, rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5))
+        sigma1, sigma2, tau_est = rng.normal(0, 0.3, 4), rng.normal(0, 0.1, 4), \
+            rng.normal(0, 30.0, 4)
+        nu_c, nu_c_dot, nu = rng.normal(0, 1.0, 4), rng.normal(0, 2.0, 4), rng.normal(0, 1.0, 4)
+        dt = rng.uniform(1e-3, 0.05)
+        lam, k, gamma = (np.array(v) for v in (cfg.lam, cfg.k, cfg.gamma))
+        e = nu_c - nu
+        s = e + 2 * lam * sigma1 + lam**2 * sigma2
+        ff = nu_c_dot if feedforward else 0.0
+        tau = (model.m_diag * (ff + 2 * lam * e + lam**2 * sigma1) + model.damping(nu)
+               + tau_est + k * s)
+        held = (sigma1, sigma2, tau_est)
+        advanced = (sigma1 + dt * e, sigma2 + dt * sigma1, tau_est + dt * gamma * s)
+        inputs = [a.copy() for a in (nu_c, nu_c_dot, nu)]
+        state = [a.copy() for a in (sigma1, sigma2, tau_est)]
+        tau_k, s_k = np.full(4, np.nan), np.full(4, np.nan)
+        smc_law(AdaptiveSmc(cfg, model).gains, feedforward, *state, *inputs, dt, saturated,
+                tau_k, s_k)
+        np.testing.assert_allclose(s_k, s, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(tau_k, tau, rtol=1e-12, atol=1e-9)
+        for got, want in zip(state, held if saturated else advanced, strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        for got, given in zip(inputs, (nu_c, nu_c_dot, nu), strict=True):
+            np.testing.assert_array_equal(got, given)
+
+
+def test_control_wraps_the_kernel_without_touching_its_state() -> None:
+    smc = AdaptiveSmc(FAST, PLANT)
+    st = SmcState(np.ones(4), 2 * np.ones(4), 3 * np.ones(4))
+    out = smc.control(st, NU_C, 0.0, np.zeros(4), DT)  # a scalar rate is broadcast
+    for value, given in zip((st.sigma1, st.sigma2, st.tau_est), (1.0, 2.0, 3.0), strict=True):
+        np.testing.assert_array_equal(value, given)
+    np.testing.assert_allclose(out.state.sigma1, 1.0 + DT * NU_C, rtol=1e-15)
+    assert out.tau.shape == out.s.shape == (4,)

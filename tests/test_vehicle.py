@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from uuv_dash.config import VehicleConfig
 from uuv_dash.vehicle import VehicleModel, current_body, eta_dot, rotation, ssa
@@ -279,3 +280,82 @@ def test_force_disturbance_adds_to_tau() -> None:
                                model.nu_dot(eta, nu, tau + tau_d), rtol=1e-15)
     np.testing.assert_allclose(model.nu_dot(eta, nu, tau),
                                (tau - model.damping(nu)) / model.m_diag, rtol=1e-15)
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled RK4 kernel (what VehicleModel.step and the simulator's period kernel run)
+# ---------------------------------------------------------------------------------------------
+
+
+def _derivative(model: VehicleModel, x: np.ndarray, tau: np.ndarray, current: np.ndarray,
+                tau_d: np.ndarray) -> np.ndarray:
+    """d/dt [eta; nu] of eqs. 3-4 written here with numpy: J(psi) nu and
+    M^-1 (tau + tau_d - D(nu_r) nu_r), nu_r = nu - J(psi)^T [V_c; 0]."""
+    eta, nu = x[:4], x[4:]
+    j = rotation(eta[3])
+    nu_r = nu - j.T @ np.append(current, 0.0)
+    damping = (model.d_lin + model.d_quad * np.abs(nu_r)) * nu_r
+    return np.concatenate([j @ nu, (tau + tau_d - damping) / model.m_diag])
+
+
+def _numpy_rk4(model: VehicleModel, eta: np.ndarray, nu: np.ndarray, tau: np.ndarray,
+               dt: float, current: np.ndarray, tau_d: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The classical RK4 step on the stacked state, as in any textbook."""
+    def f(x: np.ndarray) -> np.ndarray:
+        return _derivative(model, x, tau, current, tau_d)
+
+    x = np.concatenate([eta, nu])
+    k1 = f(x)
+    k2 = f(x + dt / 2 * k1)
+    k3 = f(x + dt / 2 * k2)
+    k4 = f(x + dt * k3)
+    x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x[:4], x[4:]
+
+
+@pytest.mark.parametrize("with_current", [True, False])
+def test_rk4_kernel_is_the_classical_rk4_of_eqs_3_and_4(with_current: bool) -> None:
+    rng = np.random.default_rng(11)
+    model = VehicleModel.from_config(VehicleConfig(), 1.3, 0.7)  # not the default numbers
+    zero3, zero4 = np.zeros(3), np.zeros(4)
+    for _ in range(200):
+        eta, nu = rng.uniform(-5, 5, 4), rng.uniform(-1.5, 1.5, 4)
+        tau, dt = rng.uniform(-300, 300, 4), rng.uniform(1e-3, 0.1)
+        current = rng.uniform(-0.5, 0.5, 3) if with_current else None
+        tau_d = rng.uniform(-20, 20, 4) if with_current else None
+        got = model.step(eta, nu, tau, dt, current=current, tau_d=tau_d)
+        want = _numpy_rk4(model, eta, nu, tau, dt, zero3 if current is None else current,
+                          zero4 if tau_d is None else tau_d)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-12)
+
+
+def test_rk4_kernel_follows_solve_ivp_over_a_short_horizon() -> None:
+    """2 s of 0.01 s steps against an adaptive high-order solution of the same ODE: RK4's global
+    error here is below 1e-9, far below any modelling error (the horizon turns the vehicle by
+    ~0.5 rad and passes through the current's drag)."""
+    model = VehicleModel.from_config(VehicleConfig())
+    eta0, nu0 = np.array([1.0, -2.0, 0.5, 0.3]), np.array([0.4, -0.2, 0.1, 0.2])
+    tau, current, tau_d = np.array([60.0, -40.0, 30.0, 6.0]), np.array([0.3, -0.2, 0.05]), \
+        np.array([-5.0, 8.0, 2.0, -1.0])
+    eta, nu = simulate(model, 0.01, 2.0, eta0, nu0, tau, current=current, tau_d=tau_d)
+    sol = solve_ivp(lambda _t, x: _derivative(model, x, tau, current, tau_d), (0.0, 2.0),
+                    np.concatenate([eta0, nu0]), method="DOP853", rtol=1e-12, atol=1e-12)
+    assert sol.success and abs(sol.y[3, -1] - eta0[3]) > 0.4
+    np.testing.assert_allclose(np.concatenate([eta, nu]), sol.y[:, -1], rtol=0, atol=1e-8)
+
+
+def test_rk4_kernel_propagates_non_finite_values_without_raising() -> None:
+    """A blown-up state must reach the simulator's "diverged" check: compiled, cos(inf) is NaN
+    (Python's math.cos would raise) and NaN flows on, nothing raises."""
+    model = VehicleModel.from_config(VehicleConfig())
+    nu, tau = np.array([0.1, 0.2, 0.0, 0.1]), np.ones(4)
+    eta, nu_next = model.step(np.array([0.0, 0.0, 0.0, np.inf]), nu, tau, 0.01,
+                              current=np.array([0.1, 0.0, 0.0]))
+    assert np.isnan(eta[:2]).all() and not np.isfinite(eta[3])
+    assert np.isnan(nu_next[:2]).all()  # through the relative velocity J(psi)^T V_c
+    eta, nu_next = model.step(np.zeros(4), np.array([np.nan, 0.0, 0.0, 0.0]), tau, 0.01)
+    assert np.isnan(eta[:2]).all() and np.isnan(nu_next[0])
+    _, nu_next = model.step(np.zeros(4), np.zeros(4), np.array([np.inf, 0, 0, 0]), 0.01)
+    assert not np.isfinite(nu_next[0]) and np.isfinite(nu_next[1:]).all()

@@ -8,12 +8,12 @@ x forward, y starboard, z down (NED body axes); N positive turns the bow to star
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from uuv_dash.config import ThrusterConfig
+from uuv_dash.jit import floats, kernel
 
 Array = np.ndarray
 
@@ -50,34 +50,45 @@ class Thrusters:
 
     def __init__(self, cfg: ThrusterConfig) -> None:
         self.cfg = cfg
-        self.B = thrust_matrix(cfg)
-        self.B_pinv = np.linalg.pinv(self.B)
+        self.B = floats(thrust_matrix(cfg))
+        self.B_pinv = floats(np.linalg.pinv(self.B))
         self.f_max = cfg.f_max
-        self._rows = tuple(tuple(row) for row in self.B.tolist())  # for allocate_floats
-        self._pinv_rows = tuple(tuple(row) for row in self.B_pinv.tolist())
 
     def allocate(self, tau: Array) -> Allocation:
-        """Allocate tau (4,) to the five thrusters; the demand is kept whatever happens."""
-        f = self.B_pinv @ tau
-        applied = np.clip(f, -self.f_max, self.f_max) if self.cfg.saturate else f
-        tau_applied = tau if applied is f else self.B @ applied
-        return Allocation(f, applied, tau_applied, f / self.f_max)
-
-    def allocate_floats(self, tau: Sequence[float]) -> tuple[list[float], Sequence[float]]:
-        """:meth:`allocate` on plain floats for the simulator's inner loop: (normalised demand
-        (5), delivered tau (4)), the same arithmetic written out (numpy's cost per call on
-        these tiny matrices is many times the work)."""
-        t0, t1, t2, t3 = tau
-        f = [b0 * t0 + b1 * t1 + b2 * t2 + b3 * t3 for b0, b1, b2, b3 in self._pinv_rows]
-        f_max = self.f_max
-        norm = [x / f_max for x in f]
-        if not self.cfg.saturate:
-            return norm, tau
-        # a NaN demand stays NaN, as np.clip leaves it
-        a0, a1, a2, a3, a4 = [f_max if x > f_max else -f_max if x < -f_max else x for x in f]
-        return norm, [b0 * a0 + b1 * a1 + b2 * a2 + b3 * a3 + b4 * a4
-                      for b0, b1, b2, b3, b4 in self._rows]
+        """Allocate tau (4,) to the five thrusters (:func:`allocate_thrust`); the demand is kept
+        whatever happens."""
+        f, f_applied, tau_applied, norm = np.empty(5), np.empty(5), np.empty(4), np.empty(5)
+        allocate_thrust(floats(tau, (4,)), self.B, self.B_pinv, float(self.f_max),
+                        bool(self.cfg.saturate), f, f_applied, tau_applied, norm)
+        return Allocation(f, f_applied, tau_applied, norm)
 
     def max_tau(self) -> Array:
         """Largest pure force per DOF (4,) reachable without saturating any thruster."""
         return self.f_max / np.abs(self.B_pinv).max(axis=0)
+
+
+@kernel
+def allocate_thrust(tau: Array, B: Array, B_pinv: Array, f_max: float, saturate: bool,
+                    f: Array, f_applied: Array, tau_applied: Array, norm: Array) -> None:
+    """f = B^+ tau, clipped at +-f_max (N) if ``saturate``: writes the fields of
+    :class:`Allocation` into f (5,), f_applied (5,), tau_applied = B f_applied (4,) and
+    norm = f / f_max (5,). Without saturation f_applied is f and tau_applied is tau.
+
+    ``B`` (4, 5), ``B_pinv`` (5, 4). The sums run in index order (a BLAS product may add in
+    another order, which changes the last bit).
+    """
+    for i in range(5):
+        f[i] = (B_pinv[i, 0] * tau[0] + B_pinv[i, 1] * tau[1] + B_pinv[i, 2] * tau[2]
+                + B_pinv[i, 3] * tau[3])
+        norm[i] = f[i] / f_max
+        x = f[i]
+        if saturate:  # a NaN demand stays NaN, as np.clip leaves it
+            x = f_max if x > f_max else -f_max if x < -f_max else x
+        f_applied[i] = x
+    if not saturate:
+        tau_applied[:] = tau
+        return
+    for j in range(4):
+        tau_applied[j] = (B[j, 0] * f_applied[0] + B[j, 1] * f_applied[1]
+                          + B[j, 2] * f_applied[2] + B[j, 3] * f_applied[3]
+                          + B[j, 4] * f_applied[4])

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from math import cos, sin
 
 import numpy as np
 
 from uuv_dash.config import BacksteppingConfig, PidConfig
+from uuv_dash.jit import floats, kernel
 from uuv_dash.reference import Reference
-from uuv_dash.vehicle import rotation, ssa
+from uuv_dash.vehicle import rotation, ssa, wrap_angle
 
 Array = np.ndarray
 
@@ -70,16 +72,43 @@ class Pid:
     """Force-level PID; its integral is the only state (kept in the object, reset by ``reset``)."""
 
     def __init__(self, cfg: PidConfig) -> None:
-        self.kp, self.ki, self.kd = (np.asarray(g) for g in (cfg.kp, cfg.ki, cfg.kd))
+        # (3, 4), rows kp, ki, kd as pid_force takes them; kp, ki, kd are views of the rows
+        self.gains = floats([cfg.kp, cfg.ki, cfg.kd])
+        self.kp, self.ki, self.kd = self.gains
         self.integral = np.zeros(4)
 
     def reset(self) -> None:
         self.integral = np.zeros(4)
 
     def force(self, eta_d: Array, eta_d_dot: Array, eta: Array, nu: Array, dt: float) -> Array:
-        """tau (4,) for one inner step of ``dt`` seconds."""
-        e = pose_error(eta_d, eta)
-        j = rotation(eta[3])
-        tau = j.T @ (self.kp * e + self.ki * self.integral + self.kd * (eta_d_dot - j @ nu))
-        self.integral = self.integral + dt * e
+        """tau (4,) for one inner step of ``dt`` seconds (:func:`pid_force`)."""
+        integral, tau = np.array(self.integral, dtype=float), np.empty(4)
+        pid_force(self.gains, integral, floats(eta_d, _V), floats(eta_d_dot, _V),
+                  floats(eta, _V), floats(nu, _V), float(dt), tau)
+        self.integral = integral
         return tau
+
+
+_V = (4,)
+
+
+@kernel
+def pid_force(gains: Array, integral: Array, eta_d: Array, eta_d_dot: Array, eta: Array,
+              nu: Array, dt: float, tau: Array) -> None:
+    """tau = J(psi)^T (kp e + ki int e + kd (eta_d_dot - J(psi) nu)), e = eta_d - eta with the
+    heading error wrapped (:func:`pose_error`): writes tau (4,) and advances ``integral`` (4,)
+    in place by dt e (``dt`` in s). ``gains`` (3, 4) holds kp, ki, kd.
+
+    J(psi) (eq. 3) is written out: its rotation block only touches x and y.
+    """
+    c, s = cos(eta[3]), sin(eta[3])
+    j_nu = (c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2], nu[3])
+    for j in range(4):
+        e = eta_d[j] - eta[j]
+        if j == 3:
+            e = wrap_angle(e)
+        tau[j] = gains[0, j] * e + gains[1, j] * integral[j] + gains[2, j] * (
+            eta_d_dot[j] - j_nu[j])
+        integral[j] = integral[j] + dt * e
+    x0, x1 = tau[0], tau[1]  # tau holds x = kp e + ...; J^T rotates its first two entries
+    tau[0], tau[1] = c * x0 + s * x1, -s * x0 + c * x1

@@ -15,18 +15,79 @@ The options, and why:
   web server's threads stay responsive.
 * no ``fastmath``: IEEE semantics and the written order of operations, so a kernel gives the
   same floats as the same arithmetic in Python.
+
+A kernel that calls kernels of other files (the simulator's period kernel calls the SMC, the
+allocation, the PID and the RK4) has a caveat: numba's cache is keyed on the kernel's own file
+only, and the cached code has the callees compiled into it, so an edit of a callee's file would
+leave a stale kernel in use. Such a kernel is therefore cached in a folder named after a hash
+of those other files (``kernels-<hash>`` in the module's ``__pycache__``, or under
+``NUMBA_CACHE_DIR`` if that is set): an edit of any of them leads to a fresh compilation.
+Callees are found by the global names the kernel uses, so call other kernels by their imported
+name (``smc_law(...)``, not ``smc.smc_law(...)``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import hashlib
+import inspect
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 import numba
+import numba.extending
+import numpy as np
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def kernel(fn: F) -> F:
     """``fn`` compiled in nopython mode with the options above."""
-    return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)  # type: ignore[no-any-return]
+    own = inspect.getfile(fn)
+    with _cache_keyed_on(sorted(_kernel_files(fn) - {own}), own):
+        return numba.njit(cache=True, error_model="numpy", nogil=True)(fn)  # type: ignore[no-any-return]
+
+
+def _kernel_files(fn: Callable[..., Any]) -> set[str]:
+    """The source files of ``fn`` and of every kernel it calls by a global name, recursively."""
+    files = {inspect.getfile(fn)}
+    for name in fn.__code__.co_names:
+        callee = fn.__globals__.get(name)
+        if numba.extending.is_jitted(callee):
+            files |= _kernel_files(callee.py_func)
+    return files
+
+
+@contextmanager
+def _cache_keyed_on(files: list[str], own: str) -> Iterator[None]:
+    """While a kernel is decorated (numba picks its cache folder then): a cache folder named
+    after the contents of ``files``, if there are any."""
+    if not files:
+        yield
+        return
+    digest = hashlib.sha256()
+    for path in files:
+        with open(path, "rb") as f:
+            digest.update(os.path.basename(path).encode() + b"\0" + f.read())
+    previous = numba.config.CACHE_DIR
+    base = previous or os.path.join(os.path.dirname(own), "__pycache__")
+    numba.config.CACHE_DIR = os.path.join(base, f"kernels-{digest.hexdigest()[:16]}")
+    try:
+        yield
+    finally:
+        numba.config.CACHE_DIR = previous
+
+
+def floats(v: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """``v`` as a C-contiguous, writable float64 array, broadcast to ``shape`` if given.
+
+    That is the one array type the kernels are called with: numba compiles (and caches) one
+    specialisation per argument type, and a read-only or strided array would be another one.
+    """
+    a = np.asarray(v, dtype=np.float64)
+    if shape is not None and a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if not (a.flags.c_contiguous and a.flags.writeable):
+        a = a.copy(order="C")
+    return a

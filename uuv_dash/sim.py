@@ -8,24 +8,28 @@ measured and recorded). ``Simulation.step`` advances one control period T = ``mp
   with nu_c ramped across the period (``smc.command_hold == "ramp"``) or held;
 * ``pid``: a force-level PID at every inner step (it has no velocity command: nu_cmd is NaN).
 
+The inner steps of a period run as one compiled kernel, ``period_kernel``, which calls the
+pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_thrust``, ``rk4_step``: the same
+code their array APIs wrap). The outer controller, the noise draw and the record stay in Python.
+
 Measurement noise (seeded) corrupts what the controllers see, never the plant's own state.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
-from uuv_dash.allocation import Thrusters
-from uuv_dash.baselines import Backstepping, Pid, pose_error
+from uuv_dash.allocation import Thrusters, allocate_thrust
+from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
 from uuv_dash.config import RunConfig
+from uuv_dash.jit import floats, kernel
 from uuv_dash.reference import Reference, make_reference
-from uuv_dash.smc import AdaptiveSmc, SmcState
-from uuv_dash.vehicle import VehicleModel
+from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
+from uuv_dash.vehicle import VehicleModel, rk4_step
 
 Array = np.ndarray
 
@@ -109,6 +113,9 @@ class Simulation:
         self.pid = Pid(cfg.pid) if self.controller == "pid" else None
         self.current = np.asarray(d.current, dtype=float)
         self.tau_d = np.asarray(d.tau, dtype=float)
+        # measurement noise std (4,) of eta and of nu, None for a channel without noise
+        self._noise_std = tuple(np.asarray(std, dtype=float) if any(std) else None
+                                for std in (d.noise_eta_std, d.noise_nu_std))
         if new_outer:
             self.outer = make_outer(cfg, self.controller)
         elif self.controller == "mpc-smc":
@@ -157,13 +164,21 @@ class Simulation:
 
     # -- stepping ----------------------------------------------------------------------------
 
-    def _measure(self, eta: Array, nu: Array) -> tuple[Array, Array]:
-        d = self.cfg.disturbance
-        if any(d.noise_eta_std):
-            eta = eta + self.rng.normal(0.0, d.noise_eta_std)
-        if any(d.noise_nu_std):
-            nu = nu + self.rng.normal(0.0, d.noise_nu_std)
-        return eta, nu
+    def _noise(self, n: int) -> tuple[Array, Array]:
+        """The measurement noise of one period, for eta and for nu: (n, 4) each, row 0 for the
+        outer controller's measurement and row i for inner step i's; (0, 4) for a channel
+        whose standard deviations are all zero (it is not drawn at all).
+
+        One draw in the order the measurements are made (eta, then nu, at each), which is the
+        order in which one ``rng.normal(0, std)`` per measurement and channel would draw them;
+        each value is formed as Generator.normal forms it, 0 + std z.
+        """
+        eta_std, nu_std = self._noise_std
+        if eta_std is None and nu_std is None:
+            return _NO_ROWS, _NO_ROWS
+        z = self.rng.standard_normal((n, (eta_std is not None) + (nu_std is not None), 4))
+        return (_NO_ROWS if eta_std is None else 0.0 + eta_std * z[:, 0],
+                _NO_ROWS if nu_std is None else 0.0 + nu_std * z[:, -1])  # nu's draws last
 
     def step(self) -> StepRecord:
         """Advance one control period and return its record."""
@@ -176,84 +191,59 @@ class Simulation:
     def _step(self) -> StepRecord:
         cfg = self.cfg
         n_inner, dt = cfg.inner_steps, cfg.sim.inner_dt
-        period = n_inner * dt
-        eta_m, nu_m = self._measure(self.eta, self.nu)
+        eta_noise, nu_noise = self._noise(n_inner)
+        eta_m = self.eta + eta_noise[0] if len(eta_noise) else self.eta
+        nu_m = self.nu + nu_noise[0] if len(nu_noise) else self.nu
         prev_cmd = self.nu_cmd
         plan = None
         if self.outer is not None:
             plan = self.outer.step(self.t, eta_m, prev_cmd, self.reference)
-            cmd = np.asarray(plan.nu_cmd, dtype=float)
+            cmd = floats(plan.nu_cmd)
         else:
             cmd = np.full(4, np.nan)
-        ramp = cfg.smc.command_hold == "ramp"
         dnu = cmd - prev_cmd
-        cmd_rate = (dnu / period if ramp else np.zeros(4)).tolist()
-
-        # The inner loop runs on plain floats: on 4- and 5-vectors numpy's fixed cost per call
-        # is many times the arithmetic (see docs/performance.md). Same operations, same order.
-        eta, nu = self.eta.tolist(), self.nu.tolist()
-        eta_mf, nu_mf = eta_m.tolist(), nu_m.tolist()
-        if ramp:  # nu_c at each inner step, ramped from the previous command to the new one
-            fracs = np.arange(1, n_inner + 1) / n_inner
-            commands = (prev_cmd + fracs[:, None] * dnu).tolist()
-        else:
-            commands = [cmd.tolist()] * n_inner
-        st = self.smc_state
-        smc = (st.sigma1.tolist(), st.sigma2.tolist(), st.tau_est.tolist())
-        current, tau_d = self.current.tolist(), self.tau_d.tolist()
-        # The loop's callees, looked up once (ten times a period adds up at this rate).
-        plant_step, allocate = _float_step(self.plant), self.thrusters.allocate_floats
-        control, pid = self.smc.control_floats, self.pid
+        pid = self.pid
         if pid is not None:  # the reference at every inner step, in one evaluation
             ref = self.reference.window(self.t + dt * np.arange(n_inner))
-        forces: list[list[float]] = []  # demanded tau and normalised thrust per inner step
-        demands: list[list[float]] = []
-        s = [0.0] * 4
-        saturated = self._saturated
-        saturate = cfg.thrusters.saturate
-        noisy = any(cfg.disturbance.noise_eta_std) or any(cfg.disturbance.noise_nu_std)
-        for i in range(n_inner):
-            if i > 0:
-                if noisy:
-                    e_m, n_m = self._measure(np.array(eta), np.array(nu))
-                    eta_mf, nu_mf = e_m.tolist(), n_m.tolist()
-                else:
-                    eta_mf, nu_mf = eta, nu
-            if pid is not None:
-                tau = pid.force(ref.eta[i], ref.eta_dot[i], np.array(eta_mf), np.array(nu_mf),
-                                dt).tolist()
-            else:
-                tau, s, smc = control(smc, commands[i], cmd_rate, nu_mf, dt, saturated)
-            demand, tau_applied = allocate(tau)
-            forces.append(tau)
-            demands.append(demand)
-            saturated = saturate and any([abs(x) > 1.0 for x in demand])
-            eta, nu = plant_step(eta, nu, tau_applied, dt, current, tau_d)
-        peak, sat = _thrust_summary(np.array(demands))
+            ref_eta, ref_eta_dot, integral = floats(ref.eta), floats(ref.eta_dot), pid.integral
+        else:
+            ref_eta, ref_eta_dot, integral = _NO_ROWS, _NO_ROWS, _ZEROS
+        # The inner steps run as one compiled call: on 4- and 5-vectors the interpreter's (or
+        # numpy's) cost per operation is many times the arithmetic (docs/performance.md).
+        st, plant, thrusters = self.smc_state, self.plant, self.thrusters
+        vectors, peak, sat, saturated = period_kernel(
+            self.eta, self.nu, eta_m, nu_m, eta_noise, nu_noise,
+            st.sigma1, st.sigma2, st.tau_est, self._saturated, pid is not None, integral,
+            ref_eta, ref_eta_dot, prev_cmd, dnu, cmd, cfg.smc.command_hold == "ramp", n_inner,
+            dt, self.smc.gains, cfg.smc.feedforward, _PID_OFF if pid is None else pid.gains,
+            plant.coefficients, self.current, self.tau_d, thrusters.B, thrusters.B_pinv,
+            thrusters.f_max, cfg.thrusters.saturate)
+        eta, nu, sigma1, sigma2, tau_est, s, integral, tau_sum = vectors  # rows ETA ... TAU_SUM
 
         self.k += 1
-        self.t = self.k * period
-        eta_a, nu_a = np.array(eta), np.array(nu)
-        if not (all(map(math.isfinite, eta)) and all(map(math.isfinite, nu))):
+        self.t = self.k * (n_inner * dt)
+        if not all(map(math.isfinite, eta.tolist() + nu.tolist())):
             self.diverged = True
             status = "diverged"
         else:
             status = plan.status if plan is not None else "ok"
-        self.eta, self.nu = eta_a, nu_a
-        if self.pid is None:
-            self.smc_state = SmcState(*(np.array(v) for v in smc))
+        self.eta, self.nu = eta, nu
+        if pid is None:
+            self.smc_state = SmcState(sigma1, sigma2, tau_est)
+        else:
+            pid.integral = integral
         self._saturated = saturated
         if self.outer is not None:
             self.nu_cmd = cmd
         eta_d, _, nu_d = self.reference.at(self.t)
         return StepRecord(
-            t=self.t, eta=eta_a, nu=nu_a, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-            tau=np.add.reduce(np.array(forces), axis=0) / n_inner, thrust=peak, sat_steps=sat,
+            t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
+            tau=tau_sum / n_inner, thrust=peak, sat_steps=sat,
             predicted=getattr(plan, "predicted_eta", None),
             solve_time_s=float(getattr(plan, "solve_time_s", 0.0)),
             step_time_s=float(getattr(plan, "step_time_s", 0.0)),
             status=status, iterations=int(getattr(plan, "iterations", 0)),
-            s=np.array(s), tau_est=self.smc_state.tau_est,
+            s=s, tau_est=self.smc_state.tau_est,
         )
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
@@ -270,36 +260,112 @@ class Simulation:
         return float(np.linalg.norm(pose_error(eta_d, self.eta)[:3]))
 
 
+_NO_ROWS = np.zeros((0, 4))
+"""No noise or no reference rows: the (0, 4) stand-in the period kernel takes."""
+_ZEROS = np.zeros(4)
+_PID_OFF = np.zeros((3, 4))
+
+
 def signed_peak(values: Array) -> Array:
     """Per column of ``values`` (n, m) the entry of largest magnitude (the first of equal ones),
     0 where all are 0 or there are no rows; NaN entries are passed over."""
-    if len(values) == 0:
-        return np.zeros(values.shape[1:])
-    mag = np.abs(values)
-    mag[np.isnan(mag)] = -1.0
-    rows, cols = mag.argmax(axis=0), np.arange(values.shape[1])
-    return np.where(mag[rows, cols] > 0.0, values[rows, cols], 0.0)
+    return thrust_summary(floats(values))[0]
 
 
-def _thrust_summary(demand: Array) -> tuple[Array, Array]:
-    """(signed peak, steps with |demand| > 1) of a period's normalised thrust (inner steps, 5)."""
-    return signed_peak(demand), (np.abs(demand) > 1.0).sum(axis=0)
+@kernel
+def thrust_summary(values: Array) -> tuple[Array, Array]:
+    """(:func:`signed_peak`, count of entries with |value| > 1) per column of ``values``
+    (n, m), shapes (m,) and (m,) int: for normalised thrust, the peak and the saturated steps."""
+    peak, count = np.zeros(values.shape[1]), np.zeros(values.shape[1], np.int64)
+    mag = np.zeros(values.shape[1])  # of the peak so far; a NaN never compares greater
+    for i in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            m = abs(values[i, j])
+            if m > mag[j]:
+                mag[j], peak[j] = m, values[i, j]
+            if m > 1.0:
+                count[j] += 1
+    return peak, count
 
 
-def _float_step(plant: Any) -> Callable[..., tuple[list[float], list[float]]]:
-    """The plant's integrator on lists of floats (``VehicleModel.step_floats``). A stand-in
-    plant with only the array ``step`` (tests inject faults so) is wrapped to the same form."""
-    fast = getattr(plant, "step_floats", None)
-    if fast is not None:
-        return fast
+ETA, NU, SIGMA1, SIGMA2, TAU_EST, S, INTEGRAL, TAU_SUM = range(8)
+"""Rows of the (8, 4) vectors :func:`period_kernel` returns."""
 
-    def step(eta: list[float], nu: list[float], tau: Sequence[float], dt: float,
-             current: list[float], tau_d: list[float]) -> tuple[list[float], list[float]]:
-        e, n = plant.step(np.array(eta), np.array(nu), np.array(tau), dt, np.array(current),
-                          np.array(tau_d))
-        return np.asarray(e, dtype=float).tolist(), np.asarray(n, dtype=float).tolist()
 
-    return step
+@kernel
+def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise: Array,
+                  nu_noise: Array, sigma1_0: Array, sigma2_0: Array, tau_est0: Array,
+                  saturated: bool, pid: bool, integral0: Array, ref_eta: Array,
+                  ref_eta_dot: Array, prev_cmd: Array, dnu: Array, cmd: Array, ramp: bool,
+                  n_inner: int, dt: float, smc_gains: Array, feedforward: bool,
+                  pid_gains: Array, plant: Array, current: Array, tau_d: Array, B: Array,
+                  B_pinv: Array, f_max: float, saturate: bool,
+                  ) -> tuple[Array, Array, Array, bool]:
+    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
+    allocation -> RK4 plant at each, in that order. The inputs are not changed.
+
+    State in: the true eta0, nu0 (4,); what the controllers see at the first inner step,
+    eta_m, nu_m (4,); the noise of the later ones, rows 1.. of eta_noise, nu_noise (n_inner, 4),
+    or (0, 4) for none (``Simulation._noise``); the SMC state sigma1_0, sigma2_0, tau_est0 (4,)
+    and the anti-windup flag ``saturated`` of the step before.
+
+    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26, gains (7, 4))
+    tracking nu_c ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the
+    ramp's rate as nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
+    (:func:`~uuv_dash.baselines.pid_force`, gains (3, 4), its integral0 (4,)) on the reference
+    rows ref_eta, ref_eta_dot (n_inner, 4). Then the allocation
+    (:func:`~uuv_dash.allocation.allocate_thrust`, B (4, 5), B^+ (5, 4), f_max in N, clipped if
+    ``saturate``) and the plant (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, coefficients
+    (3, 4), earth-frame current (3,), force disturbance tau_d (4,)). While a demanded thrust is
+    past f_max (saturation on), the next step's SMC integrators hold (anti-windup).
+
+    Returns (vectors, peak, sat_steps, saturated): ``vectors`` (8, 4) with rows (ETA ...
+    TAU_SUM) eta, nu, sigma1, sigma2, tau_est after the period (the SMC's as given under the
+    PID), the SMC's last surface s (zeros under the PID), the PID's integral (as given under
+    the SMC) and the sum of the demanded tau over the inner steps; per thruster (5,) the
+    signed peak of the normalised demand and the number of inner steps with |demand| > 1; and
+    the last step's anti-windup flag.
+    """
+    vectors = np.zeros((8, 4))  # the state is advanced in these rows, the inputs are kept
+    eta, nu, integral, tau_sum = vectors[ETA], vectors[NU], vectors[INTEGRAL], vectors[TAU_SUM]
+    sigma1, sigma2, tau_est, s = vectors[SIGMA1], vectors[SIGMA2], vectors[TAU_EST], vectors[S]
+    eta[:], nu[:], integral[:] = eta0, nu0, integral0
+    sigma1[:], sigma2[:], tau_est[:] = sigma1_0, sigma2_0, tau_est0
+    nu_c = cmd.copy()  # the held command, or the ramp's value at each step
+    rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
+    tau, tau_applied = np.empty(4), np.empty(4)
+    measured_eta, measured_nu = np.empty(4), np.empty(4)  # the later steps' noisy measurements
+    f, f_applied, demands = np.empty(5), np.empty(5), np.empty((n_inner, 5))
+    for i in range(n_inner):
+        if i > 0:  # measured from the state the step before left
+            eta_m, nu_m = eta, nu
+            if eta_noise.shape[0]:
+                for j in range(4):
+                    measured_eta[j] = eta[j] + eta_noise[i, j]
+                eta_m = measured_eta
+            if nu_noise.shape[0]:
+                for j in range(4):
+                    measured_nu[j] = nu[j] + nu_noise[i, j]
+                nu_m = measured_nu
+        if pid:
+            pid_force(pid_gains, integral, ref_eta[i], ref_eta_dot[i], eta_m, nu_m, dt, tau)
+        else:
+            if ramp:
+                for j in range(4):
+                    nu_c[j] = prev_cmd[j] + (i + 1) / n_inner * dnu[j]
+            smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, nu_c, rate, nu_m, dt,
+                    saturated, tau, s)
+        allocate_thrust(tau, B, B_pinv, f_max, saturate, f, f_applied, tau_applied,
+                        demands[i])
+        tau_sum += tau
+        over = False
+        for k in range(5):
+            if abs(demands[i, k]) > 1.0:
+                over = True
+        saturated = saturate and over
+        rk4_step(eta, nu, tau_applied, dt, plant, current, True, tau_d)
+    peak, sat_steps = thrust_summary(demands)
+    return vectors, peak, sat_steps, saturated
 
 
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:

@@ -17,12 +17,12 @@ decoupled, neutrally buoyant model, so eq. 24's C/(2 Lambda) term vanishes.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from uuv_dash.config import SmcConfig
+from uuv_dash.jit import floats, kernel
 from uuv_dash.vehicle import VehicleModel
 
 Array = np.ndarray
@@ -59,10 +59,10 @@ class AdaptiveSmc:
         self.lam = np.asarray(cfg.lam)
         self.k = np.asarray(cfg.k)
         self.gamma = np.asarray(cfg.gamma)
-        # Per DOF, for control_floats: 2 lambda, lambda^2, M_hat, D_hat's two terms, K, Gamma.
-        self._dof = tuple(zip((2.0 * self.lam).tolist(), (self.lam**2).tolist(),
-                              *model.coefficients, self.k.tolist(),
-                              self.gamma.tolist(), strict=True))
+        # (7, 4), the rows of smc_law's gains: 2 Lambda, Lambda^2, M_hat, D_hat's two terms,
+        # K, Gamma (named by TWO_LAM ... GAMMA below).
+        self.gains = np.array([2.0 * self.lam, self.lam**2, *model.coefficients, self.k,
+                               self.gamma], dtype=float)
 
     def control(self, state: SmcState, nu_c: Array, nu_c_dot: Array, nu: Array,
                 dt: float, saturated: bool = False) -> SmcOutput:
@@ -72,41 +72,43 @@ class AdaptiveSmc:
         the thrusters are ``saturated``: then they hold (conditional-integration anti-windup),
         because integrating an error the actuators cannot remove only stores up an overshoot.
         """
-        tau, s, nxt = self.control_floats(
-            (state.sigma1.tolist(), state.sigma2.tolist(), state.tau_est.tolist()),
-            _floats(nu_c), _floats(nu_c_dot), _floats(nu), dt, saturated)
+        sigma1, sigma2, tau_est = (np.array(v, dtype=float) for v in
+                                   (state.sigma1, state.sigma2, state.tau_est))
+        tau, s = np.empty(4), np.empty(4)
+        smc_law(self.gains, self.cfg.feedforward, sigma1, sigma2, tau_est, floats(nu_c, _V),
+                floats(nu_c_dot, _V), floats(nu, _V), float(dt), bool(saturated), tau, s)
         if saturated:
-            return SmcOutput(np.array(tau), np.array(s), state)
-        return SmcOutput(np.array(tau), np.array(s), SmcState(*(np.array(v) for v in nxt)))
-
-    def control_floats(self, state: tuple[Sequence[float], Sequence[float], Sequence[float]],
-                       nu_c: Sequence[float], nu_c_dot: Sequence[float], nu: Sequence[float],
-                       dt: float, saturated: bool = False,
-                       ) -> tuple[list[float], list[float], tuple[list[float], ...]]:
-        """:meth:`control` on plain floats, one DOF at a time (the simulator's inner loop:
-        numpy's cost per call on 4-vectors is many times this arithmetic).
-
-        ``state`` is (sigma1, sigma2, tau_est); returns (tau, s, next state), the state as given
-        while ``saturated``.
-        """
-        sigma1, sigma2, tau_est = state
-        ff = nu_c_dot if self.cfg.feedforward else (0.0, 0.0, 0.0, 0.0)
-        tau, surface, nxt1, nxt2, nxt_est = [], [], [], [], []
-        for (two_lam, lam2, m, d_lin, d_quad, k, gamma), c, c_dot, v, s1, s2, est in zip(
-                self._dof, nu_c, ff, nu, sigma1, sigma2, tau_est, strict=True):
-            e = c - v
-            s = e + two_lam * s1 + lam2 * s2
-            tau_eq = m * (c_dot + two_lam * e + lam2 * s1) + (d_lin + d_quad * abs(v)) * v
-            tau.append(tau_eq + est + k * s)
-            surface.append(s)
-            nxt1.append(s1 + dt * e)
-            nxt2.append(s2 + dt * s1)
-            nxt_est.append(est + dt * gamma * s)
-        if saturated:
-            return tau, surface, (list(sigma1), list(sigma2), list(tau_est))
-        return tau, surface, (nxt1, nxt2, nxt_est)
+            return SmcOutput(tau, s, state)
+        return SmcOutput(tau, s, SmcState(sigma1, sigma2, tau_est))
 
 
-def _floats(v: Array | Sequence[float]) -> list[float]:
-    """A vector as a list of Python floats."""
-    return np.broadcast_to(np.asarray(v, dtype=float), (4,)).tolist()
+TWO_LAM, LAM2, M_HAT, D_LIN, D_QUAD, K, GAMMA = range(7)
+"""Rows of ``AdaptiveSmc.gains``."""
+_V = (4,)  # the vectors' shape (a scalar command or rate is broadcast to it)
+
+
+@kernel
+def smc_law(gains: Array, feedforward: bool, sigma1: Array, sigma2: Array, tau_est: Array,
+            nu_c: Array, nu_c_dot: Array, nu: Array, dt: float, saturated: bool, tau: Array,
+            s: Array) -> None:
+    """The law of the module docstring (eqs. 20-26 in the velocity-loop form), one DOF at a
+    time, for one inner step of ``dt`` (s): writes the force ``tau`` and the surface ``s`` (4,)
+    and advances the state sigma1, sigma2, tau_est (4,) in place by forward Euler, unless
+    ``saturated`` (then it is left as it is).
+
+    ``gains`` (7, 4) as ``AdaptiveSmc.gains``; ``nu_c_dot`` is ignored without ``feedforward``.
+    """
+    for j in range(4):
+        two_lam, lam2, m, k = gains[TWO_LAM, j], gains[LAM2, j], gains[M_HAT, j], gains[K, j]
+        c_dot = nu_c_dot[j] if feedforward else 0.0
+        s1, s2, est, v = sigma1[j], sigma2[j], tau_est[j], nu[j]
+        e = nu_c[j] - v
+        s_j = e + two_lam * s1 + lam2 * s2
+        tau_eq = m * (c_dot + two_lam * e + lam2 * s1) + (
+            gains[D_LIN, j] + gains[D_QUAD, j] * abs(v)) * v
+        tau[j] = tau_eq + est + k * s_j
+        s[j] = s_j
+        if not saturated:
+            sigma1[j] = s1 + dt * e
+            sigma2[j] = s2 + dt * s1
+            tau_est[j] = est + dt * gains[GAMMA, j] * s_j

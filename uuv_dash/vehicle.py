@@ -1,9 +1,10 @@
 """4-DOF vehicle: kinematics J(psi) (paper eq. 3) and decoupled dynamics (paper eq. 4, corrected).
 
 State: eta = [x, y, z, psi] (earth frame, m and rad), nu = [u, v, w, r] (body frame, m/s and
-rad/s), tau = [X, Y, Z, N] (N and N m). Pure functions on arrays; nothing is mutated.
-``VehicleModel.step_floats`` is the integrator on plain floats that the simulator's inner loop
-uses (``step`` wraps it for arrays).
+rad/s), tau = [X, Y, Z, N] (N and N m). The functions on arrays are pure. The integrator is
+the compiled ``rk4_step`` (``uuv_dash.jit``), which advances the state arrays it is given in
+place: the simulator's period kernel calls it at every inner step, and ``VehicleModel.step``
+wraps it with new arrays.
 
 Dynamics (Fossen's notation, no Coriolis, neutral buoyancy)::
 
@@ -16,14 +17,14 @@ decoupled model and keeps the SMC's certainty-equivalence form unchanged (see do
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from math import cos, nan, sin
+from math import cos, pi, sin
 
 import numpy as np
 
 from uuv_dash.config import VehicleConfig
+from uuv_dash.jit import floats, kernel
 
 Array = np.ndarray
 
@@ -33,6 +34,13 @@ def ssa(angle: Array | float) -> Array | float:
     w = (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
     # Rounding can map the float just below -pi to +pi: fold it back into [-pi, pi).
     return w - 2.0 * np.pi * (w >= np.pi)
+
+
+@kernel
+def wrap_angle(angle: float) -> float:
+    """:func:`ssa` of one angle (rad), compiled: the same operations, the same float."""
+    w = (angle + pi) % (2.0 * pi) - pi
+    return w - (2.0 * pi if w >= pi else 0.0)
 
 
 def rotation(psi: float) -> Array:
@@ -86,63 +94,69 @@ class VehicleModel:
         return force / self.m_diag
 
     @cached_property
-    def coefficients(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-        """(M, D_lin, D_quad) diagonals as tuples of floats, for :meth:`step_floats`."""
-        return (tuple(self.m_diag.tolist()), tuple(self.d_lin.tolist()),
-                tuple(self.d_quad.tolist()))
+    def coefficients(self) -> Array:
+        """(3, 4): rows M, D_lin, D_quad (the diagonals), as the kernels take them."""
+        return np.array([self.m_diag, self.d_lin, self.d_quad], dtype=float)
 
     def step(self, eta: Array, nu: Array, tau: Array, dt: float, current: Array | None = None,
              tau_d: Array | None = None) -> tuple[Array, Array]:
-        """One RK4 step of the coupled kinematics and dynamics with tau held over ``dt``."""
-        e, n = self.step_floats(_floats(eta), _floats(nu), _floats(tau), dt,
-                                None if current is None else _floats(current),
-                                None if tau_d is None else _floats(tau_d))
-        return np.array(e), np.array(n)
-
-    def step_floats(self, eta: Sequence[float], nu: Sequence[float], tau: Sequence[float],
-                    dt: float, current: Sequence[float] | None = None,
-                    tau_d: Sequence[float] | None = None) -> tuple[list[float], list[float]]:
-        """:meth:`step` on plain floats (4 each, ``current`` 3): the simulator's inner loop.
-
-        Written out per component because numpy's fixed cost per call on a 4-vector is many
-        times the arithmetic: the same RK4 of eqs. 3-4 (``eta_dot``, ``nu_dot``) with the same
-        order of operations, about five times faster.
-        """
-        (m0, m1, m2, m3), (a0, a1, a2, a3), (b0, b1, b2, b3) = self.coefficients
-        t0, t1, t2, t3 = tau
-        d0, d1, d2, d3 = (0.0, 0.0, 0.0, 0.0) if tau_d is None else tau_d
-        no_current = current is None
-        cx, cy, cz = (0.0, 0.0, 0.0) if current is None else current
-
-        def f(psi: float, u: float, v: float, w: float, r: float) -> tuple[float, ...]:
-            """d/dt [eta; nu]: J(psi) nu, then (tau - D(nu_r) nu_r + tau_d) / M per DOF.
-            It depends on psi and nu only, so the stages below advance just those five."""
-            # math.cos raises on inf where numpy gives NaN: a blown-up run must go on to its
-            # "diverged" status instead (psi - psi is 0 only for a finite psi).
-            c, s = (cos(psi), sin(psi)) if psi - psi == 0.0 else (nan, nan)
-            if no_current:
-                ur, vr, wr = u, v, w
-            else:  # nu_r = nu - current_body(psi, current)
-                ur, vr, wr = u - (c * cx + s * cy), v - (-s * cx + c * cy), w - cz
-            return (c * u - s * v, s * u + c * v, w, r,
-                    (t0 - (a0 + b0 * abs(ur)) * ur + d0) / m0,
-                    (t1 - (a1 + b1 * abs(vr)) * vr + d1) / m1,
-                    (t2 - (a2 + b2 * abs(wr)) * wr + d2) / m2,
-                    (t3 - (a3 + b3 * abs(r)) * r + d3) / m3)
-
-        psi, (u, v, w, r) = eta[3], nu
-        h = 0.5 * dt
-        k1 = f(psi, u, v, w, r)
-        k2 = f(psi + h * k1[3], u + h * k1[4], v + h * k1[5], w + h * k1[6], r + h * k1[7])
-        k3 = f(psi + h * k2[3], u + h * k2[4], v + h * k2[5], w + h * k2[6], r + h * k2[7])
-        k4 = f(psi + dt * k3[3], u + dt * k3[4], v + dt * k3[5], w + dt * k3[6],
-               r + dt * k3[7])
-        sixth = dt / 6.0
-        nxt = [x + sixth * (a + 2.0 * b + 2.0 * c + d)
-               for x, a, b, c, d in zip((*eta, *nu), k1, k2, k3, k4, strict=True)]
-        return nxt[:4], nxt[4:]
+        """One RK4 step of the coupled kinematics and dynamics with tau held over ``dt``
+        (:func:`rk4_step`); returns new (eta, nu), each (4,)."""
+        eta_next, nu_next = np.array(eta, dtype=float), np.array(nu, dtype=float)
+        rk4_step(eta_next, nu_next, floats(tau), float(dt), self.coefficients,
+                 _NO_CURRENT if current is None else floats(current), current is not None,
+                 _ZEROS if tau_d is None else floats(tau_d))
+        return eta_next, nu_next
 
 
-def _floats(v: Array | Sequence[float]) -> list[float]:
-    """A vector as a list of Python floats."""
-    return np.asarray(v, dtype=float).tolist()
+_NO_CURRENT = np.zeros(3)
+_ZEROS = np.zeros(4)
+
+
+@kernel
+def _rates(psi: float, u: float, v: float, w: float, r: float, tau: Array, coef: Array,
+           current: Array, has_current: bool, tau_d: Array) -> tuple[float, ...]:
+    """d/dt [eta; nu] (8 floats): J(psi) nu (eq. 3), then (tau - D(nu_r) nu_r + tau_d) / M
+    per DOF (eq. 4). It depends on psi and nu only, so the RK4 stages advance just those five.
+    ``coef`` is :attr:`VehicleModel.coefficients`; ``current`` (3,) is used if ``has_current``.
+    """
+    # Compiled, cos and sin of an infinite psi are NaN (Python's math.cos would raise): a
+    # blown-up run goes on to its "diverged" status.
+    c, s = cos(psi), sin(psi)
+    if has_current:  # nu_r = nu - current_body(psi, current)
+        ur = u - (c * current[0] + s * current[1])
+        vr = v - (-s * current[0] + c * current[1])
+        wr = w - current[2]
+    else:
+        ur, vr, wr = u, v, w
+    m, a, b = coef[0], coef[1], coef[2]
+    return (c * u - s * v, s * u + c * v, w, r,
+            (tau[0] - (a[0] + b[0] * abs(ur)) * ur + tau_d[0]) / m[0],
+            (tau[1] - (a[1] + b[1] * abs(vr)) * vr + tau_d[1]) / m[1],
+            (tau[2] - (a[2] + b[2] * abs(wr)) * wr + tau_d[2]) / m[2],
+            (tau[3] - (a[3] + b[3] * abs(r)) * r + tau_d[3]) / m[3])
+
+
+@kernel
+def rk4_step(eta: Array, nu: Array, tau: Array, dt: float, coef: Array, current: Array,
+             has_current: bool, tau_d: Array) -> None:
+    """One classical RK4 step of eqs. 3-4 over ``dt`` (s) with tau (4,) held: advances eta and
+    nu (4,) in place.
+
+    ``coef`` (3, 4) holds M, D_lin, D_quad; ``current`` (3,, earth frame, m/s) acts through the
+    relative velocity if ``has_current``; ``tau_d`` (4,) adds to tau.
+    """
+    psi, u, v, w, r = eta[3], nu[0], nu[1], nu[2], nu[3]
+    args = (tau, coef, current, has_current, tau_d)
+    h = 0.5 * dt
+    k1 = _rates(psi, u, v, w, r, *args)
+    k2 = _rates(psi + h * k1[3], u + h * k1[4], v + h * k1[5], w + h * k1[6], r + h * k1[7],
+                *args)
+    k3 = _rates(psi + h * k2[3], u + h * k2[4], v + h * k2[5], w + h * k2[6], r + h * k2[7],
+                *args)
+    k4 = _rates(psi + dt * k3[3], u + dt * k3[4], v + dt * k3[5], w + dt * k3[6],
+                r + dt * k3[7], *args)
+    sixth = dt / 6.0
+    for j in range(4):
+        eta[j] = eta[j] + sixth * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        nu[j] = nu[j] + sixth * (k1[j + 4] + 2.0 * k2[j + 4] + 2.0 * k3[j + 4] + k4[j + 4])
