@@ -18,6 +18,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from uuv_dash import config
 from uuv_dash.dashboard.runner import SPEEDS
 from uuv_dash.dashboard.server import Dashboard
+from uuv_dash.sim import compile_kernels
 
 HERE = Path(__file__).resolve().parent
 
@@ -52,6 +53,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {path}: {err}", file=sys.stderr)
             return 2
         preset = cfg.meta.preset or path.stem
+    # Before the server starts, so the first frames do not wait for numba's compiler.
+    spent = compile_kernels()
+    if spent > 2.0:
+        print(f"compiled the numeric kernels in {spent:.0f} s (once after an install or an "
+              "update; cached from now on)", file=sys.stderr)
     dash = Dashboard(cfg, preset=preset, presets_dir=Path(args.presets_dir), host=args.host,
                      port=args.port, comparison=args.compare,
                      speed=None if args.speed == "max" else float(args.speed),

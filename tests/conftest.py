@@ -9,6 +9,14 @@ import pytest
 from uuv_dash import config
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Fill numba's cache before any test, so that the dashboards and CLIs the tests start in
+    subprocesses load the kernels instead of each compiling them (about 10 s on a fresh clone)."""
+    from uuv_dash.sim import compile_kernels
+
+    compile_kernels()
 PRESETS = ROOT / "presets"
 PRESET_PATHS = sorted(PRESETS.glob("*.json"))
 

@@ -18,6 +18,7 @@ Measurement noise (seeded) corrupts what the controllers see, never the plant's 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from uuv_dash.allocation import Thrusters, allocate_thrust
 from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
-from uuv_dash.config import RunConfig
+from uuv_dash.config import CONTROLLERS, RunConfig
 from uuv_dash.jit import floats, kernel
 from uuv_dash.reference import Reference, make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
@@ -371,3 +372,15 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:
     """Simulate ``cfg`` from its initial state to its duration."""
     return Simulation(cfg, controller).run()
+
+
+def compile_kernels() -> float:
+    """Compile, or load from numba's cache, every kernel a run uses, by one control period of
+    each controller on the default config; returns the seconds it took. The first process
+    after an install or an edit of a kernel's file pays several seconds here; later ones a
+    fraction of one. Callers that must not stall later (the dashboard) call it up front."""
+    start = time.perf_counter()
+    cfg = RunConfig()
+    for controller in CONTROLLERS:
+        Simulation(cfg, controller).step()
+    return time.perf_counter() - start
