@@ -44,7 +44,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import piqp
@@ -157,14 +157,15 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
 
 
 @kernel
-def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, buf0: Array,
-              gather: Array, coef: Array, consts: Array, work: Array) -> bool:
+def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, gather: Array,
+              coef: Array, consts: Array, work: Array) -> bool:
     """Condense the QP of one step into ``work`` (``_layout``); True if c, h_l, h_u are finite.
 
     In: the reference window eta_d, rate = eta_d_dot (Np + 1, 4) (rows 0..Np-1 used), the pose
-    and last command (4,), the plan of ``_prediction_map`` (buf0, gather = [pos | idx], coef)
-    and ``consts``. Out: Theta, [Psi | offset], z = [xi0; 1], the free response
-    y = Psi xi0 + offset, P, c, h_l, h_u, as in the module docstring.
+    and last command (4,), the varying part of ``_prediction_map`` (gather = [pos | idx], coef)
+    and ``consts``; ``work`` holds the constant part already. Out: Theta, [Psi | offset],
+    z = [xi0; 1], the free response y = Psi xi0 + offset, P, c, h_l, h_u, as in the module
+    docstring.
     """
     N = eta_d.shape[0] - 1
     rows = 4 * N
@@ -188,8 +189,7 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, buf0: Array
         cum[j + 1, 8] = cum[j, 8] + src[2] * cum[j, 7]
         cum[j + 1, 9] = cum[j, 9] + src[3] * cum[j, 7]
     flat = cum.ravel()
-    buf = work[:o_z]
-    buf[:] = buf0
+    buf = work[:o_z]  # its constant entries were set by configure: only the varying ones here
     for e in range(gather.shape[0]):
         acc = 0.0
         for t in range(coef.shape[1]):
@@ -298,9 +298,11 @@ class QpData:
     eta_d: Array
 
 
-@dataclass(frozen=True)
-class MpcResult:
-    """One MPC step. Velocities in m/s and rad/s, order (u, v, w, r)."""
+class MpcResult(NamedTuple):
+    """One MPC step. Velocities in m/s and rad/s, order (u, v, w, r).
+
+    A named tuple rather than a frozen dataclass: just as immutable, and built in a quarter of
+    the time, which is a measurable share of a step at the solver's own speed."""
 
     nu_cmd: Array
     """(4,) absolute command for this period, nu_prev + dnu."""
@@ -374,7 +376,8 @@ class KinematicMpc:
                 self._plan = np.vstack([old, np.zeros((nc - len(old), 4))])
         if rebuild or mpc.sample_time != self._T:
             buf0, pos, idx, coef = _prediction_map(N, nc, mpc.sample_time)
-            self._map = (buf0, np.column_stack([pos, idx]), coef)
+            self._work[:len(buf0)] = buf0  # the constant entries, never written by _condense
+            self._gather, self._coef = np.column_stack([pos, idx]), coef
             self._offsets = mpc.sample_time * np.arange(N + 1)  # the horizon's sample times - t
         self._shape, self._T = (N, nc), mpc.sample_time
         self.cfg, self.limits = mpc, limits
@@ -423,8 +426,7 @@ class KinematicMpc:
             raise ValueError(f"eta and nu_prev must have shape (4,), got {eta.shape}, "
                              f"{nu_prev.shape}")
         eta_d, rate = self._window(t, reference)
-        buf0, gather, coef = self._map
-        finite = _condense(eta_d, rate, eta, nu_prev, buf0, gather, coef, self._consts,
+        finite = _condense(eta_d, rate, eta, nu_prev, self._gather, self._coef, self._consts,
                            self._work)
         return eta_d, finite
 
