@@ -58,8 +58,12 @@ ACTIVE_TOL = 1e-7
 """A bound counts as active within this distance (m/s, rad/s)."""
 DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
                                     "eps_abs": 1e-8, "eps_rel": 1e-9,
-                                    # the QP's scaling barely changes between steps: ~10 % faster
-                                    "preconditioner_reuse_on_update": True}
+                                    # No Ruiz scaling: in SI units these QPs are well scaled, and
+                                    # without it PIQP needs 6 iterations instead of 7 on the paper's
+                                    # presets (fewer on average for every weight tried; the worst
+                                    # case grows only at Q/R ratios of 1e7 and more). See
+                                    # docs/performance.md.
+                                    "preconditioner_iter": 0}
 _CH = 10
 """Cumulative-sum channels, sums over j < m of: 0 cos psi_d, 1 sin psi_d, 2 -y_d_dot, 3 x_d_dot,
 4 j (-y_d_dot), 5 j x_d_dot, 6 z_d_dot, 7 psi_d_dot, 8 (-y_d_dot) S7(j), 9 x_d_dot S7(j)."""
