@@ -130,7 +130,7 @@ def test_condensed_prediction_matches_rollout(ref: Reference, t: float, n_p: int
 @pytest.mark.parametrize(("n_p", "n_c"), [(10, 5), (7, 3), (12, 12), (1, 1)])
 def test_hessian_and_gradient_are_the_dense_products(ref: Reference, t: float, n_p: int,
                                                      n_c: int) -> None:
-    """The kernel skips Theta's structural zeros; the dense formula of eqs. 18-19 must agree."""
+    """The condensing kernel's P and c against the dense formulas of eqs. 18-19."""
     rng = np.random.default_rng(7 * n_p + n_c)
     q, r = tuple(rng.uniform(0.5, 5.0, 4)), tuple(rng.uniform(0.5, 30.0, 4))
     mpc = KinematicMpc(cfg(n_p, n_c, q=q, r=r), limits())

@@ -67,10 +67,6 @@ DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
 _CH = 10
 """Cumulative-sum channels, sums over j < m of: 0 cos psi_d, 1 sin psi_d, 2 -y_d_dot, 3 x_d_dot,
 4 j (-y_d_dot), 5 j x_d_dot, 6 z_d_dot, 7 psi_d_dot, 8 (-y_d_dot) S7(j), 9 x_d_dot S7(j)."""
-_ROW_USES = np.array([[1, 1, 0, 1], [1, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.bool_)
-"""Theta's pattern inside a 4x4 block: row (x, y, z, psi error) by increment (u, v, w, r).
-Surge and sway move x and y; heave moves z alone; the yaw increment moves psi and, through the
-heading, x and y. The products in ``_condense`` skip the zeros."""
 _SOLVED_NAME = str(getattr(piqp.PIQP_SOLVED, "name", piqp.PIQP_SOLVED))
 GRID_TOL = 1e-9
 """A step time within this fraction of T of a multiple of T is on the controller's grid and
@@ -209,28 +205,25 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, gather: Arr
         for m in range(9):
             acc += rest[r, m] * z[m]
         y[r] = acc
-    # P = Theta' 2 Qbar Theta + 2 Rbar and c = Theta' 2 Qbar y over the non-zero rows only:
-    # block i of Theta starts at step i + 1, and inside a block _ROW_USES says which rows count.
+    # P = Theta' 2 Qbar Theta + 2 Rbar and c = Theta' 2 Qbar y: one BLAS product is faster
+    # here than loops that skip Theta's structural zeros (3.9 against 4.8 us per condensing at
+    # (10, 5)); at the paper's sizes it is below OpenBLAS's threading threshold, and the CLI,
+    # the app and the benchmarks run BLAS single-threaded anyway.
+    W = np.empty((rows, n))
+    for r in range(rows):
+        for i in range(n):
+            W[r, i] = qbar2[r] * theta[r, i]
+    P[:, :] = np.dot(theta.T, W)
+    c[:] = np.dot(W.T, y)
     finite = 0.0
     for i in range(n):
-        di, bi = i % 4, i // 4
-        for j in range(i, n):
-            dj, acc = j % 4, 0.0
-            for row in range(4):
-                if _ROW_USES[row, di] and _ROW_USES[row, dj]:
-                    for r in range(4 * (j // 4) + row, rows, 4):
-                        acc += theta[r, i] * qbar2[r] * theta[r, j]
-            P[i, j] = P[j, i] = acc
+        di = i % 4
+        for j in range(i + 1, n):  # exactly symmetric (BLAS may sum the two halves differently)
+            P[j, i] = P[i, j]
         P[i, i] += r2[i]
-        acc = 0.0
-        for row in range(4):
-            if _ROW_USES[row, di]:
-                for r in range(4 * bi + row, rows, 4):
-                    acc += theta[r, i] * qbar2[r] * y[r]
-        c[i] = acc
         h_u[i] = max(nu_max[di] - nu_prev[di], ramp_dn[i])
         h_l[i] = min(nu_min[di] - nu_prev[di], ramp_up[i])
-        finite += acc + h_u[i] + h_l[i]
+        finite += c[i] + h_u[i] + h_l[i]
     # A NaN or inf anywhere in Theta or y reaches c (0 * nan is nan); P is finite when Theta is.
     return math.isfinite(finite)
 
