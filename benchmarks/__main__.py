@@ -55,9 +55,9 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
     add("MPC step / bare PIQP solve, median, (Np, Nc) = (10, 5)",
         paper["ratio_median"] if paper else None, "<=", 1.5)
 
-    def peer_ratio(names: tuple[str, ...]) -> float | None:
+    def peer_ratio(names: tuple[str, ...], key: str = "ratio_to_our_step") -> float | None:
         # Several formulations of one tool: the fastest is the fair one to compare with.
-        ratios = [r["ratio_to_our_step"] for r in results.get("peers", [])
+        ratios = [r[key] for r in results.get("peers", [])
                   if r["peer"] in names and (r["np"], r["nc"]) == (10, 5)
                   and r.get("status") == "solved"]
         return min(ratios) if ratios else None
@@ -66,6 +66,10 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
         peer_ratio((peers.CvxpyOsqp.name,)), ">=", 15.0)
     add("CasADi + IPOPT (faster of nlpsol, qpsol) / our MPC step, median, (10, 5)",
         peer_ratio((peers.CasadiNlpsolIpopt.name, peers.CasadiQpsolIpopt.name)), ">=", 30.0)
+    # Not a goal but its ceiling: no step that includes a PIQP solve can beat the bare solve.
+    add("(ceiling) CasADi + IPOPT / bare PIQP solve, median, (10, 5)",
+        peer_ratio((peers.CasadiNlpsolIpopt.name, peers.CasadiQpsolIpopt.name),
+                   "ratio_to_bare_piqp"), ">=", 30.0)
     rtf = [r["rtf_median"] for r in results.get("closed_loop", [])
            if r["controller"] == "mpc-smc"]
     add("mpc-smc real-time factor, worst preset", min(rtf) if rtf else None, ">=", 300.0)
@@ -137,8 +141,7 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
             results["mpc_step_split"] = [{"stage": "-", "status": "skipped", "reason": str(err)}]
     if "peers" in chosen:
         _log("peers:")
-        results["peers"] = peers.run(cases, results["mpc_step"], settings["peer_reps"],
-                                     log=_log)
+        results["peers"] = peers.run(cases, settings["peer_reps"], log=_log)
     if "closed_loop" in chosen:
         _log(f"closed_loop: {settings['closed_loop_reps']} runs per preset and controller")
         results["closed_loop"] = closed_loop.run(settings["closed_loop_reps"])

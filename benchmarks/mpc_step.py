@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import gc
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,6 +40,10 @@ class Case:
     """(4,) state weight Q's diagonal (the same in every preset)."""
     r: Array
     """(4,) increment weight R's diagonal."""
+    step: Callable[[int], Any]
+    """Our whole MPC step on the i-th recorded state (for timing peers interleaved with it)."""
+    bare: Callable[[int], Any]
+    """PIQP's bare update + solve of the i-th QP."""
 
 
 class BareSolver:
@@ -129,8 +133,15 @@ def _one_size(calls: Sequence[MpcCall], reps: int, np_: int, nc: int,
         "step_vs_bare_max_abs_dev": dev,
     }
     cfg0 = cfgs[names[0]].mpc
+    def our_step(i: int) -> Any:
+        c = calls[i]
+        return mpcs[c.preset].step(c.t, c.eta, c.nu_prev, refs[c.preset])
+
+    def bare_solve(i: int) -> Any:
+        return bare[calls[i].preset].solve(data[i])
+
     case = Case(np_, nc, qps, x_ref, np.asarray(cfg0.q, dtype=float),
-                np.asarray(cfg0.r, dtype=float))
+                np.asarray(cfg0.r, dtype=float), our_step, bare_solve)
     if any((cfgs[n].mpc.q, cfgs[n].mpc.r) != (cfg0.q, cfg0.r) for n in names):
         raise ValueError("the peers assume one Q and R for every preset")
     return row, case

@@ -3,7 +3,14 @@
 Every peer is set up once per horizon (untimed, like our solver) and then, for each QP of the
 sequence in call order, timed over what a user of that tool pays per MPC step: handing over the
 new data and solving (cvxpy: parameter values + ``solve`` with warm start; OSQP: ``update`` +
-``solve`` with warm start; CasADi: one call of the solver function). Each solution is checked
+``solve`` with warm start; CasADi: one call of the solver function). Our whole MPC step and
+PIQP's bare solve of the same QPs are timed beside each peer, in turns of ``BLOCK`` consecutive
+QPs, so that the ratios compare times taken under the same machine noise: a ratio to the
+``mpc_step`` table's median, measured minutes earlier, moved by 2x between runs on a shared
+machine. Turns of one call each would not be fair either: a large peer (cvxpy, CasADi) evicts
+the caches between two of our calls, and ours, small, hardly evicts its caches; our step took
+2.5x its tight-loop time that way, the bare PIQP solve 1.2x. In blocks, each is timed in its
+own warm loop, as a user of that tool would run it. Each solution is checked
 against PIQP's (``allclose`` with rtol = atol = 1e-5); tolerances below are the loosest that
 pass with margin on these sequences, so that no peer is slowed down by needless accuracy.
 
@@ -29,6 +36,8 @@ from uuv_dash.mpc import QpData
 Array = np.ndarray
 TOL = 1e-5
 """Required agreement with PIQP's solution: |x - x_ref| <= TOL + TOL |x_ref| elementwise."""
+BLOCK = 25
+"""QPs per turn when a peer, our step and the bare solve are timed in turns."""
 
 
 @contextlib.contextmanager
@@ -254,13 +263,11 @@ def _missing(module: str) -> str | None:
     return None
 
 
-def run(cases: Sequence[Case], ours: Sequence[dict[str, Any]], reps: int,
+def run(cases: Sequence[Case], reps: int,
         peers: Sequence[type[Peer]] = PEERS,
         log: Callable[[str], None] = print) -> list[dict[str, Any]]:
-    """The ``peers`` table: one row per (peer, horizon); ``ours`` is the ``mpc_step`` table."""
+    """The ``peers`` table: one row per (peer, horizon)."""
     rows = []
-    step_ms = {(r["np"], r["nc"]): r["step_median_ms"] for r in ours}
-    bare_ms = {(r["np"], r["nc"]): r["bare_median_ms"] for r in ours}
     for cls in peers:
         missing = _missing(cls.module)
         for case in cases:
@@ -276,33 +283,49 @@ def run(cases: Sequence[Case], ours: Sequence[dict[str, Any]], reps: int,
                 rows.append({**row, "status": "skipped",
                              "reason": f"failed: {type(err).__name__}: {err}"})
                 continue
-            key = (case.np, case.nc)
-            row["ratio_to_our_step"] = row["median_ms"] / step_ms[key]
-            row["ratio_to_bare_piqp"] = row["median_ms"] / bare_ms[key]
+            row["ratio_to_our_step"] = row["median_ms"] / row["our_step_median_ms"]
+            row["ratio_to_bare_piqp"] = row["median_ms"] / row["bare_median_ms"]
             rows.append(row)
     return rows
 
 
 def _time_peer(peer: Peer, case: Case, reps: int) -> dict[str, Any]:
     peer.setup(case)
-    times, max_abs, worst = [], 0.0, 0.0
+    times, ours, bare, max_abs, worst = [], [], [], 0.0, 0.0
     gc.collect()
-    for _ in range(reps):
-        for qp, x_ref in zip(case.qps, case.x_ref, strict=True):
-            t0 = time.perf_counter()
-            x = peer.solve(qp)
-            times.append(time.perf_counter() - t0)
-            err = np.abs(x - x_ref)
-            max_abs = max(max_abs, float(err.max()))
-            # how much of the allowed TOL + TOL |x_ref| the worst element uses (<= 1: passes)
-            worst = max(worst, float(np.max(err / (TOL + TOL * np.abs(x_ref)))))
+    n = len(case.qps)
+    for rep in range(reps):
+        for b, start in enumerate(range(0, n, BLOCK)):
+            block = range(start, min(start + BLOCK, n))
+            # The peer, our step and the bare solve in turns, which one first rotating.
+            for which in _ORDERS[(b + rep) % 3]:
+                for i in block:
+                    t0 = time.perf_counter()
+                    if which == 0:
+                        x = peer.solve(case.qps[i])
+                    elif which == 1:
+                        case.step(i)
+                    else:
+                        case.bare(i)
+                    (times, ours, bare)[which].append(time.perf_counter() - t0)
+                    if which == 0:
+                        err = np.abs(x - case.x_ref[i])
+                        max_abs = max(max_abs, float(err.max()))
+                        # the share of the allowed TOL + TOL |x_ref| the worst element uses
+                        worst = max(worst, float(np.max(err / (TOL + TOL * np.abs(case.x_ref[i])))))
     stats = summary(times)
     return {"status": "solved" if worst <= 1.0 else "inaccurate",
             "median_ms": stats["median_ms"], "p95_ms": stats["p95_ms"], "n": stats["n"],
+            "our_step_median_ms": summary(ours)["median_ms"],
+            "bare_median_ms": summary(bare)["median_ms"],
             "max_abs_dev": max_abs, "tolerance_used": worst}
+
+
+_ORDERS = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
 
 
 COLUMNS = [("peer", "peer"), ("np", "Np"), ("nc", "Nc"), ("status", "status"),
            ("median_ms", "median ms"), ("p95_ms", "p95 ms"),
+           ("our_step_median_ms", "our step ms"), ("bare_median_ms", "bare PIQP ms"),
            ("ratio_to_our_step", "peer / our step"), ("ratio_to_bare_piqp", "peer / bare PIQP"),
            ("max_abs_dev", "max abs(x - x_PIQP)")]
