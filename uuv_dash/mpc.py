@@ -16,9 +16,9 @@ Y = Psi xi0 + Theta x + offset, Y the stacked eta_err(1..Np) (4 Np,).
 
 Because A_k - I has only the entries [0,3] and [1,3] and the psi error is a pure integrator, any
 product of A_k is I + (sum of those entries) e_psi^T. Every varying entry of [Theta | Psi | offset]
-is therefore a combination of at most four entries of ten cumulative sums over the window
-(``_prediction_map``, built once per shape): condensing is those sums, one gather and the
-products below, done by one compiled kernel (``_condense``) into buffers owned by the controller.
+is therefore a difference of at most two pairs of ten running sums over the window (``_CH``):
+condensing is those sums, the entries written out from them, and the products below, done by
+one compiled kernel (``_condense``) into buffers owned by the controller.
 
 Cost (eq. 11, indices corrected): sum_{k=1..Np} eta_err(k)' Q eta_err(k) + sum_{k=0..Nc-1}
 dnu(k)' R dnu(k), i.e. the QP (eqs. 18-19) min 1/2 x'Px + c'x with P = 2 (Theta' Qbar Theta + Rbar),
@@ -91,53 +91,6 @@ def jacobians(psi_d: Array, nu_d: Array, T: float) -> tuple[Array, Array]:
     return A, B
 
 
-def _prediction_map(N: int, nc: int, T: float) -> tuple[Array, Array, Array, Array]:
-    """The prediction matrices as one flat buffer: Theta (4 Np, 4 Nc) then [Psi | offset]
-    (4 Np, 9), both C-ordered. Returns its constant part and the gather plan
-    buf[pos] = sum_t coef[:, t] * cum.flat[idx[:, t]] for the reference-dependent entries."""
-    n, T2 = 4 * nc, T * T
-    buf = np.zeros(4 * N * (n + 9))
-    pos: list[Array] = []
-    idx: list[Array] = []
-    coef: list[Array] = []
-
-    def at(k: Array, row: int, col: Array) -> Array:  # flat index of M[4 (k-1) + row, col]
-        r = 4 * (k - 1) + row
-        return np.where(col < n, r * n + col, 4 * N * n + r * 9 + col - n)
-
-    def add(k: Array, row: int, col: Array, terms: list[tuple[Array, int, Any]]) -> None:
-        pos.append(at(k, row, col))
-        ii, cc = np.zeros((len(k), 4), dtype=np.intp), np.zeros((len(k), 4))
-        for t, (m, ch, w) in enumerate(terms):  # padding terms read cum[0, 0] = 0 with weight 0
-            ii[:, t], cc[:, t] = m * _CH + ch, w
-        idx.append(ii)
-        coef.append(cc)
-
-    kk, ii = np.nonzero(np.arange(1, N + 1)[:, None] > np.arange(nc)[None, :])
-    ks, zero = np.arange(1, N + 1), np.zeros(N, dtype=np.intp)
-    # Theta (increment i acts on eta_err(k) for k > i) and Psi's nu_prev block (acts like i = 0).
-    for k, i, base in ((kk + 1, ii, 4 * ii), (ks, zero, n + 4 + zero)):
-        buf[at(k, 2, base + 2)] = buf[at(k, 3, base + 3)] = T * (k - i)
-        add(k, 0, base, [(k, 0, T), (i, 0, -T)])  # sum_{j=i}^{k-1} T J(psi_d(j)) ...
-        add(k, 1, base + 1, [(k, 0, T), (i, 0, -T)])
-        add(k, 1, base, [(k, 1, T), (i, 1, -T)])
-        add(k, 0, base + 1, [(k, 1, -T), (i, 1, T)])
-        # ... and the yaw increment: heading error T (m - i) at step m, integrated by A_m[0:2, 3].
-        for row, ch in ((0, 2), (1, 3)):
-            add(k, row, base + 3, [(k, ch + 2, T2), (i + 1, ch + 2, -T2), (k, ch, -T2 * i),
-                                   (i + 1, ch, T2 * i)])
-    for r in range(4):  # Psi's eta_err(0) block: Phi(k, 0) = I + (sum A_j[0:2, 3]) e_psi^T
-        buf[at(ks, r, n + r + zero)] = 1.0
-    add(ks, 0, n + 3 + zero, [(ks, 2, T)])
-    add(ks, 1, n + 3 + zero, [(ks, 3, T)])
-    # offset: the response to -nu_d from zero error and zero command (the w_k terms).
-    add(ks, 0, n + 8 + zero, [(ks, 8, -T2), (ks, 3, -T)])
-    add(ks, 1, n + 8 + zero, [(ks, 9, -T2), (ks, 2, T)])
-    add(ks, 2, n + 8 + zero, [(ks, 6, -T)])
-    add(ks, 3, n + 8 + zero, [(ks, 7, -T)])
-    return buf, np.concatenate(pos), np.concatenate(idx), np.concatenate(coef)
-
-
 @kernel
 def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
     """Offsets in the controller's flat buffers, for Np = N and n = 4 Nc variables.
@@ -145,7 +98,7 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
     ``work`` (written by ``_condense``): [Theta | Psi, offset] (4 N (n + 9)), z (9), y (4 N),
     P (n n), c, h_l, h_u (n each); ends at the last offset. ``consts`` (set by ``configure``):
     2 Qbar's diagonal (4 N), 2 Rbar's (n), nu_max, nu_min (4 each), the ramp terms
-    (k + 1) dnu_min and (k + 1) dnu_max (n each), dnu_min, dnu_max (4 each).
+    (k + 1) dnu_min and (k + 1) dnu_max (n each), dnu_min, dnu_max (4 each), T (1).
     Returns (z, y, P, c, h_l, h_u, end) offsets of ``work``; ``consts``' follow from N and n.
     One flat array each, because every array a kernel takes or returns costs ~0.1-0.4 us.
     """
@@ -157,45 +110,67 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
 
 
 @kernel
-def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, gather: Array,
-              coef: Array, consts: Array, work: Array) -> bool:
+def _increment_block(mat: Array, r: int, col: int, k: int, i: int, S: Array, T: float) -> None:
+    """Write the 4x4 block by which increment i (held from step i on) moves eta_err(k), k > i,
+    into ``mat[r:r + 4, col:col + 4]``, from the running sums S (``_condense``): the sum
+    sum_{j=i}^{k-1} T J(psi_d(j)) and, for the yaw increment, the heading error T (m - i) it
+    leaves at step m, which A_m[0:2, 3] integrates into x and y."""
+    T2 = T * T
+    dc, ds = T * (S[k, 0] - S[i, 0]), T * (S[k, 1] - S[i, 1])
+    mat[r, col], mat[r, col + 1] = dc, -ds
+    mat[r + 1, col], mat[r + 1, col + 1] = ds, dc
+    mat[r + 2, col + 2] = mat[r + 3, col + 3] = T * (k - i)
+    mat[r, col + 3] = T2 * (S[k, 4] - S[i + 1, 4]) - T2 * i * (S[k, 2] - S[i + 1, 2])
+    mat[r + 1, col + 3] = T2 * (S[k, 5] - S[i + 1, 5]) - T2 * i * (S[k, 3] - S[i + 1, 3])
+
+
+@kernel
+def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, consts: Array,
+              work: Array) -> bool:
     """Condense the QP of one step into ``work`` (``_layout``); True if c, h_l, h_u are finite.
 
     In: the reference window eta_d, rate = eta_d_dot (Np + 1, 4) (rows 0..Np-1 used), the pose
-    and last command (4,), the varying part of ``_prediction_map`` (gather = [pos | idx], coef)
-    and ``consts``; ``work`` holds the constant part already. Out: Theta, [Psi | offset],
-    z = [xi0; 1], the free response y = Psi xi0 + offset, P, c, h_l, h_u, as in the module
-    docstring.
+    and last command (4,) and ``consts``. Out: Theta, [Psi | offset], z = [xi0; 1], the free
+    response y = Psi xi0 + offset, P, c, h_l, h_u, as in the module docstring. ``work`` must
+    be zero where Theta and [Psi | offset] are structurally zero (``configure`` clears it).
     """
     N = eta_d.shape[0] - 1
     rows = 4 * N
-    n = (consts.shape[0] - rows - 16) // 3
+    n = (consts.shape[0] - rows - 17) // 3
     o_z, o_y, o_P, o_c, o_hl, o_hu, _ = _layout(N, n)
     qbar2, r2 = consts[:rows], consts[rows:rows + n]
     nu_max, nu_min = consts[rows + n:rows + n + 4], consts[rows + n + 4:rows + n + 8]
     ramp_dn = consts[rows + n + 8:rows + 2 * n + 8]
     ramp_up = consts[rows + 2 * n + 8:rows + 3 * n + 8]
+    T = consts[rows + 3 * n + 16]
+    T2 = T * T
     z, y = work[o_z:o_y], work[o_y:o_P]
     P, c = work[o_P:o_c].reshape(n, n), work[o_c:o_hl]
     h_l, h_u = work[o_hl:o_hu], work[o_hu:o_hu + n]
-    cum = np.zeros((N + 1, _CH))  # the channels of _CH, cumulated over the window
+    S = np.zeros((N + 1, _CH))  # S[m, ch]: the channels of _CH summed over j < m
     for j in range(N):
         # J(psi_d) nu_d = eta_d_dot, so A_k and w_k use the earth-frame rate directly.
         y_dot, x_dot = rate[j, 1], rate[j, 0]
         src = (math.cos(eta_d[j, 3]), math.sin(eta_d[j, 3]), -y_dot, x_dot, -j * y_dot,
                j * x_dot, rate[j, 2], rate[j, 3])
         for ch in range(8):
-            cum[j + 1, ch] = cum[j, ch] + src[ch]
-        cum[j + 1, 8] = cum[j, 8] + src[2] * cum[j, 7]
-        cum[j + 1, 9] = cum[j, 9] + src[3] * cum[j, 7]
-    flat = cum.ravel()
-    buf = work[:o_z]  # its constant entries were set by configure: only the varying ones here
-    for e in range(gather.shape[0]):
-        acc = 0.0
-        for t in range(coef.shape[1]):
-            acc += flat[gather[e, t + 1]] * coef[e, t]
-        buf[gather[e, 0]] = acc
-    theta, rest = buf[:rows * n].reshape(rows, n), buf[rows * n:].reshape(rows, 9)
+            S[j + 1, ch] = S[j, ch] + src[ch]
+        S[j + 1, 8] = S[j, 8] + src[2] * S[j, 7]
+        S[j + 1, 9] = S[j, 9] + src[3] * S[j, 7]
+    theta, rest = work[:rows * n].reshape(rows, n), work[rows * n:o_z].reshape(rows, 9)
+    for k in range(1, N + 1):
+        r = 4 * (k - 1)  # rows x, y, z, psi of eta_err(k)
+        for i in range(min(k, n // 4)):  # Theta's block of increment i acts for k > i
+            _increment_block(theta, r, 4 * i, k, i, S, T)
+        _increment_block(rest, r, 4, k, 0, S, T)  # nu_prev acts like the increment i = 0
+        # Psi's eta_err(0) block: Phi(k, 0) = I + (sum of A_j[0:2, 3]) e_psi^T.
+        for d in range(4):
+            rest[r + d, d] = 1.0
+        rest[r, 3], rest[r + 1, 3] = T * S[k, 2], T * S[k, 3]
+        # offset: the response to -nu_d from zero error and zero command (the w_k terms).
+        rest[r, 8] = -T2 * S[k, 8] - T * S[k, 3]
+        rest[r + 1, 8] = -T2 * S[k, 9] + T * S[k, 2]
+        rest[r + 2, 8], rest[r + 3, 8] = -T * S[k, 6], -T * S[k, 7]
     for i in range(4):
         z[i], z[4 + i] = eta[i] - eta_d[0, i], nu_prev[i]
     z[8] = 1.0
@@ -241,7 +216,8 @@ def _finish(x: Array, clip: bool, work: Array, consts: Array, eta_d: Array,
     o_z, o_y, _, _, o_hl, o_hu, _ = _layout(N, n)
     theta, z, y = work[:rows * n].reshape(rows, n), work[o_z:o_y], work[o_y:o_y + rows]
     h_l, h_u = work[o_hl:o_hu], work[o_hu:o_hu + n]
-    dnu_min, dnu_max = consts[rows + 3 * n + 8:rows + 3 * n + 12], consts[rows + 3 * n + 12:]
+    dnu_min = consts[rows + 3 * n + 8:rows + 3 * n + 12]
+    dnu_max = consts[rows + 3 * n + 12:rows + 3 * n + 16]
     plan = x.copy().reshape(nc, 4)
     if clip:
         for d in range(4):
@@ -361,7 +337,7 @@ class KinematicMpc:
             # and the step's result is built from fresh arrays (``_finish``).
             n = 4 * nc
             o_z, o_y, o_P, o_c, o_hl, o_hu, end = _layout(N, n)
-            self._work = np.empty(end)
+            self._work = np.zeros(end)  # _condense writes only Theta's non-zero entries
             w = self._work
             self._theta = w[:4 * N * n].reshape(4 * N, n)
             self._rest = w[4 * N * n:o_z].reshape(4 * N, 9)
@@ -372,9 +348,6 @@ class KinematicMpc:
                 old = self._plan[:nc]
                 self._plan = np.vstack([old, np.zeros((nc - len(old), 4))])
         if rebuild or mpc.sample_time != self._T:
-            buf0, pos, idx, coef = _prediction_map(N, nc, mpc.sample_time)
-            self._work[:len(buf0)] = buf0  # the constant entries, never written by _condense
-            self._gather, self._coef = np.column_stack([pos, idx]), coef
             self._offsets = mpc.sample_time * np.arange(N + 1)  # the horizon's sample times - t
         self._shape, self._T = (N, nc), mpc.sample_time
         self.cfg, self.limits = mpc, limits
@@ -386,7 +359,7 @@ class KinematicMpc:
             np.tile(2.0 * np.asarray(mpc.q, dtype=float), N),
             np.tile(2.0 * np.asarray(mpc.r, dtype=float), nc), limits.nu_max, limits.nu_min,
             (kk * self._dnu_min).ravel(), (kk * self._dnu_max).ravel(), self._dnu_min,
-            self._dnu_max])
+            self._dnu_max, [mpc.sample_time]])
         self._limits_dirty = True
         return rebuild
 
@@ -423,8 +396,7 @@ class KinematicMpc:
             raise ValueError(f"eta and nu_prev must have shape (4,), got {eta.shape}, "
                              f"{nu_prev.shape}")
         eta_d, rate = self._window(t, reference)
-        finite = _condense(eta_d, rate, eta, nu_prev, self._gather, self._coef, self._consts,
-                           self._work)
+        finite = _condense(eta_d, rate, eta, nu_prev, self._consts, self._work)
         return eta_d, finite
 
     # -- stepping ----------------------------------------------------------------------------
