@@ -64,7 +64,10 @@ def test_every_peer_solved_to_tolerance_or_is_skipped(results: dict[str, Any]) -
         # |x - x_PIQP| <= 1e-5 + 1e-5 |x_PIQP| elementwise, as a fraction of the allowance
         assert r["tolerance_used"] <= 1.0, r
         assert r["max_abs_dev"] < 1e-4
-        assert r["ratio_to_our_step"] > 0
+        # the ratios come from our step and the bare solve timed in the peer's own turns
+        assert r["our_step_median_ms"] > 0 and r["bare_median_ms"] > 0
+        assert r["ratio_to_our_step"] == pytest.approx(r["median_ms"] / r["our_step_median_ms"])
+        assert r["ratio_to_bare_piqp"] == pytest.approx(r["median_ms"] / r["bare_median_ms"])
 
 
 def test_closed_loop_has_every_controller_on_both_presets(results: dict[str, Any]) -> None:
