@@ -26,8 +26,12 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCUMENTED_COLUMNS = [
     "t", "eta_x", "eta_y", "eta_z", "eta_psi", "eta_d_x", "eta_d_y", "eta_d_z", "eta_d_psi",
     "nu_u", "nu_v", "nu_w", "nu_r", "nu_cmd_u", "nu_cmd_v", "nu_cmd_w", "nu_cmd_r",
-    "tau_X", "tau_Y", "tau_Z", "tau_N", "T1", "T2", "T3", "T4", "T5", "solve_time_ms", "status",
+    "tau_X", "tau_Y", "tau_Z", "tau_N", "T1", "T2", "T3", "T4", "T5",
+    "at_nu_limit_u", "at_nu_limit_v", "at_nu_limit_w", "at_nu_limit_r",
+    "at_dnu_limit_u", "at_dnu_limit_v", "at_dnu_limit_w", "at_dnu_limit_r",
+    "solve_time_ms", "status",
 ]
+FLAGS = slice(DOCUMENTED_COLUMNS.index("at_nu_limit_u"), DOCUMENTED_COLUMNS.index("solve_time_ms"))
 
 
 def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
@@ -92,6 +96,7 @@ def test_csv_has_one_row_per_control_sample(spiral_run: dict[str, Any]) -> None:
         assert len(r) == len(DOCUMENTED_COLUMNS)
         assert r[-1] == "ok"
         assert all(math.isfinite(float(v)) for v in r[:-1])
+        assert r[FLAGS] == ["0"] * 8  # backstepping has no limits to hold it
     first = dict(zip(DOCUMENTED_COLUMNS, body[0], strict=True))
     assert [float(first[f"nu_cmd_{n}"]) for n in "uvwr"] == [-11.5, -12.0, 0.1, 0.5]
 
@@ -123,6 +128,23 @@ def test_default_controller_mpc_smc_runs(tmp_path: Path) -> None:
     # no divergence, no solver fallback (the MPC's own behaviour is for test_mpc.py)
     assert not any(r["status"] == "diverged" or r["status"].startswith("fallback")
                    for r in rows)
+    flags = {r[f"at_{k}_limit_{n}"] for r in rows for k in ("nu", "dnu") for n in "uvwr"}
+    assert flags <= {"0", "1"}
+
+
+def test_csv_flags_the_samples_held_at_the_rate_limit(tmp_path: Path) -> None:
+    out = tmp_path / "tight.csv"
+    proc = run_cli("run", "presets/spiral.json", "--csv", str(out), "--set", "sim.duration=2",
+                   "--set", "limits.dnu_max=[0.05,0.05,0.05,0.05]",
+                   "--set", "limits.dnu_min=[-0.05,-0.05,-0.05,-0.05]")
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader(out.open(encoding="utf-8")))
+    for n, (lo, hi) in zip("uvwr", [(-0.05, 0.05)] * 4, strict=True):
+        cmd = np.array([float(r[f"nu_cmd_{n}"]) for r in rows])
+        dnu = np.diff(np.concatenate([[0.0], cmd]))  # the spiral starts at rest
+        at_limit = np.minimum(hi - dnu, dnu - lo) <= 1e-7
+        assert [r[f"at_dnu_limit_{n}"] == "1" for r in rows] == at_limit.tolist(), n
+    assert sum(r["at_dnu_limit_u"] == "1" for r in rows) >= 3  # the start is rate-limited
 
 
 # ---------------------------------------------------------------------------------------------

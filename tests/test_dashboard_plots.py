@@ -7,9 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from uuv_dash import config
 from uuv_dash.config import RunConfig
 from uuv_dash.dashboard import plots
-from uuv_dash.dashboard.history import Ring, RunView
+from uuv_dash.dashboard.history import Ring, RunHistory, RunView
 from uuv_dash.dashboard.runner import Snapshot
 from uuv_dash.dashboard.scene import (
     Trail,
@@ -20,6 +21,7 @@ from uuv_dash.dashboard.scene import (
     to_display,
 )
 from uuv_dash.dashboard.status import status_markdown
+from uuv_dash.sim import Simulation
 
 N = 50
 
@@ -150,6 +152,30 @@ def test_status_reports_time_timing_violations_and_peak_thrust() -> None:
     assert "0.9% of T: real-time OK" in text
     assert "**3**" in text and "1.30 (T4) **saturated**" in text
     assert "| | mpc-smc | backstepping |" in text
+
+
+def test_status_names_the_limits_holding_the_command() -> None:
+    binding = np.zeros((2, 4))
+    assert "| limits holding the command (recent) | none |" in status_markdown(
+        snapshot(main=dataclasses.replace(run_view(), limits_binding=binding)))
+    binding[1, 0], binding[1, 3], binding[0, 1] = 0.25, 0.5, 0.125
+    text = status_markdown(snapshot(main=dataclasses.replace(run_view(), limits_binding=binding)))
+    assert "| abs: v 12%; rate: u 25%, r 50% |" in text
+
+
+def test_history_binding_share_is_the_mean_of_the_recent_flags(spiral_cfg: RunConfig) -> None:
+    cfg = config.with_values(spiral_cfg, {"limits.dnu_max": (0.05,) * 4,
+                                          "limits.dnu_min": (-0.05,) * 4})
+    records = Simulation(cfg).run(4.0)
+    history = RunHistory("mpc-smc", timing_window=25)
+    for rec in records:
+        history.add(rec, cfg, failures=0)
+    flags = np.array([r.limits_active for r in records[-25:]], dtype=float)
+    view = history.view()
+    np.testing.assert_allclose(view.limits_binding, flags.mean(axis=0))
+    assert view.limits_binding[1].max() > 0.0 and not view.limits_binding.flags.writeable
+    history.clear()
+    np.testing.assert_array_equal(history.view().limits_binding, np.zeros((2, 4)))
 
 
 # --- scene helpers -------------------------------------------------------------------------

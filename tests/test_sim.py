@@ -386,3 +386,26 @@ def test_golden_backstepping_spiral_2s() -> None:
     assert np.linalg.norm(records[-1].eta[:3] - eta_d[:3]) < 0.06 < np.linalg.norm(
         np.array([1.0, 0.0, 0.0]) - [0.0, -1.0, 0.0])
 
+
+
+@pytest.mark.parametrize("controller", ["mpc-smc", "backstepping", "pid"])
+def test_limits_active_flags_the_bounds_that_hold_the_command(spiral_cfg: RunConfig,
+                                                              controller: str) -> None:
+    """StepRecord.limits_active against the limits themselves: row 1 is set exactly when the
+    command's change sits on the rate limit, row 0 when the command sits on its limit."""
+    cfg = config.with_values(spiral_cfg, {"limits.dnu_max": (0.05,) * 4,
+                                          "limits.dnu_min": (-0.05,) * 4,
+                                          "limits.nu_max": (0.6, 2.0, 2.0, 2.0)})
+    records = Simulation(cfg, controller).run(6.0)
+    flags = np.array([r.limits_active for r in records])
+    assert flags.shape == (len(records), 2, 4) and flags.dtype == bool
+    if controller != "mpc-smc":
+        assert not flags.any()  # the baselines have no limits
+        return
+    lim = cfg.limits
+    dnu, cmd = np.array([r.dnu_cmd for r in records]), np.array([r.nu_cmd for r in records])
+    at_rate = np.minimum(np.array(lim.dnu_max) - dnu, dnu - np.array(lim.dnu_min)) <= 1e-7
+    at_abs = np.minimum(np.array(lim.nu_max) - cmd, cmd - np.array(lim.nu_min)) <= 1e-7
+    np.testing.assert_array_equal(flags[:, 1], at_rate)
+    np.testing.assert_array_equal(flags[:, 0], at_abs)
+    assert at_rate[:, 0].sum() >= 3 and at_abs[:, 0].sum() >= 3  # both really happen

@@ -29,6 +29,8 @@ CSV_COLUMNS = (
     + [f"eta_d_{n}" for n in ("x", "y", "z", "psi")]
     + [f"nu_{n}" for n in cfgmod.DOF_NAMES] + [f"nu_cmd_{n}" for n in cfgmod.DOF_NAMES]
     + [f"tau_{n}" for n in ("X", "Y", "Z", "N")] + [f"T{i}" for i in range(1, 6)]
+    + [f"at_nu_limit_{n}" for n in cfgmod.DOF_NAMES]
+    + [f"at_dnu_limit_{n}" for n in cfgmod.DOF_NAMES]
     + ["solve_time_ms", "status"]
 )
 
@@ -39,9 +41,9 @@ def records_csv(records: Sequence[StepRecord]) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
     for r in records:
-        nums = np.concatenate([[r.t], r.eta, r.eta_d, r.nu, r.nu_cmd, r.tau, r.thrust,
-                               [r.solve_time_s * 1e3]])
-        writer.writerow([repr(float(v)) for v in nums] + [r.status])
+        nums = np.concatenate([[r.t], r.eta, r.eta_d, r.nu, r.nu_cmd, r.tau, r.thrust])
+        writer.writerow([repr(float(v)) for v in nums] + [int(a) for a in r.limits_active.ravel()]
+                        + [repr(r.solve_time_s * 1e3), r.status])
     return buf.getvalue()
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -78,6 +78,10 @@ class StepRecord:
     """SMC sliding variable at the end of the period (zeros for pid)."""
     tau_est: Array
     """SMC adaptive estimate at the end of the period (zeros for pid)."""
+    limits_active: Array = field(default_factory=lambda: np.zeros((2, 4), dtype=bool))
+    """(2, 4) bool per DOF: row 0, the command is at its absolute limit (eq. 12, or at the bound
+    it ramps back along); row 1, its change is at the rate limit (eq. 13). The MPC's active
+    bounds of its first step; all False for the baselines, which have no limits."""
 
 
 def make_outer(cfg: RunConfig, controller: str) -> OuterController | None:
@@ -244,7 +248,7 @@ class Simulation:
             solve_time_s=float(getattr(plan, "solve_time_s", 0.0)),
             step_time_s=float(getattr(plan, "step_time_s", 0.0)),
             status=status, iterations=int(getattr(plan, "iterations", 0)),
-            s=s, tau_est=self.smc_state.tau_est,
+            s=s, tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
         )
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
@@ -367,6 +371,14 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
         rk4_step(eta, nu, tau_applied, dt, plant, current, True, tau_d)
     peak, sat_steps = thrust_summary(demands)
     return vectors, peak, sat_steps, saturated
+
+
+def _limits_active(plan: Any) -> Array:
+    """StepRecord.limits_active of an outer controller's result (the MPC's, or none)."""
+    active_nu = getattr(plan, "active_nu", None)
+    if active_nu is None:
+        return np.zeros((2, 4), dtype=bool)
+    return np.stack((active_nu[0], plan.active_dnu[0]))
 
 
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:

@@ -11,6 +11,7 @@ every publish, and memory stays flat however long the run goes.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from dataclasses import dataclass
 
@@ -111,6 +112,9 @@ class RunView:
     """Index (0..4) of the thruster that reached ``peak_thrust``."""
     halted: str
     """Why this run stopped stepping ("" while healthy)."""
+    limits_binding: Array = dataclasses.field(default_factory=lambda: np.zeros((2, 4)))
+    """(2, 4) share of the recent steps (the timing window) in which the command was at its
+    absolute limit (row 0) or its change at the rate limit (row 1), per DOF u, v, w, r."""
 
     @property
     def eta_now(self) -> Array:
@@ -136,6 +140,7 @@ class RunHistory:
         self.trail = Ring(trail, 3)
         self.solve_times: deque[float] = deque(maxlen=timing_window)
         self.step_times: deque[float] = deque(maxlen=timing_window)
+        self.binding: deque[Array] = deque(maxlen=timing_window)
         self.clear()
 
     def clear(self, start: Array | None = None) -> None:
@@ -144,6 +149,7 @@ class RunHistory:
         self.trail.clear()
         self.solve_times.clear()
         self.step_times.clear()
+        self.binding.clear()
         self.predicted: Array | None = None
         self.status = ""
         self.not_solved = 0
@@ -165,6 +171,7 @@ class RunHistory:
         self.predicted = None if rec.predicted is None else np.array(rec.predicted, dtype=float)
         self.solve_times.append(rec.solve_time_s)
         self.step_times.append(rec.step_time_s)
+        self.binding.append(rec.limits_active)
         self.solve_max = (rec.solve_time_s if not self.solve_max >= rec.solve_time_s
                           else self.solve_max)
         self.status = rec.status
@@ -196,6 +203,9 @@ class RunHistory:
         step = np.asarray(self.step_times)
         p50, p95 = np.percentile(solve, [50, 95]) if len(solve) else (np.nan, np.nan)
         s50, s95 = np.percentile(step, [50, 95]) if len(step) else (np.nan, np.nan)
+        binding = (np.mean(np.asarray(self.binding), axis=0) if self.binding
+                   else np.zeros((2, 4)))
+        binding.flags.writeable = False
         return RunView(
             controller=self.controller, t=cols["t"][:, 0], eta=cols["eta"], eta_d=cols["eta_d"],
             nu=cols["nu"], nu_d=cols["nu_d"], nu_cmd=cols["nu_cmd"], dnu_cmd=cols["dnu_cmd"],
@@ -204,5 +214,5 @@ class RunHistory:
             solve_max=self.solve_max, step_p50=float(s50), step_p95=float(s95),
             status=self.status, not_solved=self.not_solved, failures=self.failures,
             violations=self.violations, peak_thrust=self.peak_thrust,
-            peak_thruster=self.peak_thruster, halted=self.halted,
+            peak_thruster=self.peak_thruster, halted=self.halted, limits_binding=binding,
         )

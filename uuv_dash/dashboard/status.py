@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from uuv_dash.config import DOF_NAMES
 from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.runner import Snapshot
 
@@ -18,6 +19,17 @@ def _verdict(run: RunView, period: float) -> str:
         return "–"
     share = run.step_p95 / period
     return f"{share:.1%} of T: " + ("real-time OK" if share < 1.0 else "**too slow for T**")
+
+
+def _binding(run: RunView) -> str:
+    """Which limits held the command in the recent steps, e.g. "rate: u 12 %, r 3 %"."""
+    parts = []
+    for label, shares in (("abs", run.limits_binding[0]), ("rate", run.limits_binding[1])):
+        hit = [f"{name} {share:.0%}" for name, share in zip(DOF_NAMES, shares, strict=True)
+               if share > 0.0]
+        if hit:
+            parts.append(f"{label}: " + ", ".join(hit))
+    return "; ".join(parts) or "none"
 
 
 def _column(run: RunView, period: float) -> list[str]:
@@ -35,12 +47,14 @@ def _column(run: RunView, period: float) -> list[str]:
         _verdict(run, period),
         status,
         str(run.violations) if run.violations == 0 else f"**{run.violations}**",
+        _binding(run),
         thr,
     ]
 
 
 ROWS = ("solve p50 / p95 / max (ms)", "step p50 / p95 (ms)", "p95 step vs period",
-        "solver status", "limit violations", "peak thrust")
+        "solver status", "limit violations", "limits holding the command (recent)",
+        "peak thrust")
 
 
 def status_markdown(snap: Snapshot) -> str:
