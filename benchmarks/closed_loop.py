@@ -12,7 +12,7 @@ import numpy as np
 from benchmarks.common import PRESETS, preset
 from uuv_dash import sim as sim_module
 from uuv_dash.config import CONTROLLERS
-from uuv_dash.sim import Simulation
+from uuv_dash.sim import Simulation, compile_kernels
 
 
 def run(reps: int, presets: Sequence[str] = PRESETS,
@@ -20,13 +20,11 @@ def run(reps: int, presets: Sequence[str] = PRESETS,
     """The ``closed_loop`` table: one row per (preset, controller), ``reps`` whole runs each.
 
     Runs of different controllers are interleaved repetition by repetition so that a noisy
-    spell of the machine spreads over all of them instead of hitting one row. One step of each
-    comes first, untimed: the compiled kernels are loaded (or compiled) on their first call.
+    spell of the machine spreads over all of them instead of hitting one row. The compiled
+    kernels are loaded (or compiled) first, untimed.
     """
     cfgs = {name: preset(name) for name in presets}
-    for name in presets:
-        for ctl in controllers:
-            Simulation(cfgs[name], ctl).step()
+    compile_kernels()
     walls: dict[tuple[str, str], list[float]] = {(p, c): [] for p in presets for c in controllers}
     cpus: dict[tuple[str, str], list[float]] = {key: [] for key in walls}
     outer: dict[tuple[str, str], list[float]] = {key: [] for key in walls}
@@ -92,7 +90,7 @@ def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[
     run's). The fastest of ``reps`` runs; "rest" is the simulator's own Python around them:
     noise, conversions, the record."""
     cfg = preset(name)
-    Simulation(cfg, controller).step()  # the kernels compiled or loaded before any timing
+    compile_kernels()  # the kernels compiled or loaded before any timing
     kernel = sim_module.period_kernel
     best: tuple[float, dict[str, float]] | None = None
     for _ in range(reps):

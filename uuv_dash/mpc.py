@@ -52,6 +52,7 @@ import piqp
 from uuv_dash.config import LimitsConfig, MpcConfig
 from uuv_dash.jit import kernel
 from uuv_dash.reference import Reference
+from uuv_dash.vehicle import wrap_angle
 
 Array = np.ndarray
 ACTIVE_TOL = 1e-7
@@ -96,17 +97,28 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
     """Offsets in the controller's flat buffers, for Np = N and n = 4 Nc variables.
 
     ``work`` (written by ``_condense``): [Theta | Psi, offset] (4 N (n + 9)), z (9), y (4 N),
-    P (n n), c, h_l, h_u (n each); ends at the last offset. ``consts`` (set by ``configure``):
-    2 Qbar's diagonal (4 N), 2 Rbar's (n), nu_max, nu_min (4 each), the ramp terms
-    (k + 1) dnu_min and (k + 1) dnu_max (n each), dnu_min, dnu_max (4 each), T (1).
-    Returns (z, y, P, c, h_l, h_u, end) offsets of ``work``; ``consts``' follow from N and n.
-    One flat array each, because every array a kernel takes or returns costs ~0.1-0.4 us.
+    P (n n), c, h_l, h_u (n each). Returns the offsets of z, y, P, c, h_l, h_u and the end.
+    One flat array each (this and ``_consts_layout``), because every array a kernel takes or
+    returns costs ~0.1-0.4 us.
     """
     o_z = 4 * N * (n + 9)
     o_y = o_z + 9
     o_P = o_y + 4 * N
     o_c = o_P + n * n
     return o_z, o_y, o_P, o_c, o_c + n, o_c + 2 * n, o_c + 3 * n
+
+
+@kernel
+def _consts_layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int, int, int]:
+    """Offsets in ``consts`` (set by ``configure``, in this order): 2 Qbar's diagonal (4 N),
+    2 Rbar's (n), nu_max, nu_min (4 each), the ramp terms (k + 1) dnu_min and (k + 1) dnu_max
+    (n each), dnu_min, dnu_max (4 each), T (1). Returns the offsets of Rbar, nu_max, nu_min,
+    the two ramp terms, dnu_min, dnu_max, T and the end (4 N + 3 n + 17)."""
+    o_r = 4 * N
+    o_max = o_r + n
+    o_rdn = o_max + 8
+    o_dmin = o_rdn + 2 * n
+    return o_r, o_max, o_max + 4, o_rdn, o_rdn + n, o_dmin, o_dmin + 4, o_dmin + 8, o_dmin + 9
 
 
 @kernel
@@ -136,13 +148,13 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, consts: Arr
     """
     N = eta_d.shape[0] - 1
     rows = 4 * N
-    n = (consts.shape[0] - rows - 17) // 3
+    n = (consts.shape[0] - rows - 17) // 3  # the length _consts_layout gives
     o_z, o_y, o_P, o_c, o_hl, o_hu, _ = _layout(N, n)
-    qbar2, r2 = consts[:rows], consts[rows:rows + n]
-    nu_max, nu_min = consts[rows + n:rows + n + 4], consts[rows + n + 4:rows + n + 8]
-    ramp_dn = consts[rows + n + 8:rows + 2 * n + 8]
-    ramp_up = consts[rows + 2 * n + 8:rows + 3 * n + 8]
-    T = consts[rows + 3 * n + 16]
+    o_r, o_max, o_min, o_rdn, o_rup, o_dmin, _, o_T, _ = _consts_layout(N, n)
+    qbar2, r2 = consts[:o_r], consts[o_r:o_max]
+    nu_max, nu_min = consts[o_max:o_min], consts[o_min:o_rdn]
+    ramp_dn, ramp_up = consts[o_rdn:o_rup], consts[o_rup:o_dmin]
+    T = consts[o_T]
     T2 = T * T
     z, y = work[o_z:o_y], work[o_y:o_P]
     P, c = work[o_P:o_c].reshape(n, n), work[o_c:o_hl]
@@ -174,7 +186,7 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, consts: Arr
     for i in range(4):
         z[i], z[4 + i] = eta[i] - eta_d[0, i], nu_prev[i]
     z[8] = 1.0
-    z[3] = (z[3] + math.pi) % (2.0 * math.pi) - math.pi  # vehicle.ssa
+    z[3] = wrap_angle(z[3])  # the heading error, as vehicle.ssa wraps it
     for r in range(rows):
         acc = 0.0
         for m in range(9):
@@ -216,8 +228,8 @@ def _finish(x: Array, clip: bool, work: Array, consts: Array, eta_d: Array,
     o_z, o_y, _, _, o_hl, o_hu, _ = _layout(N, n)
     theta, z, y = work[:rows * n].reshape(rows, n), work[o_z:o_y], work[o_y:o_y + rows]
     h_l, h_u = work[o_hl:o_hu], work[o_hu:o_hu + n]
-    dnu_min = consts[rows + 3 * n + 8:rows + 3 * n + 12]
-    dnu_max = consts[rows + 3 * n + 12:rows + 3 * n + 16]
+    _, _, _, _, _, o_dmin, o_dmax, o_T, _ = _consts_layout(N, n)
+    dnu_min, dnu_max = consts[o_dmin:o_dmax], consts[o_dmax:o_T]
     plan = x.copy().reshape(nc, 4)
     if clip:
         for d in range(4):
@@ -355,7 +367,7 @@ class KinematicMpc:
         self._x_l = _frozen(np.tile(self._dnu_min, nc))
         self._x_u = _frozen(np.tile(self._dnu_max, nc))
         kk = np.arange(1.0, nc + 1)[:, None]
-        self._consts = np.concatenate([  # the layout of _layout's docstring
+        self._consts = np.concatenate([  # the layout of _consts_layout
             np.tile(2.0 * np.asarray(mpc.q, dtype=float), N),
             np.tile(2.0 * np.asarray(mpc.r, dtype=float), nc), limits.nu_max, limits.nu_min,
             (kk * self._dnu_min).ravel(), (kk * self._dnu_max).ravel(), self._dnu_min,
