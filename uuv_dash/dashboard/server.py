@@ -21,6 +21,7 @@ import numpy as np
 import viser
 
 from uuv_dash.config import RunConfig
+from uuv_dash.dashboard import loop_safe
 from uuv_dash.dashboard.panels import Panels, notify
 from uuv_dash.dashboard.plots import PLOTS
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
@@ -53,6 +54,7 @@ class Dashboard:
                   "can watch and change the simulation", file=sys.stderr)
         self.runner = SimRunner(cfg, preset=preset, comparison=comparison, speed=speed,
                                 playing=playing)
+        loop_safe.install()  # before the server builds its message buffers
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,
                                         brand_color=(20, 110, 180))
@@ -64,6 +66,8 @@ class Dashboard:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._framed_reference: object = None
+        self.render_errors = 0
+        """Render-loop turns that raised (each distinct error is printed once)."""
 
         self.server.gui.main_panel.dock_left()
         self.server.gui.main_panel.set_width(330)
@@ -137,6 +141,7 @@ class Dashboard:
             try:
                 self._tick(start)
             except Exception as err:  # keep drawing: one bad frame must not freeze the page
+                self.render_errors += 1
                 if repr(err) != last_error:
                     last_error = repr(err)
                     traceback.print_exc(file=sys.stderr)
