@@ -57,6 +57,34 @@ def test_caller_is_recompiled_after_an_edit_of_its_callees_file(tmp_path: Path,
     assert _run(tmp_path, PROBE, env) == "6.0 1 0"
 
 
+PRUNE = ("import sys, caller; from uuv_dash.jit import prune_stale_caches; caller.g(1.0); "
+         "print(len(prune_stale_caches(float(sys.argv[1]))))")
+
+
+def test_stale_cache_folders_are_pruned_and_the_live_one_kept(tmp_path: Path) -> None:
+    (tmp_path / "callee.py").write_text(CALLEE.format("1.0"))
+    (tmp_path / "caller.py").write_text(CALLER)
+    env = _env()
+    cache = tmp_path / "__pycache__"
+
+    def folders() -> set[str]:
+        return {p.name for p in cache.glob("kernels-*")}
+
+    def prune(min_age_s: float) -> str:
+        return _run(tmp_path, PRUNE.replace("sys.argv[1]", repr(min_age_s)), env)
+
+    assert prune(0.0) == "0"
+    first = folders()
+    assert len(first) == 1
+    (tmp_path / "callee.py").write_text(CALLEE.format("2.0"))
+    assert prune(3600.0) == "0"  # the old folder is too recent to be taken for abandoned
+    both = folders()
+    assert len(both) == 2 and first < both
+    assert prune(0.0) == "1"  # no kernel of this process uses it: gone
+    assert folders() == both - first
+    assert _run(tmp_path, PROBE, env) == "6.0 1 0"  # the live one still serves its kernel
+
+
 def test_kernels_compile_from_a_background_thread(tmp_path: Path) -> None:
     """As the dashboard's runner thread does on a first start: an empty cache, three
     simulations compiling at once in threads."""

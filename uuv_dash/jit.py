@@ -23,7 +23,8 @@ leave a stale kernel in use. Such a kernel is therefore cached in a folder named
 of those other files (``kernels-<hash>`` in the module's ``__pycache__``, or under
 ``NUMBA_CACHE_DIR`` if that is set): an edit of any of them leads to a fresh compilation.
 Callees are found by the global names the kernel uses, so call other kernels by their imported
-name (``smc_law(...)``, not ``smc.smc_law(...)``).
+name (``smc_law(...)``, not ``smc.smc_law(...)``). Each edit leaves the previous folder behind;
+:func:`prune_stale_caches` removes those that no kernel of this process uses.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from __future__ import annotations
 import hashlib
 import inspect
 import os
+import shutil
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
@@ -40,6 +43,9 @@ import numba.extending
 import numpy as np
 
 F = TypeVar("F", bound=Callable[..., Any])
+PREFIX = "kernels-"
+_LIVE: dict[str, set[str]] = {}
+"""Cache folders in use by this process's kernels: base folder -> names of kernels-<hash>."""
 
 
 def kernel(fn: F) -> F:
@@ -72,11 +78,43 @@ def _cache_keyed_on(files: list[str], own: str) -> Iterator[None]:
             digest.update(os.path.basename(path).encode() + b"\0" + f.read())
     previous = numba.config.CACHE_DIR
     base = previous or os.path.join(os.path.dirname(own), "__pycache__")
-    numba.config.CACHE_DIR = os.path.join(base, f"kernels-{digest.hexdigest()[:16]}")
+    name = PREFIX + digest.hexdigest()[:16]
+    _LIVE.setdefault(base, set()).add(name)
+    numba.config.CACHE_DIR = os.path.join(base, name)
     try:
         yield
     finally:
         numba.config.CACHE_DIR = previous
+
+
+def prune_stale_caches(min_age_s: float = 3600.0) -> list[str]:
+    """Delete the ``kernels-<hash>`` folders beside this process's that none of its kernels use
+    and that were last written more than ``min_age_s`` ago; return the paths deleted.
+
+    The age guard spares a folder another process (other code, same install) may still be
+    filling. Errors (a read-only install, a folder deleted meanwhile) are ignored: pruning is
+    housekeeping, never a reason to stop.
+    """
+    deleted = []
+    now = time.time()
+    for base, live in list(_LIVE.items()):
+        try:
+            entries = list(os.scandir(base))
+        except OSError:
+            continue
+        for entry in entries:
+            if not entry.name.startswith(PREFIX) or entry.name in live:
+                continue
+            try:
+                if not entry.is_dir(follow_symlinks=False):
+                    continue
+                if now - entry.stat(follow_symlinks=False).st_mtime < min_age_s:
+                    continue
+                shutil.rmtree(entry.path)
+                deleted.append(entry.path)
+            except OSError:
+                continue
+    return deleted
 
 
 def floats(v: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:

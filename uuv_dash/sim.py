@@ -27,7 +27,7 @@ import numpy as np
 from uuv_dash.allocation import Thrusters, allocate_thrust
 from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
 from uuv_dash.config import CONTROLLERS, RunConfig
-from uuv_dash.jit import floats, kernel
+from uuv_dash.jit import floats, kernel, prune_stale_caches
 from uuv_dash.reference import Reference, make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
@@ -395,4 +395,5 @@ def compile_kernels() -> float:
     cfg = RunConfig()
     for controller in CONTROLLERS:
         Simulation(cfg, controller).step()
+    prune_stale_caches()  # the folders earlier edits of the kernels' files left behind
     return time.perf_counter() - start
