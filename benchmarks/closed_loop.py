@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import gc
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from benchmarks.common import PRESETS, preset
+from benchmarks.common import PRESETS, preset, timed
 from uuv_dash import sim as sim_module
 from uuv_dash.config import CONTROLLERS
 from uuv_dash.sim import Simulation, compile_kernels
@@ -58,30 +58,20 @@ def run(reps: int, presets: Sequence[str] = PRESETS,
 
 
 class _Timed:
-    """Stands in for an object and adds the wall time of one of its methods to ``spent``."""
+    """Stands in for an object and records the wall time of each call of one of its methods
+    in ``into``."""
 
-    def __init__(self, inner: Any, method: str, spent: dict[str, float], key: str) -> None:
-        self._inner, self._method, self._spent, self._key = inner, method, spent, key
-        self._spent.setdefault(key, 0.0)
+    def __init__(self, inner: Any, method: str, into: list[float]) -> None:
+        self._inner, self._method, self._into = inner, method, into
 
     def __getattr__(self, name: str) -> Any:
         attr = getattr(self._inner, name)
-        if name != self._method:
-            return attr
-        return _timed(attr, self._spent, self._key)
+        return timed(attr, self._into) if name == self._method else attr
 
 
-def _timed(fn: Callable[..., Any], spent: dict[str, float], key: str) -> Callable[..., Any]:
-    """``fn`` adding the wall time of each call to ``spent[key]``."""
-    spent.setdefault(key, 0.0)
-
-    def timed(*args: Any, **kwargs: Any) -> Any:
-        t0 = time.perf_counter()
-        out = fn(*args, **kwargs)
-        spent[key] += time.perf_counter() - t0
-        return out
-
-    return timed
+OUTER, INNER, RECORDS = ("outer controller step (MPC)",
+                         "inner loop: period kernel (SMC, allocation, RK4)",
+                         "reference.at (records)")
 
 
 def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[dict[str, Any]]:
@@ -95,11 +85,10 @@ def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[
     best: tuple[float, dict[str, float]] | None = None
     for _ in range(reps):
         sim = Simulation(cfg, controller)
-        spent: dict[str, float] = {}
-        sim.outer = _Timed(sim.outer, "step", spent, "outer controller step (MPC)")
-        sim_module.period_kernel = _timed(kernel, spent,
-                                          "inner loop: period kernel (SMC, allocation, RK4)")
-        sim.reference = _Timed(sim.reference, "at", spent, "reference.at (records)")
+        calls: dict[str, list[float]] = {key: [] for key in (OUTER, INNER, RECORDS)}
+        sim.outer = _Timed(sim.outer, "step", calls[OUTER])
+        sim_module.period_kernel = timed(kernel, calls[INNER])
+        sim.reference = _Timed(sim.reference, "at", calls[RECORDS])
         gc.collect()
         try:
             t0 = time.perf_counter()
@@ -108,7 +97,7 @@ def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[
         finally:
             sim_module.period_kernel = kernel
         if best is None or total < best[0]:
-            best = (total, spent)
+            best = (total, {key: sum(times) for key, times in calls.items()})
     assert best is not None
     total, spent = best
     parts = {**spent, "rest (noise, conversions, records)": total - sum(spent.values())}

@@ -1,4 +1,5 @@
-"""Shared pieces: summary statistics, machine description, recorded MPC states, table printing."""
+"""Shared pieces: a call timer, summary statistics, machine description, recorded MPC states,
+table printing."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import datetime
 import os
 import platform
 import sys
-from collections.abc import Iterable, Sequence
+import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -33,6 +35,18 @@ def preset(name: str) -> RunConfig:
 
 
 # --- statistics -------------------------------------------------------------------------------
+
+
+def timed(fn: Callable[..., Any], into: list[float]) -> Callable[..., Any]:
+    """``fn`` appending the wall time (s) of each call to ``into``."""
+
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        into.append(time.perf_counter() - t0)
+        return out
+
+    return wrapper
 
 
 def summary(samples_s: Sequence[float]) -> dict[str, float]:

@@ -14,25 +14,15 @@ from __future__ import annotations
 
 import gc
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import piqp
 
-from benchmarks.common import MpcCall, mpc_for, preset
+from benchmarks.common import MpcCall, mpc_for, preset, timed
 from benchmarks.mpc_step import BareSolver
 from uuv_dash.reference import make_reference
-
-
-def _timed(fn: Callable[..., Any], into: list[float]) -> Callable[..., Any]:
-    def wrapper(*args: Any) -> Any:
-        t0 = time.perf_counter()
-        out = fn(*args)
-        into.append(time.perf_counter() - t0)
-        return out
-
-    return wrapper
 
 
 def run(calls: Sequence[MpcCall], reps: int, np_: int = 10, nc: int = 5) -> list[dict[str, Any]]:
@@ -53,9 +43,9 @@ def run(calls: Sequence[MpcCall], reps: int, np_: int = 10, nc: int = 5) -> list
                                                  "piqp")}
     for name in names:
         mpc = mpcs[name]
-        mpc._window = _timed(mpc._window, t["sample"])  # type: ignore[method-assign]
-        mpc._build = _timed(mpc._build, t["build"])  # type: ignore[method-assign]
-        mpc._solve = _timed(mpc._solve, t["solve"])  # type: ignore[method-assign]
+        mpc._window = timed(mpc._window, t["sample"])  # type: ignore[method-assign]
+        mpc._build = timed(mpc._build, t["build"])  # type: ignore[method-assign]
+        mpc._solve = timed(mpc._solve, t["solve"])  # type: ignore[method-assign]
     for c in calls:  # warm-up: solvers set up, caches warm
         mpcs[c.preset].step(c.t, c.eta, c.nu_prev, refs[c.preset])
     for series in t.values():

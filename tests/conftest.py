@@ -9,6 +9,8 @@ import pytest
 from uuv_dash import config
 
 ROOT = Path(__file__).resolve().parents[1]
+PRESETS = ROOT / "presets"
+PRESET_PATHS = sorted(PRESETS.glob("*.json"))
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
@@ -17,8 +19,6 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     from uuv_dash.sim import compile_kernels
 
     compile_kernels()
-PRESETS = ROOT / "presets"
-PRESET_PATHS = sorted(PRESETS.glob("*.json"))
 
 
 @pytest.fixture(scope="session")
