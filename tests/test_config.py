@@ -422,3 +422,53 @@ def test_config_error_under() -> None:
     assert config.ConfigError("np", "m").under("mpc").path == "mpc.np"
     assert config.ConfigError("", "m").under("mpc").path == "mpc"
     assert config.ConfigError("np", "m").under("").path == "np"
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-controller overrides (calibrated presets) and fields left out at their default
+# ---------------------------------------------------------------------------------------------
+
+
+def test_controller_overrides_apply_to_their_controller_only() -> None:
+    cfg = config.with_values(config.RunConfig(), {"controller_overrides": [
+        "backstepping:smc.k=[1, 2, 3, 4]", 'backstepping:smc.command_hold="step"',
+        "pid:pid.kp[0]=50"]})
+    bs = config.for_controller(cfg, "backstepping")
+    assert bs.controller == "backstepping" and bs.smc.k == (1.0, 2.0, 3.0, 4.0)
+    assert bs.smc.command_hold == "step" and bs.pid.kp[0] == 100.0
+    assert not bs.controller_overrides  # applied: the run's own config carries none
+    mpc = config.for_controller(cfg, "mpc-smc")
+    assert mpc.smc == config.SmcConfig() and mpc.controller == "mpc-smc"
+    assert config.for_controller(cfg, "pid").pid.kp[0] == 50.0
+    assert config.loads(config.dumps(cfg)) == cfg
+    plain = config.RunConfig()
+    assert config.for_controller(plain) is plain
+
+
+@pytest.mark.parametrize(("overrides", "path", "words"), [
+    (["backstepping:smc.k=[1, 2]"], "controller_overrides", "expected 4 values"),
+    (["lqr:smc.k=1"], "controller_overrides[0]", "CONTROLLER one of"),
+    (["backstepping smc.k=1"], "controller_overrides[0]", "CONTROLLER:SECTION.FIELD=JSON"),
+    (["pid:ok", "backstepping:smc.kk=1"], "controller_overrides[0]", "SECTION.FIELD=VALUE"),
+    (["backstepping:smc.kk=1"], "controller_overrides[0]", "smc.kk: unknown key"),
+    (["pid:meta.preset=1"], "controller_overrides[0]", "cannot override"),
+    (["pid:controller=mpc-smc"], "controller_overrides[0]", "cannot override"),
+    (["backstepping:smc.lam[7]=1"], "controller_overrides[0]", "index out of range"),
+    (["backstepping:sim.inner_dt=0.03"], "controller_overrides", "must divide"),
+])
+def test_bad_controller_overrides_name_the_field(overrides: list[str], path: str,
+                                                 words: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        config.with_values(config.RunConfig(), {"controller_overrides": overrides})
+    assert err.value.path == path and words in str(err.value)
+
+
+def test_fields_at_their_default_are_left_out_of_documents() -> None:
+    doc = config.to_dict(config.RunConfig())
+    assert "controller_overrides" not in doc and "calibration" not in doc["meta"]
+    full = config.to_dict(config.RunConfig(), complete=True)
+    assert full["controller_overrides"] == [] and full["meta"]["calibration"]["fit"] == ""
+    cfg = config.with_values(config.RunConfig(), {"meta.calibration.fit": "spiral",
+                                                  "meta.calibration.unknowns": ["bs_k"]})
+    assert config.to_dict(cfg)["meta"]["calibration"]["unknowns"] == ["bs_k"]
+    assert config.loads(config.dumps(cfg)) == cfg

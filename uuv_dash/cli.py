@@ -70,7 +70,8 @@ def load_config(path: str, assignments: Sequence[str] = (), controller: str | No
     values: dict[str, Any] = dict(cfgmod.parse_assignment(a) for a in assignments)
     if controller is not None:
         values["controller"] = controller
-    return cfgmod.with_values(cfg, values) if values else cfg
+    cfg = cfgmod.with_values(cfg, values) if values else cfg
+    return cfgmod.for_controller(cfg)  # a calibrated preset's values for this controller
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -100,7 +101,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from uuv_dash.reproduce import reproduce
 
-    return reproduce(args.out, quick=args.quick)
+    return reproduce(args.out, quick=args.quick, calibrated=args.calibrated)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,10 +115,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", metavar="OUT", help="write {config, metrics} as JSON")
     run.add_argument("--csv", metavar="OUT", help="write one row per control sample")
     run.set_defaults(func=cmd_run)
+    from uuv_dash import calibrate
+
     rep = sub.add_parser("reproduce", help="reproduce the paper's tables, figures and claims")
     rep.add_argument("--out", default="reproduction", help="output folder")
     rep.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
+    rep.add_argument("--calibrated", nargs="?", const=str(calibrate.CALIBRATED_DIR), metavar="DIR",
+                     help="also run the calibrated presets (default folder presets/calibrated) "
+                          "and show paper / assumed / calibrated side by side")
     rep.set_defaults(func=cmd_reproduce)
+    calibrate.add_parser(sub)
     return parser
 
 

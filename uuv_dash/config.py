@@ -63,10 +63,14 @@ def spec(
     length: int | None = None,
     unit: str = "",
     help: str = "",
+    omit_default: bool = False,
 ) -> Any:
-    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``)."""
+    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``).
+
+    ``omit_default``: ``to_dict`` leaves the field out while it holds its default, so that
+    documents written before the field existed stay in canonical form."""
     meta = {"lo": lo, "hi": hi, "open_lo": open_lo, "choices": choices, "length": length,
-            "unit": unit, "help": help}
+            "unit": unit, "help": help, "omit_default": omit_default}
     if dataclasses.is_dataclass(default):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
@@ -376,12 +380,28 @@ class SimConfig(Section):
 
 
 @dataclass(frozen=True)
+class CalibrationMeta(Section):
+    """How a calibrated preset's values were fitted (``python -m uuv_dash calibrate``); empty
+    for presets that were not fitted. ``objective`` names the distance to the paper's tables
+    that was minimised and ``value`` is its value at the stored values."""
+
+    fit: str = spec("", help="the paper's tables the fit used, e.g. 'spiral' or 'spiral+polyline'")
+    objective: str = spec("", help="what was minimised")
+    value: float = spec(0.0, lo=0.0, hi=1e12, help="the objective at the stored values")
+    trials: int = spec(0, lo=0, hi=10**9, help="evaluated trials")
+    seed: int = spec(0, lo=0, hi=2**32 - 1, help="the sampler's seed")
+    date: str = spec("", help="ISO 8601 time of the fit")
+    unknowns: tuple[str, ...] = spec((), help="names of the fitted unknowns")
+
+
+@dataclass(frozen=True)
 class MetaConfig(Section):
     """Provenance, ignored by the simulation: where a config came from and what wrote it."""
 
     preset: str = ""
     exported_at: str = ""
     versions: tuple[tuple[str, str], ...] = ()
+    calibration: CalibrationMeta = spec(CalibrationMeta(), omit_default=True)
 
 
 @dataclass(frozen=True)
@@ -404,6 +424,11 @@ class RunConfig(Section):
     disturbance: DisturbanceConfig = spec(DisturbanceConfig())
     sim: SimConfig = spec(SimConfig())
     meta: MetaConfig = spec(MetaConfig())
+    controller_overrides: tuple[str, ...] = spec(
+        (), omit_default=True,
+        help="values that hold only under one controller, 'CONTROLLER:SECTION.FIELD=JSON' "
+             "(e.g. the inner-loop gains a calibration found for backstepping); "
+             "applied by for_controller")
 
     def _consistency(self) -> None:
         ratio = self.mpc.sample_time / self.sim.inner_dt
@@ -412,6 +437,9 @@ class RunConfig(Section):
                               f"{self.mpc.sample_time:g} s), got {self.sim.inner_dt:g}")
         if round(ratio) > 10_000:
             raise ConfigError("sim.inner_dt", "is over 10000 times smaller than mpc.sample_time")
+        if self.controller_overrides:
+            for controller in CONTROLLERS:  # each controller's view must be a valid config
+                _overridden(self, controller)
 
     @property
     def inner_steps(self) -> int:
@@ -419,23 +447,77 @@ class RunConfig(Section):
         return round(self.mpc.sample_time / self.sim.inner_dt)
 
 
+def parse_override(text: str, path: str = "controller_overrides") -> tuple[str, str, Any]:
+    """(controller, dotted field path, value) of one ``CONTROLLER:SECTION.FIELD=JSON`` string."""
+    controller, sep, assignment = text.partition(":")
+    if not sep or controller not in CONTROLLERS:
+        raise ConfigError(path, f"expected CONTROLLER:SECTION.FIELD=JSON with CONTROLLER one of "
+                                f"{', '.join(CONTROLLERS)}; got {_fmt(text)}")
+    try:
+        field_path, value = parse_assignment(assignment)
+    except ConfigError as err:
+        raise ConfigError(path, err.message) from None
+    if field_path.split(".")[0].split("[")[0] in ("controller", "controller_overrides", "meta"):
+        raise ConfigError(path, f"cannot override {field_path!r} per controller")
+    return controller, field_path, value
+
+
+def _overridden(cfg: RunConfig, controller: str) -> RunConfig:
+    """``cfg`` run by ``controller`` with that controller's overrides applied: a plain config
+    without overrides (what the run uses; keeping them would re-apply them on validation)."""
+    data = to_dict(cfg, complete=True)
+    data["controller"] = controller
+    data.pop("controller_overrides", None)
+    for i, text in enumerate(cfg.controller_overrides):
+        where = f"controller_overrides[{i}]"
+        name, field_path, value = parse_override(text, where)
+        if name != controller:
+            continue
+        try:
+            _set_path(data, field_path, value)
+        except ConfigError as err:
+            raise ConfigError(where, f"{err.path}: {err.message}") from None
+    try:
+        return from_dict(RunConfig, data)
+    except ConfigError as err:
+        raise ConfigError("controller_overrides", f"under {controller}: {err}") from None
+
+
+def for_controller(cfg: RunConfig, controller: str | None = None) -> RunConfig:
+    """The config a run of ``controller`` (default ``cfg.controller``) uses: ``cfg`` with that
+    controller selected and its ``controller_overrides`` applied. Without overrides this is
+    ``cfg`` with only the controller changed."""
+    controller = controller or cfg.controller
+    if not cfg.controller_overrides:
+        return cfg if controller == cfg.controller else dataclasses.replace(cfg,
+                                                                            controller=controller)
+    return _overridden(cfg, controller)
+
+
 # ---------------------------------------------------------------------------------------------
 # Dict / JSON conversion
 # ---------------------------------------------------------------------------------------------
 
 
-def to_dict(section: Any) -> dict[str, Any]:
-    """Plain JSON-ready dict of a section (tuples become lists; ``meta.versions`` a mapping)."""
+def to_dict(section: Any, complete: bool = False) -> dict[str, Any]:
+    """Plain JSON-ready dict of a section (tuples become lists; ``meta.versions`` a mapping).
+    Fields declared ``omit_default`` are left out while at their default unless ``complete``."""
     out: dict[str, Any] = {}
     for f in dataclasses.fields(section):
         value = getattr(section, f.name)
+        if not complete and f.metadata.get("omit_default") and value == _default(f):
+            continue
         if dataclasses.is_dataclass(value):
-            out[f.name] = to_dict(value)
+            out[f.name] = to_dict(value, complete)
         elif f.name == "versions":
             out[f.name] = dict(value)
         else:
             out[f.name] = _plain(value)
     return out
+
+
+def _default(f: dataclasses.Field) -> Any:
+    return f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[misc]
 
 
 def _plain(value: Any) -> Any:
@@ -571,7 +653,7 @@ def with_values(cfg: RunConfig, values: dict[str, Any]) -> RunConfig:
     Paths are ``section.field`` or ``section.field[i]`` (one element of a vector), e.g.
     ``{"mpc.np": 20, "limits.nu_max[0]": 2.5}``. Unknown paths raise :class:`ConfigError`.
     """
-    data = to_dict(cfg)
+    data = to_dict(cfg, complete=True)
     for dotted, value in values.items():
         _set_path(data, dotted, value)
     return from_dict(RunConfig, data)

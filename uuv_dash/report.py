@@ -84,7 +84,8 @@ def fig_rows(runs: list[Run], field: str, titles: tuple[str, ...], lo: tuple, hi
 def scenario_figures(runs: list[Run]) -> dict[str, go.Figure]:
     """The figures of one scenario, keyed by FIGURES' id suffixes."""
     lim = runs[0].cfg.limits
-    t_end = 5.0 if runs[0].scenario == "spiral" else None  # the paper zooms the spiral to 5 s
+    # the paper zooms the spiral to 5 s (also a calibrated spiral, "spiral-calibrated")
+    t_end = 5.0 if runs[0].scenario.startswith("spiral") else None
     return {
         "3d": fig_3d(runs), "error": fig_error(runs),
         "velocity": fig_rows(runs, "nu_cmd", DOF, lim.nu_min, lim.nu_max, None),

@@ -10,7 +10,8 @@ claims must hold (docs/paper.md, "Reproduction").
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import sys
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +64,7 @@ def run_all(preset_dir: Path = PRESET_DIR, duration: float | None = None) -> lis
         if duration is not None:
             cfg = cfgmod.with_values(cfg, {"sim.duration": duration})
         for controller in CONTROLLERS:
-            run_cfg = cfgmod.with_values(cfg, {"controller": controller})
+            run_cfg = cfgmod.for_controller(cfg, controller)  # with a calibration's overrides
             records = Simulation(run_cfg).run()
             runs.append(Run(scenario, controller, run_cfg, records, metrics(records, run_cfg)))
     return runs
@@ -108,33 +109,63 @@ def claims(runs: list[Run]) -> list[Claim]:
     return out
 
 
-def table_text(runs: list[Run], scenario: str) -> str:
-    """Table 2 (spiral) or 3 (polyline): the paper's values beside ours."""
+def table_text(runs: list[Run], scenario: str, calibrated: list[Run] | None = None) -> str:
+    """Table 2 (spiral) or 3 (polyline): the paper's values beside ours, and with
+    ``calibrated`` runs also theirs and their difference to the paper's."""
     number = 2 if scenario == "spiral" else 3
     span = " (first 5 s)" if scenario == "spiral" else ""
     lines = [f"Table {number}: peak normalised thrust, {scenario}{span}",
-             f"  {'method':<22}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
+             f"  {'method':<30}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
+
+    def row(label: str, values: tuple[float, ...] | list[float], fmt: str = ">9.3f") -> None:
+        lines.append(f"  {label:<30}" + "".join(f"{v:{fmt}}" for v in values))
+
     for c in ("backstepping", "mpc-smc"):
+        paper = PAPER_TABLES[scenario][c]
         ours = find(runs, scenario, c).metrics[TABLE_METRIC[scenario]]
-        lines.append(f"  {c + ' (paper)':<22}" + "".join(f"{v:>9.3f}" for v in
-                                                          PAPER_TABLES[scenario][c]))
-        lines.append(f"  {c + ' (ours)':<22}" + "".join(f"{v:>9.3f}" for v in ours))
+        row(f"{c} (paper)", paper)
+        if calibrated is None:
+            row(f"{c} (ours)", ours)
+            continue
+        fitted = find(calibrated, scenario, c).metrics[TABLE_METRIC[scenario]]
+        row(f"{c} (assumed)", ours)
+        row(f"{c} (calibrated)", fitted)
+        row(f"{c} (calibrated - paper)", [f - p for f, p in zip(fitted, paper, strict=True)],
+            ">+9.3f")
     return "\n".join(lines)
 
 
-def reproduce(out_dir: str, quick: bool = False) -> int:
-    """Run everything, print the tables and claims, write the report; 0 if every claim holds."""
+def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None) -> int:
+    """Run everything, print the tables and claims, write the report; 0 if every claim holds.
+
+    With ``calibrated`` (a folder of calibrated presets, e.g. ``presets/calibrated``) the same
+    runs from those presets too: the tables show paper / assumed / calibrated, the claims are
+    checked for both sets, and the report holds both. The exit code then needs both sets'
+    claims to hold."""
     from uuv_dash.cli import records_csv
     from uuv_dash.report import build_report
 
-    runs = run_all(duration=8.0 if quick else None)
+    duration = 8.0 if quick else None
+    fitted: list[Run] = []
+    if calibrated is not None:  # first, so that a bad folder fails before the long runs
+        try:
+            fitted = run_all(Path(calibrated), duration=duration)
+        except cfgmod.ConfigError as err:
+            print(f"error: calibrated presets in {calibrated}: {err}", file=sys.stderr)
+            return 2
+    runs = run_all(duration=duration)
     checked = claims(runs)
+    checked_fit = claims(fitted) if fitted else []
     out = Path(out_dir)
+    tables = {s: table_text(runs, s, fitted or None) for s in SCENARIOS}
     for s in SCENARIOS:
-        print(table_text(runs, s), end="\n\n")
-    print("Claims of the paper:")
-    for c in checked:
-        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.text}: {c.measured}")
+        print(tables[s], end="\n\n")
+    for label, group in (("", checked), (" (calibrated presets)", checked_fit)):
+        if not group:
+            continue
+        print(f"Claims of the paper{label}:")
+        for c in group:
+            print(f"  {'PASS' if c.passed else 'FAIL'}  {c.text}: {c.measured}")
     doc = {
         "metrics": {f"{r.scenario}/{r.controller}": r.metrics for r in runs},
         "paper_tables": PAPER_TABLES,
@@ -142,10 +173,26 @@ def reproduce(out_dir: str, quick: bool = False) -> int:
                    for c in checked],
         "configs": {s: cfgmod.to_dict(find(runs, s, "mpc-smc").cfg) for s in SCENARIOS},
     }
+    if fitted:
+        doc["calibrated"] = {
+            "metrics": {f"{r.scenario}/{r.controller}": r.metrics for r in fitted},
+            "claims": [{"text": c.text, "passed": c.passed, "measured": c.measured}
+                       for c in checked_fit],
+            "configs": {f"{r.scenario}/{r.controller}": cfgmod.to_dict(r.cfg) for r in fitted},
+        }
     write_atomic(out / "metrics.json", json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
     for r in runs:
         write_atomic(out / f"{r.scenario}-{r.controller}.csv", records_csv(r.records))
-    write_atomic(out / "report.html", build_report(runs, checked,
-                                                   {s: table_text(runs, s) for s in SCENARIOS}))
-    print(f"\nwrote {out / 'report.html'}, metrics.json and {len(runs)} CSV files")
-    return 0 if all(c.passed for c in checked) else 1
+    for r in fitted:
+        write_atomic(out / f"{r.scenario}-{r.controller}-calibrated.csv", records_csv(r.records))
+    # The calibrated runs enter the report as scenarios of their own ("spiral-calibrated").
+    shown = runs + [replace(r, scenario=f"{r.scenario}{CALIBRATED}") for r in fitted]
+    claim_list = checked + [replace(c, text=f"[calibrated] {c.text}") for c in checked_fit]
+    tables |= {f"{s}{CALIBRATED}": tables[s] for s in SCENARIOS if fitted}
+    write_atomic(out / "report.html", build_report(shown, claim_list, tables))
+    print(f"\nwrote {out / 'report.html'}, metrics.json and {len(shown)} CSV files")
+    return 0 if all(c.passed for c in checked + checked_fit) else 1
+
+
+CALIBRATED = "-calibrated"
+"""Suffix of the calibrated runs' scenario names in the report."""
