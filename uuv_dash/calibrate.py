@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import metrics
-from uuv_dash.reproduce import PAPER_TABLES, PRESET_DIR, SCENARIOS, TABLE_METRIC, Run, claims
+from uuv_dash.reproduce import PAPER_TABLES, PRESET_DIR, SCENARIOS, TABLE_METRIC, Claim, Run, claims
 from uuv_dash.sim import Simulation
 
 if TYPE_CHECKING:
@@ -254,6 +254,8 @@ class Outcome:
     residuals: tuple[Residual, ...]
     claims_passed: tuple[bool, ...] = ()
     claim_texts: tuple[str, ...] = ()
+    violations: tuple[float, ...] = ()
+    """Per claim, how far it fails relative to its threshold (0 where it holds)."""
 
     @property
     def checked(self) -> bool:
@@ -324,7 +326,16 @@ class Problem:
         runs = [Run(s, c, self.base(s), [], m) for (s, c), m in merged.items()]
         checked = claims(runs)
         return Outcome(values, tables, distance(res), tuple(res),
-                       tuple(c.passed for c in checked), tuple(c.text for c in checked))
+                       tuple(c.passed for c in checked), tuple(c.text for c in checked),
+                       tuple(_violation(c) for c in checked))
+
+
+def _violation(claim: Claim) -> float:
+    """max(0, -margin), at least 0.01 for a failed claim (a margin of 0 fails some claims);
+    1 for a claim whose number is not finite (a diverged run)."""
+    if not math.isfinite(claim.margin):
+        return 1.0
+    return 0.0 if claim.passed else max(-claim.margin, 0.01)
 
 
 def evaluate_values(problem: Problem, batch: Sequence[Values], pool: Executor | None,
@@ -349,7 +360,7 @@ def evaluate_values(problem: Problem, batch: Sequence[Values], pool: Executor | 
 
 
 def _violations(trial: optuna.trial.FrozenTrial) -> Sequence[float]:
-    """Optuna constraint values (<= 0 is feasible): one per claim, 1 where it fails; a trial
+    """Optuna constraint values (<= 0 is feasible): one per claim, how far it fails; a trial
     whose claims were not checked counts as feasible (it was not a candidate for the best)."""
     return trial.user_attrs.get("violations", (0.0,))
 
@@ -368,7 +379,8 @@ CHECK_MARGIN = 1.0
 """Claims are checked for every trial whose objective is within this factor of the best
 feasible one so far (1: only for the trials that would become the best)."""
 CLAIM_PENALTY = 10.0
-"""Added per failed claim to what the refining CMA-ES is told (it has no constraints)."""
+"""Times the claims' total violation, added to what the refining CMA-ES is told (it has no
+constraints): a claim failing by 10 % of its threshold costs as much as 1 in the objective."""
 
 
 class _Search:
@@ -395,10 +407,9 @@ class _Search:
             values = [fixed | {n: BY_NAME[n].suggest(t) for n in unknowns} for t in asked]
             outs = evaluate_values(self.problem, values, self.pool, self._candidate)
             for trial, out in zip(asked, outs, strict=True):
-                failed = sum(not ok for ok in out.claims_passed)
-                trial.set_user_attr("violations", [0.0 if ok else 1.0
-                                                   for ok in out.claims_passed] or [0.0])
-                study.tell(trial, out.objective + (CLAIM_PENALTY * failed if penalise else 0))
+                trial.set_user_attr("violations", list(out.violations) or [0.0])
+                study.tell(trial, out.objective + (CLAIM_PENALTY * sum(out.violations)
+                                                   if penalise else 0.0))
                 self.first = self.first or out
                 ok = out.feasible and (out.checked or not self.problem.check_claims)
                 if ok and (self.best is None or out.objective < self.best.objective):
@@ -617,6 +628,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="worker processes (0: none)")
     p.add_argument("--unknowns", help="comma-separated names (default: all of them)")
+    p.add_argument("--start", metavar="PRESET",
+                   help="start from a calibrated preset's values (default: the assumptions)")
     p.add_argument("--out", help="folder for the calibrated presets (default: "
                                  "presets/calibrated, or presets/calibrated/spiral-fit)")
     p.add_argument("--profile", action="store_true",
@@ -638,6 +651,11 @@ def main(args: argparse.Namespace) -> int:
                else "--trials must be >= 1, --workers >= 0 and --refine in [0, 1)")
         print(f"error: {why}", file=sys.stderr)
         return 2
+    try:
+        start = values_of(cfgmod.load(args.start)) if args.start else {}
+    except cfgmod.ConfigError as err:
+        print(f"error: {args.start}: {err}", file=sys.stderr)
+        return 2
     scenarios = ("spiral",) if args.fit == "spiral" else SCENARIOS
     out = Path(args.out) if args.out else (CALIBRATED_DIR / "spiral-fit" if args.fit == "spiral"
                                            else CALIBRATED_DIR)
@@ -649,11 +667,11 @@ def main(args: argparse.Namespace) -> int:
 
     print(f"fitting {len(names)} unknowns to {fit_label(scenarios)} in {args.trials} trials")
     result = fit(problem, names, args.trials, args.seed, workers=args.workers,
-                 refine=args.refine, progress=progress)
+                 refine=args.refine, progress=progress,
+                 start={n: x for n, x in start.items() if n in names})
     # both tables for the assumed and the fitted values: the unfitted one is a prediction
-    start, best = evaluate_values(Problem(SCENARIOS),
-                                  [result.start.values, result.best.values], None)
-    print(residual_text([("assumed", start), ("calibrated", best)], SCENARIOS))
+    assumed, best = evaluate_values(Problem(SCENARIOS), [{}, result.best.values], None)
+    print(residual_text([("assumed", assumed), ("calibrated", best)], SCENARIOS))
     for s_set in (scenarios, SCENARIOS):
         print(f"  {fit_label(s_set)}: {goal_summary(best, s_set)}")
     failed = [t for t, ok in zip(best.claim_texts, best.claims_passed, strict=True) if not ok]

@@ -54,6 +54,9 @@ class Claim:
     text: str
     passed: bool
     measured: str
+    margin: float = 0.0
+    """How far inside the claim the number is, relative to its threshold: > 0 where it holds,
+    < 0 by how much it fails (a graded constraint for the calibration)."""
 
 
 def run_all(preset_dir: Path = PRESET_DIR, duration: float | None = None) -> list[Run]:
@@ -83,29 +86,31 @@ def claims(runs: list[Run]) -> list[Claim]:
     out = []
     pid = m("spiral", "pid")["final_position_error_m"]
     out.append(Claim("PID still has tracking error on the spiral at the end (> 0.05 m)",
-                     pid > CONVERGED_M, f"final error {pid:.3f} m"))
+                     pid > CONVERGED_M, f"final error {pid:.3f} m", pid / CONVERGED_M - 1))
     for s in SCENARIOS:
         for c in ("backstepping", "mpc-smc"):
             e = m(s, c)["rms_position_error_after_5s_m"]
             out.append(Claim(f"{c} converges on the {s} (RMS error after 5 s < {CONVERGED_M} m)",
-                             e < CONVERGED_M, f"{e:.4f} m"))
+                             e < CONVERGED_M, f"{e:.4f} m", 1 - e / CONVERGED_M))
     lim = find(runs, "spiral", "backstepping").cfg.limits
     u = m("spiral", "backstepping")["max_abs_nu_cmd"][0]
     out.append(Claim("backstepping's surge command on the spiral exceeds the vehicle's limit",
-                     u > lim.nu_max[0], f"max |u_c| {u:.2f} m/s vs {lim.nu_max[0]:g} m/s"))
+                     u > lim.nu_max[0], f"max |u_c| {u:.2f} m/s vs {lim.nu_max[0]:g} m/s",
+                     u / lim.nu_max[0] - 1))
     r = m("polyline", "backstepping")["max_abs_nu_cmd"][3]
     out.append(Claim("backstepping's yaw-rate command jumps past the limit at the polyline's "
-                     "heading steps", r > lim.nu_max[3], f"max |r_c| {r:.2f} rad/s"))
+                     "heading steps", r > lim.nu_max[3], f"max |r_c| {r:.2f} rad/s",
+                     r / lim.nu_max[3] - 1))
     for s in SCENARIOS:
         v = m(s, "mpc-smc")["cmd_limit_violations"]
         out.append(Claim(f"every MPC-SMC velocity and increment stays inside Table 1 ({s})",
-                         v == 0, f"{v} samples outside"))
+                         v == 0, f"{v} samples outside", 0.5 - v))
         peak = max(abs(x) for x in m(s, "mpc-smc")["peak_thrust_norm"])
         out.append(Claim(f"every MPC-SMC normalised thrust stays below 1 ({s})", peak < 1.0,
-                         f"max |T| {peak:.3f}"))
+                         f"max |T| {peak:.3f}", 1 - peak))
         over = sum(abs(x) > 1.0 for x in m(s, "backstepping")[TABLE_METRIC[s]])
         out.append(Claim(f"several backstepping thrusts exceed 1 ({s})", over >= 2,
-                         f"{over} of 5 thrusters above 1"))
+                         f"{over} of 5 thrusters above 1", over - 1.5))
     return out
 
 
