@@ -99,10 +99,12 @@ UNKNOWNS: tuple[Unknown, ...] = (
             "yaw rate are what about 5 gives on our law"),
     Unknown("bs_lam", 0.1, 2.0, 1.0, "the inner loop's Lambda under backstepping is not "
             "given (1/s)", log=True),
-    Unknown("bs_k_ratio", 0.05, 2.0, 1.0, "the inner loop's K (surge, sway, yaw) under "
+    Unknown("bs_k_ratio", 0.05, 2.0, 1.0, "the inner loop's K in surge and sway under "
             "backstepping, as a multiple of M (1/s); not given", log=True),
-    Unknown("bs_kz_ratio", 0.05, 2.0, 1.0, "the same for heave, which alone drives T5",
+    Unknown("bs_kz_ratio", 0.05, 2.0, 1.0, "the same in heave, which alone drives T5",
             log=True),
+    Unknown("bs_kr_ratio", 0.05, 2.0, 1.0, "the same in yaw, which alone tells T1 from T3 "
+            "and T2 from T4", log=True),
     Unknown("bs_gamma_ratio", 0.02, 1.0, 0.25, "Gamma under backstepping as a multiple of "
             "K (1/s); not given, kept below K", log=True),
     Unknown("bs_hold", assumed="ramp", choices=("ramp", "step"), reason=_HOLD),
@@ -150,10 +152,10 @@ def _common(base: cfgmod.RunConfig, values: Values) -> dict[str, Any]:
 
 
 def _backstepping_smc(base: cfgmod.RunConfig, values: Values) -> dict[str, Any]:
-    """The inner loop under backstepping: per DOF Lambda, K = ratio * M (heave's own ratio)
-    and Gamma = ratio * K, and its command hold."""
+    """The inner loop under backstepping: Lambda, K = ratio * M per DOF (surge and sway one
+    ratio, heave and yaw their own) and Gamma = ratio * K, and its command hold."""
     v = assumed_values() | values
-    ratios = [float(v["bs_k_ratio"])] * 2 + [float(v["bs_kz_ratio"]), float(v["bs_k_ratio"])]
+    ratios = [float(v["bs_k_ratio"])] * 2 + [float(v["bs_kz_ratio"]), float(v["bs_kr_ratio"])]
     k = [r * m for r, m in zip(ratios, _masses(base, v), strict=True)]
     return _inner(float(v["bs_lam"]), k, float(v["bs_gamma_ratio"])) | {
         "smc.command_hold": v["bs_hold"]}
@@ -191,7 +193,7 @@ def evaluate(config_json: str, controller: str | None = None) -> dict[str, Any]:
 def evaluate_all(jobs: Sequence[tuple[str, str]], pool: Executor | None
                  ) -> list[dict[str, Any]]:
     """``evaluate`` of every (config_json, controller) job, in order; on ``pool`` if given."""
-    if pool is None:
+    if pool is None or not jobs:
         return [evaluate(c, k) for c, k in jobs]
     return list(pool.map(evaluate, *zip(*jobs, strict=True)))
 
@@ -420,9 +422,37 @@ class _Search:
                     self.progress(self.done, self.best or out)
 
 
+def polish(problem: Problem, best: Outcome, names: Sequence[str], rounds: int,
+           pool: Executor | None, n: int = 9, tries: int = 3) -> tuple[Outcome, int]:
+    """Coordinate search on the grid: one unknown at a time, move to the point of its
+    ``n``-point grid (or choice) with the lowest objective on which every claim holds (the
+    ``tries`` lowest are checked). Samplers seldom put an unknown exactly on a bound, where
+    several of the fit's ended up (the thruster arms). Returns the outcome and the number of
+    sets evaluated."""
+    evaluated = 0
+    for _ in range(rounds):
+        moved = False
+        for name in names:
+            points = [x for x in grid(BY_NAME[name], n) if x != best.values[name]]
+            outs = evaluate_values(problem, [best.values | {name: x} for x in points], pool,
+                                   lambda o: False)
+            better = sorted((o for o in outs if o.objective < best.objective),
+                            key=lambda o: o.objective)[:tries]
+            evaluated += len(points) + len(better)
+            if problem.check_claims and better:
+                better = [o for o in evaluate_values(problem, [o.values for o in better], pool)
+                          if o.feasible]
+            if better:
+                best, moved = better[0], True
+        if not moved:
+            break
+    return best, evaluated
+
+
 def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
         start: Values | None = None, workers: int = 2, batch: int = 4, refine: float = 0.0,
-        progress: Callable[[int, Outcome], None] | None = None) -> FitResult:
+        rounds: int = 0, progress: Callable[[int, Outcome], None] | None = None
+        ) -> FitResult:
     """Minimise :func:`distance` over ``unknowns`` (names in :data:`UNKNOWNS`) in ``trials``
     trials, the first at ``start`` (default: today's assumptions), subject to every claim
     holding if ``problem.check_claims``.
@@ -430,8 +460,10 @@ def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
     Two phases: TPE (multivariate, constrained) over the whole box for a fraction
     1 - ``refine`` of the trials, then CMA-ES on the continuous unknowns from TPE's best,
     with the choices held (TPE finds the basin; CMA-ES, which adapts a covariance, walks
-    down the narrow valleys of correlated unknowns that TPE samples poorly). Trials are
-    asked ``batch`` at a time and their runs spread over ``workers`` processes (0: here)."""
+    down the narrow valleys of correlated unknowns that TPE samples poorly); then up to
+    ``rounds`` rounds of :func:`polish`. Trials are asked ``batch`` at a time and their runs
+    spread over ``workers`` processes (0: here). ``FitResult.trials`` counts every evaluated
+    set, the polish's too."""
     import warnings
 
     import optuna  # here: the CLI and the presets' readers need no optuna
@@ -461,12 +493,17 @@ def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
                                               seed=seed))
                 fixed = {n: here[n] for n in unknowns if n not in floats}
                 search.run(cma, floats, fixed, n_refine, penalise=True)
+        best, extra = search.best or search.first, 0
+        if rounds and best is not None:
+            best, extra = polish(problem, best, unknowns, rounds, pool)
+            if progress is not None:
+                progress(search.done + extra, best)
     finally:
         if pool is not None:
             pool.shutdown()
-    assert search.first is not None
-    return FitResult(search.best or search.first, search.first, search.done, seed,
-                     tuple(unknowns), problem.fit_scenarios)
+    assert search.first is not None and best is not None
+    return FitResult(best, search.first, search.done + extra, seed, tuple(unknowns),
+                     problem.fit_scenarios)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -578,6 +615,7 @@ def values_of(cfg: cfgmod.RunConfig) -> Values:
     v |= {n: getattr(cfg.thrusters, n) for n in ("alpha_deg", "lx", "ly")}
     v |= {"bs_k": cfg.backstepping.k[0], "bs_lam": bs.smc.lam[0],
           "bs_k_ratio": bs.smc.k[0] / mass[0], "bs_kz_ratio": bs.smc.k[2] / mass[2],
+          "bs_kr_ratio": bs.smc.k[3] / mass[3],
           "bs_gamma_ratio": bs.smc.gamma[0] / bs.smc.k[0] if bs.smc.k[0] else 0.0,
           "bs_hold": bs.smc.command_hold, "mpc_hold": cfg.smc.command_hold}
     return v
@@ -623,8 +661,10 @@ def add_parser(sub: Any) -> None:
                    help="spiral: Table 2 only (Table 3 is then a prediction); both: Tables 2 "
                         "and 3")
     p.add_argument("--trials", type=int, default=1200, help="Optuna trials in all")
-    p.add_argument("--refine", type=float, default=0.4,
+    p.add_argument("--refine", type=float, default=0.25,
                    help="fraction of the trials for the CMA-ES refinement")
+    p.add_argument("--rounds", type=int, default=2,
+                   help="rounds of coordinate search on the grid after the samplers")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="worker processes (0: none)")
     p.add_argument("--unknowns", help="comma-separated names (default: all of them)")
@@ -662,12 +702,12 @@ def main(args: argparse.Namespace) -> int:
     problem = Problem(scenarios)
 
     def progress(i: int, best: Outcome) -> None:
-        if i % 100 == 0 or i == args.trials:
+        if i % 100 == 0 or i >= args.trials:
             print(f"  trial {i}: best objective {best.objective:.4f}", flush=True)
 
     print(f"fitting {len(names)} unknowns to {fit_label(scenarios)} in {args.trials} trials")
     result = fit(problem, names, args.trials, args.seed, workers=args.workers,
-                 refine=args.refine, progress=progress,
+                 refine=args.refine, rounds=args.rounds, progress=progress,
                  start={n: x for n, x in start.items() if n in names})
     # both tables for the assumed and the fitted values: the unfitted one is a prediction
     assumed, best = evaluate_values(Problem(SCENARIOS), [{}, result.best.values], None)

@@ -119,11 +119,12 @@ def table_text(runs: list[Run], scenario: str, calibrated: list[Run] | None = No
     ``calibrated`` runs also theirs and their difference to the paper's."""
     number = 2 if scenario == "spiral" else 3
     span = " (first 5 s)" if scenario == "spiral" else ""
+    width = 34 if calibrated else 22
     lines = [f"Table {number}: peak normalised thrust, {scenario}{span}",
-             f"  {'method':<30}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
+             f"  {'method':<{width}}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
 
     def row(label: str, values: tuple[float, ...] | list[float], fmt: str = ">9.3f") -> None:
-        lines.append(f"  {label:<30}" + "".join(f"{v:{fmt}}" for v in values))
+        lines.append(f"  {label:<{width}}" + "".join(f"{v:{fmt}}" for v in values))
 
     for c in ("backstepping", "mpc-smc"):
         paper = PAPER_TABLES[scenario][c]
