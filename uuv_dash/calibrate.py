@@ -361,12 +361,6 @@ def evaluate_values(problem: Problem, batch: Sequence[Values], pool: Executor | 
 # ---------------------------------------------------------------------------------------------
 
 
-def _violations(trial: optuna.trial.FrozenTrial) -> Sequence[float]:
-    """Optuna constraint values (<= 0 is feasible): one per claim, how far it fails; a trial
-    whose claims were not checked counts as feasible (it was not a candidate for the best)."""
-    return trial.user_attrs.get("violations", (0.0,))
-
-
 @dataclass(frozen=True)
 class FitResult:
     best: Outcome
@@ -409,7 +403,11 @@ class _Search:
             values = [fixed | {n: BY_NAME[n].suggest(t) for n in unknowns} for t in asked]
             outs = evaluate_values(self.problem, values, self.pool, self._candidate)
             for trial, out in zip(asked, outs, strict=True):
-                trial.set_user_attr("violations", list(out.violations) or [0.0])
+                # Optuna 5's constraints (<= 0 feasible), one per claim; a trial whose claims
+                # were not checked has none and counts as feasible: it was no candidate for
+                # the best
+                for i, v in enumerate(out.violations):
+                    trial.set_constraint(f"claim {i + 1}", v)
                 study.tell(trial, out.objective + (CLAIM_PENALTY * sum(out.violations)
                                                    if penalise else 0.0))
                 self.first = self.first or out
@@ -451,8 +449,8 @@ def polish(problem: Problem, best: Outcome, names: Sequence[str], rounds: int,
 
 def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
         start: Values | None = None, workers: int = 2, batch: int = 4, refine: float = 0.0,
-        rounds: int = 0, progress: Callable[[int, Outcome], None] | None = None
-        ) -> FitResult:
+        rounds: int = 0, hold: Values | None = None,
+        progress: Callable[[int, Outcome], None] | None = None) -> FitResult:
     """Minimise :func:`distance` over ``unknowns`` (names in :data:`UNKNOWNS`) in ``trials``
     trials, the first at ``start`` (default: today's assumptions), subject to every claim
     holding if ``problem.check_claims``.
@@ -462,8 +460,8 @@ def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
     with the choices held (TPE finds the basin; CMA-ES, which adapts a covariance, walks
     down the narrow valleys of correlated unknowns that TPE samples poorly); then up to
     ``rounds`` rounds of :func:`polish`. Trials are asked ``batch`` at a time and their runs
-    spread over ``workers`` processes (0: here). ``FitResult.trials`` counts every evaluated
-    set, the polish's too."""
+    spread over ``workers`` processes (0: here). Unknowns not fitted are held at ``hold``
+    (default: assumed). ``FitResult.trials`` counts every evaluated set, the polish's too."""
     import warnings
 
     import optuna  # here: the CLI and the presets' readers need no optuna
@@ -473,17 +471,19 @@ def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
     n_refine = round(refine * trials)
     sampler = optuna.samplers.TPESampler(
         seed=seed, multivariate=True, n_startup_trials=min(20, max(trials // 5, 1)),
-        constraints_func=_violations if problem.check_claims else None)
+        constant_liar=True)
     tpe = optuna.create_study(direction="minimize", sampler=sampler)
     tpe.enqueue_trial(start)
     pool = ProcessPoolExecutor(max_workers=workers) if workers > 0 else None
     search = _Search(problem, pool, batch, progress)
     try:
         with warnings.catch_warnings():
-            # constraints_func, x0 and sigma0 are deprecated in optuna 5 but still the
-            # documented way to give TPE constraints and CMA-ES a start
+            # x0 and sigma0 are deprecated in optuna 5 but still the documented way to give
+            # CMA-ES its start; multivariate TPE is "experimental"
             warnings.simplefilter("ignore", FutureWarning)
-            search.run(tpe, unknowns, {}, trials - n_refine, penalise=False)
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            hold = {n: x for n, x in (hold or {}).items() if n not in unknowns}
+            search.run(tpe, unknowns, hold, trials - n_refine, penalise=False)
             floats = [n for n in unknowns if not BY_NAME[n].choices]
             if n_refine and floats and search.best is not None:
                 here = search.best.values
@@ -491,7 +491,7 @@ def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
                                           sampler=optuna.samplers.CmaEsSampler(
                                               x0={n: here[n] for n in floats}, sigma0=0.1,
                                               seed=seed))
-                fixed = {n: here[n] for n in unknowns if n not in floats}
+                fixed = hold | {n: here[n] for n in unknowns if n not in floats}
                 search.run(cma, floats, fixed, n_refine, penalise=True)
         best, extra = search.best or search.first, 0
         if rounds and best is not None:
@@ -599,6 +599,7 @@ def write_presets(result: FitResult, out_dir: Path, problem: Problem) -> list[Pa
             "meta.calibration.seed": result.seed,
             "meta.calibration.date": stamp,
             "meta.calibration.unknowns": list(result.unknowns)})
+        # (the unknowns held, not fitted, are stored at their held values all the same)
         path = out_dir / f"{s}.json"
         write_atomic(path, cfgmod.dumps(cfg))
         paths.append(path)
@@ -706,9 +707,10 @@ def main(args: argparse.Namespace) -> int:
             print(f"  trial {i}: best objective {best.objective:.4f}", flush=True)
 
     print(f"fitting {len(names)} unknowns to {fit_label(scenarios)} in {args.trials} trials")
+    # unknowns left out of --unknowns are held at the start's values
     result = fit(problem, names, args.trials, args.seed, workers=args.workers,
                  refine=args.refine, rounds=args.rounds, progress=progress,
-                 start={n: x for n, x in start.items() if n in names})
+                 start={n: x for n, x in start.items() if n in names}, hold=start)
     # both tables for the assumed and the fitted values: the unfitted one is a prediction
     assumed, best = evaluate_values(Problem(SCENARIOS), [{}, result.best.values], None)
     print(residual_text([("assumed", assumed), ("calibrated", best)], SCENARIOS))
