@@ -540,6 +540,8 @@ class Profile:
 
     @property
     def verdict(self) -> str:
+        if isinstance(self.points[0], str):  # a choice: does the other one cost?
+            return "determined" if self.width < 1.0 else "not determined"
         if self.width >= 0.8:
             return "not determined"
         return "determined" if self.width <= 0.4 else "weakly determined"
@@ -714,7 +716,7 @@ def main(args: argparse.Namespace) -> int:
     # both tables for the assumed and the fitted values: the unfitted one is a prediction
     assumed, best = evaluate_values(Problem(SCENARIOS), [{}, result.best.values], None)
     print(residual_text([("assumed", assumed), ("calibrated", best)], SCENARIOS))
-    for s_set in (scenarios, SCENARIOS):
+    for s_set in dict.fromkeys((tuple(scenarios), SCENARIOS)):
         print(f"  {fit_label(s_set)}: {goal_summary(best, s_set)}")
     failed = [t for t, ok in zip(best.claim_texts, best.claims_passed, strict=True) if not ok]
     print(f"claims: {len(best.claims_passed) - len(failed)}/{len(best.claims_passed)} hold"
