@@ -268,7 +268,7 @@ class Outcome:
         return all(self.claims_passed)
 
 
-Metrics = dict[tuple[str, str], dict[str, Any]]
+Metrics = dict[tuple[str, str], dict[str, Any] | None]
 """(scenario, controller) -> the metrics of that run."""
 SPIRAL_TABLE_S = 5.0
 """Table 2 covers the spiral's first 5 s, so a 5 s run gives it (the runs are causal)."""
@@ -317,13 +317,16 @@ class Problem:
     def outcome(self, values: Values, tables_m: Metrics, full: Metrics | None) -> Outcome:
         """The outcome of ``values`` from its table runs and, if checked, its full runs."""
         tables: Tables = {}
-        for (s, c), m in tables_m.items():
-            tables.setdefault(s, {})[c] = tuple(m[TABLE_METRIC[s]])
+        for (s, c), m in tables_m.items():  # a run that failed (None) has no table: NaN
+            tables.setdefault(s, {})[c] = tuple(m[TABLE_METRIC[s]]) if m else (math.nan,) * 5
         res = residuals(tables, self.targets, self.fit_scenarios)
         if full is None:
             return Outcome(values, tables, distance(res), tuple(res))
         merged = {k: m for k, m in tables_m.items() if self._table_duration(k[0]) is None}
         merged |= full
+        if any(m is None for m in merged.values()):
+            return Outcome(values, tables, distance(res), tuple(res), (False,),
+                           ("every run completes",), (1.0,))
         # the claims read the limits from the runs' configs; the unknowns do not change them
         runs = [Run(s, c, self.base(s), [], m) for (s, c), m in merged.items()]
         checked = claims(runs)
