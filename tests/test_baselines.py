@@ -13,8 +13,9 @@ import math
 import numpy as np
 import pytest
 
-from uuv_dash.baselines import Backstepping, Pid, PlanResult, pid_force, pose_error
+from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
 from uuv_dash.config import BacksteppingConfig, PidConfig, RunConfig, SpiralReference
+from uuv_dash.controllers import OuterResult
 from uuv_dash.metrics import metrics, stack
 from uuv_dash.reference import Reference, Spiral, Waypoints, make_reference
 from uuv_dash.sim import Simulation
@@ -42,7 +43,7 @@ def test_backstepping_first_spiral_command_is_the_papers_jump(spiral_cfg: RunCon
     # e = (-1, -1, 0, 0): u_c = 0.5 - 12 = -11.5, v_c = -12, w_c = w_d, r_c = r_d
     np.testing.assert_allclose(cmd, [-11.5, -12.0, 0.1, 0.5], rtol=0, atol=1e-15)
     plan = bs.step(0.0, np.array(spiral_cfg.initial_state.eta), np.zeros(4), ref)
-    assert isinstance(plan, PlanResult) and plan.status == "ok"
+    assert isinstance(plan, OuterResult) and plan.status == "ok"
     np.testing.assert_array_equal(plan.nu_cmd, cmd)
     assert plan.predicted_eta is None
 

@@ -272,7 +272,7 @@ def test_horizon_change_rebuilds_with_new_shapes() -> None:
     assert res.plan_dnu.shape == (5, 4) and res.predicted_eta.shape == (11, 4)
     assert mpc.rebuilds == 0
     for n_p, n_c, count in [(20, 8, 1), (20, 3, 2), (4, 3, 3)]:
-        assert mpc.configure(cfg(n_p, n_c), limits()) is True
+        assert mpc.reconfigure(cfg(n_p, n_c), limits()) is True
         assert mpc.rebuilds == count
         res = mpc.step(0.1, eta, res.nu_cmd, SPIRAL)
         assert res.status == "solved"
@@ -290,14 +290,14 @@ def test_weight_and_limit_changes_update_in_place() -> None:
     assert not first.active_dnu[0].any()
     solver = mpc.solver
     heavy = cfg(r=(100.0,) * 4)
-    assert mpc.configure(heavy, limits()) is False
+    assert mpc.reconfigure(heavy, limits()) is False
     damped = mpc.step(0.0, eta, nu_prev, SPIRAL)
     assert mpc.solver is solver and mpc.rebuilds == 0
     assert np.linalg.norm(damped.dnu) < 0.5 * np.linalg.norm(first.dnu)
     np.testing.assert_allclose(damped.plan_dnu, KinematicMpc(heavy, limits()).step(
         0.0, eta, nu_prev, SPIRAL).plan_dnu, atol=1e-7)
     tight = limits(dnu_min=(-0.01,) * 4, dnu_max=(0.01,) * 4)
-    assert mpc.configure(cfg(), tight) is False
+    assert mpc.reconfigure(cfg(), tight) is False
     res = mpc.step(0.0, eta, nu_prev, SPIRAL)
     assert mpc.solver is solver and mpc.rebuilds == 0
     assert np.abs(res.plan_dnu).max() <= 0.01 + 1e-7  # every row: the solver's own x_l, x_u

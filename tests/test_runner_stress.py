@@ -32,10 +32,9 @@ import pytest
 from support import poll
 
 from uuv_dash import config as conf
-from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig
+from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig, get_path
 from uuv_dash.dashboard import files as dash_files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
-from uuv_dash.dashboard.widgets import get_value
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
@@ -336,7 +335,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         while not stop.is_set():
             cfg = r.snapshot().cfg
             for p in OWNED:
-                v = get_value(cfg, p)
+                v = get_path(cfg, p)
                 if v < seen[p]:
                     backwards.add(p)
                 seen[p] = max(seen[p], v)
@@ -360,7 +359,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         assert last == dict.fromkeys(OWNED, OFFSET + 150)
         assert r.alive and revalidates(final)
         assert backwards == set(), f"accepted changes were lost: {sorted(backwards)}"
-        assert {p: get_value(final, p) for p in OWNED} == last
+        assert {p: get_path(final, p) for p in OWNED} == last
     finally:
         stop.set()
         r.stop(5.0)

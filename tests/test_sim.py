@@ -197,15 +197,18 @@ def test_set_config_keeps_the_pid_integral(spiral_cfg: RunConfig) -> None:
     np.testing.assert_array_equal(sim.pid.kp, 50.0)
 
 
-def test_set_config_duration_matters_for_done_only(spiral_cfg: RunConfig) -> None:
+def test_set_config_duration_is_hot_the_initial_state_restarts(spiral_cfg: RunConfig) -> None:
     sim = Simulation(spiral_cfg, "backstepping")
     sim.run(1.0)
-    sim.set_config(config.with_values(spiral_cfg, {"sim.duration": 0.5,
-                                              "initial_state.eta": [5.0, 5.0, 5.0, 0.0]}))
+    eta = sim.eta.copy()
+    assert sim.set_config(config.with_values(spiral_cfg, {"sim.duration": 0.5})) == "hot"
     assert sim.done and sim.t == pytest.approx(1.0)
-    assert sim.eta[0] != 5.0  # the initial state is used only at reset...
-    sim.reset()
-    np.testing.assert_array_equal(sim.eta, [5.0, 5.0, 5.0, 0.0])  # ...here
+    np.testing.assert_array_equal(sim.eta, eta)
+    shorter = sim.cfg
+    assert sim.set_config(config.with_values(shorter, {
+        "initial_state.eta": [5.0, 5.0, 5.0, 0.0]})) == "restart"
+    assert sim.t == 0.0 and not sim.done and sim.controller == "backstepping"
+    np.testing.assert_array_equal(sim.eta, [5.0, 5.0, 5.0, 0.0])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,12 +10,12 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from math import cos, sin
 
 import numpy as np
 
-from uuv_dash.config import BacksteppingConfig, PidConfig
+from uuv_dash.config import BacksteppingConfig, PidConfig, RunConfig
+from uuv_dash.controllers import OuterResult
 from uuv_dash.jit import floats, kernel
 from uuv_dash.reference import Reference
 from uuv_dash.vehicle import rotation, ssa, wrap_angle
@@ -30,24 +30,23 @@ def pose_error(eta_d: Array, eta: Array) -> Array:
     return e
 
 
-@dataclass(frozen=True)
-class PlanResult:
-    """What an outer (velocity) controller returns; the MPC's result has the same fields."""
-
-    nu_cmd: Array
-    """Velocity command (4,) for the coming control period."""
-    predicted_eta: Array | None = None
-    status: str = "ok"
-    iterations: int = 0
-    solve_time_s: float = 0.0
-    step_time_s: float = 0.0
-
-
 class Backstepping:
-    """Kinematic backstepping velocity law (no limits: that is the paper's point)."""
+    """Kinematic backstepping velocity law (no limits: that is the paper's point); an
+    :class:`~uuv_dash.controllers.OuterController`."""
 
     def __init__(self, cfg: BacksteppingConfig) -> None:
         self.k = np.asarray(cfg.k)
+
+    @classmethod
+    def from_config(cls, cfg: RunConfig) -> Backstepping:
+        return cls(cfg.backstepping)
+
+    def configure(self, cfg: RunConfig) -> None:
+        """New gains, applied from the next step (the law has no state)."""
+        self.k = np.asarray(cfg.backstepping.k)
+
+    def reset(self) -> None:
+        """Nothing to forget: the law is static."""
 
     def command(self, eta_d: Array, nu_d: Array, eta: Array) -> Array:
         """u_c, v_c, w_c, r_c (4,) from the body-frame pose error."""
@@ -59,13 +58,13 @@ class Backstepping:
                          nu_d[2] + k2 * e[2],
                          nu_d[3] + k3 * e[3]])
 
-    def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> PlanResult:
-        """Outer-controller interface shared with the MPC."""
+    def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> OuterResult:
+        """The command (4,) for the period starting at ``t``; ``nu_prev`` is not used."""
         start = time.perf_counter()
         eta_d, _, nu_d = reference.at(t)
         cmd = self.command(eta_d, nu_d, eta)
         elapsed = time.perf_counter() - start
-        return PlanResult(cmd, solve_time_s=elapsed, step_time_s=elapsed)
+        return OuterResult(cmd, solve_time_s=elapsed, step_time_s=elapsed)
 
 
 class Pid:

@@ -7,45 +7,23 @@ naming the field, no traceback), 3 the simulation diverged (non-finite plant sta
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import sys
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
-from uuv_dash.sim import Simulation, StepRecord
+from uuv_dash.presets import load_preset
+from uuv_dash.records import CSV_COLUMNS, records_csv
+from uuv_dash.reproduce import reproduce
+from uuv_dash.sim import Simulation
+
+__all__ = ["CSV_COLUMNS", "build_parser", "main", "records_csv"]
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
-
-CSV_COLUMNS = (
-    ["t"] + [f"eta_{n}" for n in ("x", "y", "z", "psi")]
-    + [f"eta_d_{n}" for n in ("x", "y", "z", "psi")]
-    + [f"nu_{n}" for n in cfgmod.DOF_NAMES] + [f"nu_cmd_{n}" for n in cfgmod.DOF_NAMES]
-    + [f"tau_{n}" for n in ("X", "Y", "Z", "N")] + [f"T{i}" for i in range(1, 6)]
-    + [f"at_nu_limit_{n}" for n in cfgmod.DOF_NAMES]
-    + [f"at_dnu_limit_{n}" for n in cfgmod.DOF_NAMES]
-    + ["solve_time_ms", "status"]
-)
-
-
-def records_csv(records: Sequence[StepRecord]) -> str:
-    """One row per control sample (columns ``CSV_COLUMNS``)."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
-    for r in records:
-        nums = np.concatenate([[r.t], r.eta, r.eta_d, r.nu, r.nu_cmd, r.tau, r.thrust])
-        writer.writerow([repr(float(v)) for v in nums] + [int(a) for a in r.limits_active.ravel()]
-                        + [repr(r.solve_time_s * 1e3), r.status])
-    return buf.getvalue()
-
 
 def format_metrics(m: dict[str, Any]) -> str:
     """A readable metrics table."""
@@ -66,7 +44,7 @@ def format_metrics(m: dict[str, Any]) -> str:
 def load_config(path: str, assignments: Sequence[str] = (), controller: str | None = None
                 ) -> cfgmod.RunConfig:
     """A config file with ``--set`` assignments and a controller override applied."""
-    cfg = cfgmod.load(path)
+    cfg = load_preset(path)
     values: dict[str, Any] = dict(cfgmod.parse_assignment(a) for a in assignments)
     if controller is not None:
         values["controller"] = controller
@@ -98,8 +76,6 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from uuv_dash.reproduce import reproduce
-
     return reproduce(args.out, quick=args.quick)
 
 
@@ -107,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate one config and print its metrics")
-    run.add_argument("preset", help="config JSON file (e.g. presets/spiral.json)")
+    run.add_argument("preset", help="a shipped preset's name (spiral, polyline, ...) or a config "
+                                    "JSON file")
     run.add_argument("--controller", choices=cfgmod.CONTROLLERS, help="override the controller")
     run.add_argument("--set", action="append", metavar="SECTION.FIELD=JSON",
                      help="override one field, e.g. --set mpc.np=20 (repeatable)")

@@ -25,6 +25,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, Union
 
+from uuv_dash.controllers import CONTROLLER_NAMES
+
 SCHEMA_VERSION = 1
 MAX_DOCUMENT_BYTES = 1_000_000
 MAX_LIST_LENGTH = 2000
@@ -32,7 +34,9 @@ MAX_LIST_LENGTH = 2000
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 DOF_NAMES = ("u", "v", "w", "r")
-CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+CONTROLLERS = CONTROLLER_NAMES
+"""The registered controller names, live (``uuv_dash.controllers``): a controller registered
+later (a plugin, a test) is a valid ``controller`` value from then on."""
 
 
 class ConfigError(ValueError):
@@ -59,7 +63,7 @@ def spec(
     lo: float | None = None,
     hi: float | None = None,
     open_lo: bool = False,
-    choices: tuple[str, ...] | None = None,
+    choices: typing.Sequence[str] | None = None,
     length: int | None = None,
     unit: str = "",
     help: str = "",
@@ -565,6 +569,90 @@ def load(path: str) -> RunConfig:
     return loads(data)
 
 
+def split_path(dotted: str) -> tuple[list[str], int | None]:
+    """``"limits.nu_max[0]"`` -> (["limits", "nu_max"], 0); ``"mpc.np"`` -> (["mpc", "np"], None).
+
+    The one parser of dotted config paths (``with_values``, ``get_path``, ``path_meta``, the
+    dashboard's widgets and the change classification all use it). Raises ConfigError for an
+    index that is not a whole number.
+    """
+    index: int | None = None
+    key_path = dotted
+    if dotted.endswith("]") and "[" in dotted:
+        key_path, _, idx = dotted[:-1].rpartition("[")
+        if not (idx.isascii() and idx.isdigit()):
+            raise ConfigError(dotted, "index must be a whole number")
+        index = int(idx)
+    return key_path.split("."), index
+
+
+def get_path(cfg: Any, dotted: str) -> Any:
+    """The value at a dotted path of a config (or of any section, relative to it)."""
+    parts, index = split_path(dotted)
+    node: Any = cfg
+    for depth, part in enumerate(parts):
+        if not dataclasses.is_dataclass(node) or part not in {f.name for f in
+                                                                dataclasses.fields(node)}:
+            raise ConfigError(".".join(parts[: depth + 1]), "unknown key")
+        node = getattr(node, part)
+    if index is None:
+        return node
+    if not isinstance(node, tuple) or index >= len(node):
+        raise ConfigError(dotted, "index out of range")
+    return node[index]
+
+
+def path_meta(dotted: str, cfg: Any = None) -> dict[str, Any]:
+    """The field metadata of a dotted path (lo, hi, open_lo, choices, length, unit, help and
+    any key a ``spec`` adds), plus its Python type under ``"type"`` (``float`` for an element
+    ``[i]`` of a float vector, the tuple type for the whole vector). A field of the reference
+    union resolves in ``cfg``'s reference kind when ``cfg`` is given, else in the first kind
+    that has it."""
+    parts, index = split_path(dotted)
+    cls: Any = RunConfig
+    node: Any = cfg
+    meta: dict[str, Any] = {}
+    tp: Any = RunConfig
+    for depth, part in enumerate(parts):
+        candidates = [node.__class__] if dataclasses.is_dataclass(node) else (
+            list(typing.get_args(cls)) if typing.get_origin(cls) in (Union, types.UnionType)
+            else [cls])
+        owner = next((c for c in candidates if dataclasses.is_dataclass(c)
+                      and part in _hints(c)), None)
+        if owner is None:
+            raise ConfigError(".".join(parts[: depth + 1]), "unknown key")
+        tp = _hints(owner)[part]
+        meta = field_meta(owner, part)
+        node = getattr(node, part) if node is not None else None
+        cls = tp
+    if index is not None:
+        args = typing.get_args(tp)
+        if typing.get_origin(tp) is not tuple:
+            raise ConfigError(dotted, "not a vector field")
+        n = meta.get("length") or (None if args[-1] is Ellipsis else len(args))
+        if n is not None and index >= n:
+            raise ConfigError(dotted, "index out of range")
+        tp = args[0]
+    if meta.get("choices") is not None:  # a snapshot of a live view (the controller names)
+        meta["choices"] = tuple(meta["choices"])
+    return {**meta, "type": tp}
+
+
+def leaf_paths(cfg: Any, prefix: str = "") -> list[str]:
+    """Every scalar field of ``cfg`` as a dotted path, vectors element by element
+    (``"limits.nu_max[0]"``); ``meta.versions`` as one path."""
+    out: list[str] = []
+    for f in dataclasses.fields(cfg):
+        value, path = getattr(cfg, f.name), f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            out += leaf_paths(value, path + ".")
+        elif isinstance(value, tuple) and f.name != "versions":
+            out += [f"{path}[{i}]" for i in range(len(value))]
+        else:
+            out.append(path)
+    return out
+
+
 def with_values(cfg: RunConfig, values: dict[str, Any]) -> RunConfig:
     """A copy of ``cfg`` with dotted-path fields replaced, validated as a whole.
 
@@ -578,14 +666,7 @@ def with_values(cfg: RunConfig, values: dict[str, Any]) -> RunConfig:
 
 
 def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
-    index: int | None = None
-    key_path = dotted
-    if dotted.endswith("]") and "[" in dotted:
-        key_path, _, idx = dotted[:-1].rpartition("[")
-        if not idx.isdigit():
-            raise ConfigError(dotted, "index must be a whole number")
-        index = int(idx)
-    parts = key_path.split(".")
+    parts, index = split_path(dotted)
     node: Any = data
     for depth, part in enumerate(parts[:-1]):
         if not isinstance(node, dict) or part not in node:
@@ -593,7 +674,7 @@ def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
         node = node[part]
     last = parts[-1]
     if not isinstance(node, dict) or last not in node:
-        raise ConfigError(key_path, "unknown key")
+        raise ConfigError(".".join(parts), "unknown key")
     if index is None:
         node[last] = value
         return

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from uuv_dash.config import LimitsConfig, RunConfig
+from uuv_dash.controllers import CONTROLLERS
 from uuv_dash.sim import StepRecord, signed_peak
 from uuv_dash.vehicle import ssa
 
@@ -82,7 +83,7 @@ def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | Non
     err = position_errors(records)
     head = ssa(stack(records, "eta")[:, 3] - stack(records, "eta_d")[:, 3])
     solve_ms = stack(records, "solve_time_s") * 1e3
-    has_cmd = controller != "pid"
+    has_cmd = CONTROLLERS[controller].has_velocity_command
     out: dict[str, Any] = {
         "controller": controller,
         "duration_s": float(t[-1]),

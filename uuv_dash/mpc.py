@@ -44,12 +44,13 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import piqp
 
-from uuv_dash.config import LimitsConfig, MpcConfig
+from uuv_dash.config import LimitsConfig, MpcConfig, RunConfig
+from uuv_dash.controllers import OuterResult
 from uuv_dash.jit import kernel
 from uuv_dash.reference import Reference
 from uuv_dash.vehicle import wrap_angle
@@ -283,34 +284,11 @@ class QpData:
     eta_d: Array
 
 
-class MpcResult(NamedTuple):
-    """One MPC step. Velocities in m/s and rad/s, order (u, v, w, r).
-
-    A named tuple rather than a frozen dataclass: just as immutable, and built in a quarter of
-    the time, which is a measurable share of a step at the solver's own speed."""
-
-    nu_cmd: Array
-    """(4,) absolute command for this period, nu_prev + dnu."""
-    dnu: Array
-    """(4,) increment applied."""
-    plan_dnu: Array
-    """(Nc, 4) planned increments (row 0 = dnu)."""
-    predicted_eta: Array
-    """(Np + 1, 4) predicted earth-frame pose eta_d(k) + eta_err(k); row 0 is the current pose."""
-    active_nu: Array
-    """(Nc, 4) bool: the absolute (ramp) bound of horizon step k is active."""
-    active_dnu: Array
-    """(Nc, 4) bool: the increment bound is active."""
-    status: str
-    """"solved", "fallback-shift" or "fallback-hold"."""
-    solver_status: str
-    """PIQP's status name, or "non-finite-data", "non-finite-solution", "exception:..."
-    when the failure happened around it."""
-    iterations: int
-    solve_time_s: float
-    """PIQP's own solve time (info.solve_time), 0 if it was not called."""
-    step_time_s: float
-    """Wall time of the whole step (reference, condensing, update, solve, result)."""
+MpcResult = OuterResult
+"""One MPC step: every field of :class:`~uuv_dash.controllers.OuterResult` is set; ``status``
+is "solved", "fallback-shift" or "fallback-hold", ``solver_status`` PIQP's status name, or
+"non-finite-data", "non-finite-solution", "exception:..." when the failure happened around it,
+``solve_time_s`` PIQP's own (info.solve_time, 0 if it was not called)."""
 
 
 class KinematicMpc:
@@ -331,12 +309,21 @@ class KinematicMpc:
         self._plan: Array | None = None
         self._shape: tuple[int, int] = (-1, -1)
         self._T = -1.0
-        self.configure(mpc, limits)
+        self.reconfigure(mpc, limits)
         self.rebuilds = 0  # the first build is not a rebuild
+
+    @classmethod
+    def from_config(cls, cfg: RunConfig) -> KinematicMpc:
+        """The registry's factory (``uuv_dash.controllers``)."""
+        return cls(cfg.mpc, cfg.limits)
 
     # -- configuration -----------------------------------------------------------------------
 
-    def configure(self, mpc: MpcConfig, limits: LimitsConfig) -> bool:
+    def configure(self, cfg: RunConfig) -> None:
+        """:class:`~uuv_dash.controllers.OuterController`'s hook: :meth:`reconfigure`."""
+        self.reconfigure(cfg.mpc, cfg.limits)
+
+    def reconfigure(self, mpc: MpcConfig, limits: LimitsConfig) -> bool:
         """Adopt new settings. Returns True if Np or Nc changed, so the solver is rebuilt (set up
         afresh at the next step); weights, limits and T are updates of the same solver."""
         N, nc = mpc.np, mpc.nc

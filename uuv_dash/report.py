@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import html
 import json
-from typing import TYPE_CHECKING
 
 import numpy as np
 import plotly.graph_objects as go
@@ -16,12 +15,11 @@ from plotly.subplots import make_subplots
 
 from uuv_dash import config as cfgmod
 from uuv_dash.metrics import position_errors, stack
-
-if TYPE_CHECKING:
-    from uuv_dash.reproduce import Claim, Run
+from uuv_dash.runs import Claim, Run
 
 COLOURS = {"mpc-smc": "#1f77b4", "backstepping": "#d62728", "pid": "#2ca02c"}
 DASH = {"mpc-smc": "dash", "backstepping": "solid", "pid": "dashdot"}  # the paper's styles
+OTHER_COLOUR = "#7f7f7f"  # a controller outside the paper's three
 DOF = ("u (m/s)", "v (m/s)", "w (m/s)", "r (rad/s)")
 
 # (id suffix, title): every figure the report must contain, per scenario.
@@ -33,8 +31,8 @@ FIGURES = (("3d", "3D trajectories"), ("error", "Tracking error"),
 
 def _line(run: Run, x: np.ndarray, y: np.ndarray, show: bool) -> go.Scatter:
     return go.Scatter(x=x, y=y, mode="lines", name=run.controller, legendgroup=run.controller,
-                      showlegend=show, line={"color": COLOURS[run.controller],
-                                             "dash": DASH[run.controller]})
+                      showlegend=show, line={"color": COLOURS.get(run.controller, OTHER_COLOUR),
+                                             "dash": DASH.get(run.controller, "dot")})
 
 
 def fig_3d(runs: list[Run]) -> go.Figure:
@@ -45,7 +43,8 @@ def fig_3d(runs: list[Run]) -> go.Figure:
     for r in runs:
         eta = stack(r.records, "eta")
         fig.add_trace(go.Scatter3d(x=eta[:, 0], y=eta[:, 1], z=eta[:, 2], mode="lines",
-                                   name=r.controller, line={"color": COLOURS[r.controller]}))
+                                   name=r.controller,
+                                   line={"color": COLOURS.get(r.controller, OTHER_COLOUR)}))
     fig.update_layout(scene={"xaxis_title": "x (m)", "yaxis_title": "y (m)",
                              "zaxis_title": "z (m)", "aspectmode": "data"}, height=520)
     return fig

@@ -10,18 +10,24 @@ claims must hold (docs/paper.md, "Reproduction").
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from uuv_dash import config as cfgmod
+from uuv_dash.controllers import CONTROLLERS
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
-from uuv_dash.sim import Simulation, StepRecord
+from uuv_dash.presets import load_preset
+from uuv_dash.records import records_csv
+from uuv_dash.runs import Claim, Run
+from uuv_dash.sim import Simulation
 
-PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
+__all__ = ["PAPER_CONTROLLERS", "PAPER_TABLES", "SCENARIOS", "Claim", "Run", "claims",
+           "reproduce", "run_all", "table_text"]
 SCENARIOS = ("spiral", "polyline")
-CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+PAPER_CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+"""The paper's comparison (a statement about the paper; any registered controller can run)."""
 
 # The paper's Table 2 (spiral, first 5 s) and Table 3 (polyline): signed normalised thrust at
 # the peak |f_i| of T1..T5 (Table 3's lost decimal points restored: "1 774" = 1.774).
@@ -35,34 +41,19 @@ TABLE_METRIC = {"spiral": "peak_thrust_norm_first_5s", "polyline": "peak_thrust_
 CONVERGED_M = 0.05
 
 
-@dataclass(frozen=True)
-class Run:
-    """One scenario under one controller."""
-
-    scenario: str
-    controller: str
-    cfg: cfgmod.RunConfig
-    records: list[StepRecord]
-    metrics: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class Claim:
-    """One qualitative statement of the paper, checked against a measured number."""
-
-    text: str
-    passed: bool
-    measured: str
-
-
-def run_all(preset_dir: Path = PRESET_DIR, duration: float | None = None) -> list[Run]:
-    """Every scenario under every controller, from the presets' own configs."""
+def run_all(duration: float | None = None, controllers: Sequence[str] = PAPER_CONTROLLERS,
+            scenarios: Sequence[str] = SCENARIOS) -> list[Run]:
+    """Every scenario (a preset name or path) under every controller (any registered one),
+    from the presets' own configs."""
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown:
+        raise ValueError(f"unknown controller {unknown[0]!r} (known: {', '.join(CONTROLLERS)})")
     runs = []
-    for scenario in SCENARIOS:
-        cfg = cfgmod.load(str(preset_dir / f"{scenario}.json"))
+    for scenario in scenarios:
+        cfg = load_preset(scenario)
         if duration is not None:
             cfg = cfgmod.with_values(cfg, {"sim.duration": duration})
-        for controller in CONTROLLERS:
+        for controller in controllers:
             run_cfg = cfgmod.with_values(cfg, {"controller": controller})
             records = Simulation(run_cfg).run()
             runs.append(Run(scenario, controller, run_cfg, records, metrics(records, run_cfg)))
@@ -124,7 +115,8 @@ def table_text(runs: list[Run], scenario: str) -> str:
 
 def reproduce(out_dir: str, quick: bool = False) -> int:
     """Run everything, print the tables and claims, write the report; 0 if every claim holds."""
-    from uuv_dash.cli import records_csv
+    # Here, not at the top: the report is the one module besides the dashboard that imports
+    # plotly, and the core (this module included) must load without it.
     from uuv_dash.report import build_report
 
     runs = run_all(duration=8.0 if quick else None)

@@ -20,25 +20,20 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
 
 import numpy as np
 
 from uuv_dash.allocation import Thrusters, allocate_thrust
-from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
-from uuv_dash.config import CONTROLLERS, RunConfig
+from uuv_dash.baselines import Pid, pid_force, pose_error
+from uuv_dash.changes import Change, classify
+from uuv_dash.config import RunConfig
+from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
 from uuv_dash.jit import floats, kernel, prune_stale_caches
-from uuv_dash.reference import Reference, make_reference
+from uuv_dash.reference import make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
 
 Array = np.ndarray
-
-
-class OuterController(Protocol):
-    """A velocity planner: MPC or backstepping."""
-
-    def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> Any: ...
 
 
 class DivergedError(RuntimeError):
@@ -84,30 +79,28 @@ class StepRecord:
     bounds of its first step; all False for the baselines, which have no limits."""
 
 
-def make_outer(cfg: RunConfig, controller: str) -> OuterController | None:
-    """The outer controller of ``controller`` (None for the force-level PID)."""
-    if controller == "mpc-smc":
-        from uuv_dash.mpc import KinematicMpc
-
-        return KinematicMpc(cfg.mpc, cfg.limits)
-    if controller == "backstepping":
-        return Backstepping(cfg.backstepping)
-    return None
-
-
 class Simulation:
-    """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons)."""
+    """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons).
+    The controller is any entry of :data:`~uuv_dash.controllers.CONTROLLERS`."""
 
     def __init__(self, cfg: RunConfig, controller: str | None = None) -> None:
-        self.controller = controller or cfg.controller
+        self._override = controller
+        self._start(cfg)
+
+    def _start(self, cfg: RunConfig) -> None:
+        """A new controller and the rest of ``cfg``'s components, at t = 0."""
+        self.controller = self._override or cfg.controller
+        self.spec = CONTROLLERS[self.controller]
         self.cfg = cfg
-        self.outer: OuterController | None = None
-        self._build(cfg, new_outer=True)
+        self.outer: OuterController | None = self.spec.make(cfg)
+        self.pid = Pid(cfg.pid) if self.spec.inner == "pid" else None
+        self._build(cfg)
         self.reset()
 
     # -- configuration -----------------------------------------------------------------------
 
-    def _build(self, cfg: RunConfig, new_outer: bool) -> None:
+    def _build(self, cfg: RunConfig) -> None:
+        """The plant, the model, the allocation, the reference and the SMC of ``cfg``."""
         d = cfg.disturbance
         self.plant = VehicleModel.from_config(cfg.vehicle)
         self.model = VehicleModel.from_config(cfg.vehicle, 1.0 + d.mass_mismatch,
@@ -115,35 +108,44 @@ class Simulation:
         self.thrusters = Thrusters(cfg.thrusters)
         self.reference = make_reference(cfg.reference)
         self.smc = AdaptiveSmc(cfg.smc, self.model)
-        self.pid = Pid(cfg.pid) if self.controller == "pid" else None
         self.current = np.asarray(d.current, dtype=float)
         self.tau_d = np.asarray(d.tau, dtype=float)
         # measurement noise std (4,) of eta and of nu, None for a channel without noise
         self._noise_std = tuple(np.asarray(std, dtype=float) if any(std) else None
                                 for std in (d.noise_eta_std, d.noise_nu_std))
-        if new_outer:
-            self.outer = make_outer(cfg, self.controller)
-        elif self.controller == "mpc-smc":
-            self.outer.configure(cfg.mpc, cfg.limits)  # type: ignore[union-attr]
-        elif self.controller == "backstepping":
-            self.outer = Backstepping(cfg.backstepping)
 
-    def set_config(self, cfg: RunConfig) -> None:
-        """Apply a new config at a step boundary, keeping the state (t, eta, nu, integrators).
+    def set_config(self, cfg: RunConfig) -> Change:
+        """Apply a new config at a step boundary as :func:`~uuv_dash.changes.classify` says,
+        and return its class: ``hot`` and ``rebuild`` keep the state (t, eta, nu, the SMC and
+        PID integrators, the controller's plan; a rebuild restarts the time grid at the
+        current t), ``restart`` goes back to t = 0 with a new controller.
 
-        Weights, gains, limits and plant settings change in place; the MPC rebuilds its QP only
-        if Np or Nc changed. The initial state and duration matter only at the next reset.
+        A comparison run (``controller`` given) keeps its own controller whatever
+        ``cfg.controller`` says.
         """
-        old_integral = self.pid.integral if self.pid is not None else None
+        change = classify(self.cfg, cfg)
+        if change is Change.NONE:
+            return change
+        if change is Change.RESTART:
+            self._start(cfg)
+            return change
+        if change is Change.REBUILD:  # the period changed: count steps from here
+            self._t0, self.k = self.t, 0
         self.cfg = cfg
-        self._build(cfg, new_outer=False)
-        if self.pid is not None and old_integral is not None:
-            self.pid.integral = old_integral
+        self._build(cfg)
+        if self.pid is not None:
+            integral = self.pid.integral
+            self.pid = Pid(cfg.pid)
+            self.pid.integral = integral
+        if self.outer is not None:
+            self.outer.configure(cfg)
+        return change
 
     def reset(self) -> None:
         """Back to the initial state at t = 0, with the noise generator re-seeded."""
         ic = self.cfg.initial_state
         self.t = 0.0
+        self._t0 = 0.0  # t = _t0 + k T: exact multiples of T, rebased when T changes
         self.k = 0
         self.eta = np.array(ic.eta, dtype=float)
         self.nu = np.array(ic.nu, dtype=float)
@@ -154,8 +156,8 @@ class Simulation:
         self.diverged = False
         if self.pid is not None:
             self.pid.reset()
-        if hasattr(self.outer, "reset"):
-            self.outer.reset()  # type: ignore[union-attr]
+        if self.outer is not None:
+            self.outer.reset()
 
     @property
     def done(self) -> bool:
@@ -165,7 +167,7 @@ class Simulation:
     @property
     def failures(self) -> int:
         """Outer-controller solver failures so far (MPC only)."""
-        return int(getattr(self.outer, "failures", 0))
+        return int(getattr(self.outer, "failures", 0))  # not part of the controller Protocol
 
     # -- stepping ----------------------------------------------------------------------------
 
@@ -200,7 +202,7 @@ class Simulation:
         eta_m = self.eta + eta_noise[0] if len(eta_noise) else self.eta
         nu_m = self.nu + nu_noise[0] if len(nu_noise) else self.nu
         prev_cmd = self.nu_cmd
-        plan = None
+        plan: OuterResult | None = None
         if self.outer is not None:
             plan = self.outer.step(self.t, eta_m, prev_cmd, self.reference)
             cmd = floats(plan.nu_cmd)
@@ -226,7 +228,7 @@ class Simulation:
         eta, nu, sigma1, sigma2, tau_est, s, integral, tau_sum = vectors  # rows ETA ... TAU_SUM
 
         self.k += 1
-        self.t = self.k * (n_inner * dt)
+        self.t = self._t0 + self.k * (n_inner * dt)
         if not all(map(math.isfinite, eta.tolist() + nu.tolist())):
             self.diverged = True
             status = "diverged"
@@ -241,14 +243,18 @@ class Simulation:
         if self.outer is not None:
             self.nu_cmd = cmd
         eta_d, _, nu_d = self.reference.at(self.t)
+        if plan is None:
+            return StepRecord(
+                t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
+                tau=tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
+                solve_time_s=0.0, step_time_s=0.0, status=status, iterations=0, s=s,
+                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS)
         return StepRecord(
             t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-            tau=tau_sum / n_inner, thrust=peak, sat_steps=sat,
-            predicted=getattr(plan, "predicted_eta", None),
-            solve_time_s=float(getattr(plan, "solve_time_s", 0.0)),
-            step_time_s=float(getattr(plan, "step_time_s", 0.0)),
-            status=status, iterations=int(getattr(plan, "iterations", 0)),
-            s=s, tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
+            tau=tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
+            solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
+            status=status, iterations=int(plan.iterations), s=s,
+            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
         )
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
@@ -269,6 +275,8 @@ _NO_ROWS = np.zeros((0, 4))
 """No noise or no reference rows: the (0, 4) stand-in the period kernel takes."""
 _ZEROS = np.zeros(4)
 _PID_OFF = np.zeros((3, 4))
+_NO_LIMITS = np.zeros((2, 4), dtype=bool)
+_NO_LIMITS.setflags(write=False)  # shared by every record without an outer controller
 
 
 def signed_peak(values: Array) -> Array:
@@ -373,12 +381,11 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
     return vectors, peak, sat_steps, saturated
 
 
-def _limits_active(plan: Any) -> Array:
-    """StepRecord.limits_active of an outer controller's result (the MPC's, or none)."""
-    active_nu = getattr(plan, "active_nu", None)
-    if active_nu is None:
+def _limits_active(plan: OuterResult) -> Array:
+    """StepRecord.limits_active of an outer controller's result (all False without limits)."""
+    if plan.active_nu is None or plan.active_dnu is None:
         return np.zeros((2, 4), dtype=bool)
-    return np.stack((active_nu[0], plan.active_dnu[0]))
+    return np.stack((plan.active_nu[0], plan.active_dnu[0]))
 
 
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:
@@ -393,7 +400,7 @@ def compile_kernels() -> float:
     fraction of one. Callers that must not stall later (the dashboard) call it up front."""
     start = time.perf_counter()
     cfg = RunConfig()
-    for controller in CONTROLLERS:
+    for controller in ("mpc-smc", "backstepping", "pid"):  # the built-ins cover every kernel
         Simulation(cfg, controller).step()
     prune_stale_caches()  # the folders earlier edits of the kernels' files left behind
     return time.perf_counter() - start

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from uuv_dash.changes import Change, classify
 from uuv_dash.config import CONTROLLERS, RunConfig, with_values
 from uuv_dash.dashboard.history import RunHistory, RunView
 from uuv_dash.sim import Simulation, StepRecord
@@ -124,9 +125,6 @@ class _Compare:
 
 Command = _Play | _Pause | _Step | _Reset | _Speed | _Load | _Compare
 
-# Changes that cannot be hot-applied to a running Simulation: they rebuild it from t = 0.
-_COLD_FIELDS = ("controller", "initial_state", "sim.seed", "sim.inner_dt", "mpc.sample_time")
-
 
 MAX_STEP = 1000
 """Largest single-step burst: 100 s of simulation, a fraction of a second of compute."""
@@ -149,16 +147,6 @@ def implausible(rec: StepRecord) -> str:
 def reference_points(cfg: RunConfig) -> int:
     """Samples of the drawn reference path: one per 50 ms of the run, 200..4000."""
     return int(np.clip(cfg.sim.duration / 0.05, 200, 4000))
-
-
-def _needs_restart(old: RunConfig, new: RunConfig) -> bool:
-    for name in _COLD_FIELDS:
-        a, b = old, new
-        for part in name.split("."):
-            a, b = getattr(a, part), getattr(b, part)
-        if a != b:
-            return True
-    return False
 
 
 class SimRunner:
@@ -344,7 +332,8 @@ class SimRunner:
         self._after_reset()
 
     def _apply_pending(self) -> bool:
-        """Hot-apply an accepted config change (or rebuild for a cold one); True if any."""
+        """Apply an accepted config change as ``changes.classify`` says (hot or rebuild: in
+        place, state and t kept; restart: new runs from t = 0); True if there was one."""
         with self._lock:
             # Both in one step, so latest_config() never shows the old config in between.
             new, self._pending = self._pending, None
@@ -354,7 +343,7 @@ class SimRunner:
         if new is None:
             return False
         self._cfg_version += 1
-        if _needs_restart(old, new):
+        if classify(old, new) is Change.RESTART:
             self._build(new)
             self._notify("Restarted", "That change needs a fresh start: the run is back at t = 0.")
             return True

@@ -1,46 +1,18 @@
 """Config-bound widgets: each GUI input is tied to one or two dotted config paths.
 
-Ranges, units and hints come from the config's field metadata (``config.field_meta``), so a
+Ranges, units and hints come from the config's field metadata (``config.path_meta``), so a
 widget can only propose values of the field's own range. A :class:`Binding` converts between
 the widget's value and ``{path: value}`` proposals.
 """
 
 from __future__ import annotations
 
-import typing
 from dataclasses import dataclass
 from typing import Any
 
 import viser
 
-from uuv_dash.config import RunConfig, field_meta
-
-
-def split_path(dotted: str) -> tuple[list[str], int | None]:
-    """``"limits.nu_max[0]"`` -> (["limits", "nu_max"], 0)."""
-    index = None
-    if dotted.endswith("]"):
-        dotted, _, idx = dotted[:-1].rpartition("[")
-        index = int(idx)
-    return dotted.split("."), index
-
-
-def get_value(cfg: RunConfig, dotted: str) -> Any:
-    """The value at a dotted path of ``cfg``."""
-    parts, index = split_path(dotted)
-    node: Any = cfg
-    for part in parts:
-        node = getattr(node, part)
-    return node if index is None else node[index]
-
-
-def meta_of(dotted: str) -> dict[str, Any]:
-    """Field metadata (lo, hi, unit, help, ...) of a dotted path."""
-    parts, _ = split_path(dotted)
-    cls: Any = RunConfig
-    for part in parts[:-1]:
-        cls = typing.get_type_hints(cls)[part]
-    return field_meta(cls, parts[-1])
+from uuv_dash.config import RunConfig, get_path, path_meta
 
 
 @dataclass
@@ -57,7 +29,7 @@ class Binding:
 
     def read(self, cfg: RunConfig) -> Any:
         """The widget value that shows ``cfg``."""
-        values = tuple(self.cast(get_value(cfg, p)) for p in self.paths)
+        values = tuple(self.cast(get_path(cfg, p)) for p in self.paths)
         return values[0] if len(values) == 1 else values
 
     def proposal(self, value: Any) -> dict[str, Any]:
@@ -74,7 +46,7 @@ class Binding:
 
 
 def _hint(dotted: str, extra: str = "") -> str | None:
-    meta = meta_of(dotted)
+    meta = path_meta(dotted)
     text = " ".join(x for x in (meta.get("help", ""), f"[{meta['unit']}]" if meta.get("unit")
                                 else "", extra) if x)
     return f"{dotted}: {text}" if text else dotted
@@ -83,12 +55,11 @@ def _hint(dotted: str, extra: str = "") -> str | None:
 def slider(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig, step: float,
            lo: float | None = None, hi: float | None = None) -> Binding:
     """A slider over the field's range (or a narrower ``lo``..``hi`` inside it)."""
-    meta = meta_of(path)
-    is_int = isinstance(get_value(cfg, path), int) and not isinstance(get_value(cfg, path), bool)
-    cast = int if is_int else float
+    meta = path_meta(path)
+    cast = int if meta["type"] is int else float
     lo = meta["lo"] if lo is None else lo
     hi = meta["hi"] if hi is None else hi
-    value = cast(get_value(cfg, path))
+    value = cast(get_path(cfg, path))
     lo_, hi_ = cast(min(lo, value)), cast(max(hi, value))  # an imported value may be outside
     handle = gui.add_slider(label, min=lo_, max=hi_, step=cast(step), initial_value=value,
                             hint=_hint(path))
@@ -98,8 +69,8 @@ def slider(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig, step: float
 def number(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig, step: float,
            precision: int | None = None) -> Binding:
     """A number input bounded by the field's range (for weights spanning decades)."""
-    meta = meta_of(path)
-    handle = gui.add_number(label, float(get_value(cfg, path)), min=meta["lo"], max=meta["hi"],
+    meta = path_meta(path)
+    handle = gui.add_number(label, float(get_path(cfg, path)), min=meta["lo"], max=meta["hi"],
                             step=step, hint=_hint(path))
     if precision is not None:
         handle.precision = precision
@@ -109,9 +80,9 @@ def number(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig, step: float
 def pair(gui: viser.GuiApi, label: str, lo_path: str, hi_path: str, cfg: RunConfig,
          step: float) -> Binding:
     """A (min, max) pair input editing two fields at once."""
-    meta = meta_of(lo_path)
-    handle = gui.add_vector2(label, (float(get_value(cfg, lo_path)),
-                                     float(get_value(cfg, hi_path))),
+    meta = path_meta(lo_path)
+    handle = gui.add_vector2(label, (float(get_path(cfg, lo_path)),
+                                     float(get_path(cfg, hi_path))),
                              min=(meta["lo"], meta["lo"]), max=(meta["hi"], meta["hi"]),
                              step=step, hint=f"{lo_path}, {hi_path} [{meta.get('unit', '')}]")
     return Binding((lo_path, hi_path), handle, float)
@@ -119,12 +90,12 @@ def pair(gui: viser.GuiApi, label: str, lo_path: str, hi_path: str, cfg: RunConf
 
 def dropdown(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig) -> Binding:
     """A dropdown of the field's choices."""
-    meta = meta_of(path)
-    handle = gui.add_dropdown(label, meta["choices"], initial_value=get_value(cfg, path),
+    meta = path_meta(path)
+    handle = gui.add_dropdown(label, meta["choices"], initial_value=get_path(cfg, path),
                               hint=_hint(path))
     return Binding((path,), handle, str)
 
 
 def checkbox(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig) -> Binding:
-    handle = gui.add_checkbox(label, bool(get_value(cfg, path)), hint=_hint(path))
+    handle = gui.add_checkbox(label, bool(get_path(cfg, path)), hint=_hint(path))
     return Binding((path,), handle, bool)

@@ -1,0 +1,29 @@
+"""What a reproduction produces: runs and checked claims, read by ``reproduce`` and ``report``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from uuv_dash.config import RunConfig
+from uuv_dash.sim import StepRecord
+
+
+@dataclass(frozen=True)
+class Run:
+    """One scenario under one controller."""
+
+    scenario: str
+    controller: str
+    cfg: RunConfig
+    records: list[StepRecord]
+    metrics: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One qualitative statement of the paper, checked against a measured number."""
+
+    text: str
+    passed: bool
+    measured: str
