@@ -11,11 +11,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-# As the CLI does (uuv_dash/__main__.py): the QPs are small, and a threaded BLAS only adds
-# hand-off latency, which on a loaded 2-core machine stalls a step by milliseconds. Before numpy
-# loads; an explicit setting wins. The dashboard child processes get the caller's own value.
+# Single-threaded BLAS, as every entry point: importing uuv_dash sets it (an explicit setting
+# wins). The dashboard child processes get the caller's own value, read before that.
 CALLER_BLAS_THREADS = os.environ.get("OPENBLAS_NUM_THREADS")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import uuv_dash  # noqa: E402, F401  (first: it sets OPENBLAS_NUM_THREADS before numpy loads)
 
 # (after the environment is set: these import numpy)
 from benchmarks import closed_loop, mpc_step, peers, runner_cpu, step_split  # noqa: E402

@@ -20,7 +20,6 @@ import json
 import marshal
 import os
 import pickle
-import sys
 import tracemalloc
 import types
 from collections.abc import Iterator
@@ -72,13 +71,8 @@ def test_dashboard_listens_on_loopback_only_by_default(capsys: pytest.CaptureFix
     assert "warning" not in capsys.readouterr().err
 
 
-def test_app_defaults_to_loopback() -> None:
-    sys.path.insert(0, str(ROOT))
-    try:
-        import app
-    finally:
-        sys.path.remove(str(ROOT))
-    assert app.parse_args([]).host == "127.0.0.1"
+def test_dashboard_command_defaults_to_loopback() -> None:
+    assert cli.build_parser().parse_args(["dash"]).host == "127.0.0.1"
 
 
 def test_binding_elsewhere_warns(capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,4 +1,4 @@
-"""Headless command line: ``python -m uuv_dash run PRESET.json`` and ``reproduce``.
+"""Command line: ``python -m uuv_dash run PRESET``, ``reproduce`` and ``dash`` (the dashboard).
 
 Exit codes: 0 success, 2 bad input (unreadable file, bad ``--set``, invalid config: one line
 naming the field, no traceback), 3 the simulation diverged (non-finite plant state).
@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from uuv_dash import config as cfgmod
+from uuv_dash.controllers import PluginError
+from uuv_dash.dashboard.runner import SPEEDS  # the runner imports neither viser nor plotly
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.presets import load_preset
@@ -79,6 +81,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return reproduce(args.out, quick=args.quick)
 
 
+def cmd_dash(args: argparse.Namespace) -> int:
+    # Imported here: the dashboard (viser, plotly) is the optional top layer; the headless
+    # commands must load without it.
+    from uuv_dash.dashboard.app import run as run_dashboard
+
+    return run_dashboard(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -95,10 +105,27 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="reproduction", help="output folder")
     rep.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
     rep.set_defaults(func=cmd_reproduce)
+    dash = sub.add_parser("dash", help="serve the live-tuning dashboard in the browser")
+    dash.add_argument("--preset", default=None,
+                      help="preset name or config JSON to start with (default: spiral)")
+    dash.add_argument("--presets-dir", default=None,
+                      help="folder offered by the preset dropdown (default: the shipped presets)")
+    dash.add_argument("--host", default="127.0.0.1", help="interface to bind (default: local)")
+    dash.add_argument("--port", type=int, default=8080, help="port (0: any free port)")
+    dash.add_argument("--compare", choices=cfgmod.CONTROLLERS, default=None,
+                      help="start with a comparison controller running beside the main one")
+    dash.add_argument("--speed", default="1", choices=[f"{s:g}" for s in SPEEDS] + ["max"],
+                      help="real-time multiplier")
+    dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
+    dash.set_defaults(func=cmd_dash)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    return int(args.func(args))
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return int(args.func(args))
+    except PluginError as err:  # raised by the first read of the controller registry
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT

@@ -39,6 +39,10 @@ PLUGINS_ENV = "UUV_DASH_PLUGINS"
 ENTRY_POINT_GROUP = "uuv_dash.plugins"
 
 
+class PluginError(ImportError):
+    """A plugin module named by ``UUV_DASH_PLUGINS`` or an entry point cannot be imported."""
+
+
 class OuterResult(NamedTuple):
     """One outer-controller step. Velocities in m/s and rad/s, order (u, v, w, r).
 
@@ -229,10 +233,13 @@ def load_plugins() -> list[str]:
         try:
             importlib.import_module(module)
         except ImportError as err:
-            raise ImportError(f"{PLUGINS_ENV}: cannot import plugin module {module!r}: {err}"
+            raise PluginError(f"{PLUGINS_ENV}: cannot import plugin module {module!r}: {err}"
                               ) from err
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
-        ep.load()
+        try:
+            ep.load()
+        except ImportError as err:
+            raise PluginError(f"entry point {ep.value!r} ({ENTRY_POINT_GROUP}): {err}") from err
         names.append(ep.value)
     return names
 

@@ -1,0 +1,46 @@
+"""Start the live-tuning dashboard: ``python -m uuv_dash dash [--preset NAME|FILE] [--port N]``.
+
+Opens a browser page (http://127.0.0.1:8080 by default) with the FALCON tracking its reference
+in 3D, live plots and every MPC/SMC/limit/plant setting as a widget. The command line's
+``dash`` subcommand (``uuv_dash.cli``) parses the flags and calls :func:`run`; ``app.py`` in
+the repository is a thin wrapper over the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from uuv_dash import config
+from uuv_dash.dashboard.server import Dashboard
+from uuv_dash.presets import PRESET_DIR, preset_path
+from uuv_dash.sim import compile_kernels
+
+DEFAULT_PRESET = "spiral"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until interrupted; 2 (one line on stderr) for a bad preset."""
+    try:
+        path = preset_path(args.preset or DEFAULT_PRESET)
+        cfg = config.load(str(path))
+    except config.ConfigError as err:
+        print(f"error: {args.preset or DEFAULT_PRESET}: {err}", file=sys.stderr)
+        return 2
+    preset = cfg.meta.preset or path.stem
+    # Before the server starts, so the first frames do not wait for numba's compiler.
+    spent = compile_kernels()
+    if spent > 2.0:
+        print(f"compiled the numeric kernels in {spent:.0f} s (once after an install or an "
+              "update; cached from now on)", file=sys.stderr)
+    presets_dir = Path(args.presets_dir) if args.presets_dir else PRESET_DIR
+    dash = Dashboard(cfg, preset=preset, presets_dir=presets_dir, host=args.host,
+                     port=args.port, comparison=args.compare,
+                     speed=None if args.speed == "max" else float(args.speed),
+                     playing=not args.paused)
+    if args.port and dash.port != args.port:
+        print(f"port {args.port} is busy: using {dash.port}", file=sys.stderr)
+    print(f"serving http://{args.host}:{dash.port}", file=sys.stderr, flush=True)
+    dash.serve_forever()
+    return 0
