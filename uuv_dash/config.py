@@ -633,9 +633,14 @@ def path_meta(dotted: str, cfg: Any = None) -> dict[str, Any]:
         if n is not None and index >= n:
             raise ConfigError(dotted, "index out of range")
         tp = args[0]
-    if meta.get("choices") is not None:  # a snapshot of a live view (the controller names)
+    meta = {**_NO_META, **meta}  # a field without spec() has the defaults
+    if meta["choices"] is not None:  # a snapshot of a live view (the controller names)
         meta["choices"] = tuple(meta["choices"])
     return {**meta, "type": tp}
+
+
+_NO_META: dict[str, Any] = {"lo": None, "hi": None, "open_lo": False, "choices": None,
+                            "length": None, "unit": "", "help": ""}
 
 
 def leaf_paths(cfg: Any, prefix: str = "") -> list[str]:
