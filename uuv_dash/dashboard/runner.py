@@ -144,9 +144,13 @@ def implausible(rec: StepRecord) -> str:
     return ""
 
 
+REFERENCE_POINTS_MIN, REFERENCE_POINTS_MAX = 200, 4000
+"""Bounds of :func:`reference_points` (the scene's reference buffer holds the maximum)."""
+
+
 def reference_points(cfg: RunConfig) -> int:
     """Samples of the drawn reference path: one per 50 ms of the run, 200..4000."""
-    return int(np.clip(cfg.sim.duration / 0.05, 200, 4000))
+    return int(np.clip(cfg.sim.duration / 0.05, REFERENCE_POINTS_MIN, REFERENCE_POINTS_MAX))
 
 
 class SimRunner:

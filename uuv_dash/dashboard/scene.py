@@ -19,9 +19,9 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from uuv_dash.config import RunConfig, ThrusterConfig
+from uuv_dash.config import RunConfig, ThrusterConfig, path_meta
 from uuv_dash.dashboard.history import RunView
-from uuv_dash.dashboard.runner import Snapshot
+from uuv_dash.dashboard.runner import REFERENCE_POINTS_MAX, Snapshot
 
 Array = np.ndarray
 HULL = (1.0, 0.6, 0.5)
@@ -31,8 +31,10 @@ ARROW_PER_UNIT = 0.5
 """Arrow length (m) of a thruster at |T| = 1."""
 ARROW_MAX = 1.0
 """Longest thruster arrow (m); larger demands are still shown red."""
-PREDICTION_POINTS = 101  # Np <= 100
-REFERENCE_POINTS = 4000  # see runner.reference_points
+PREDICTION_POINTS = int(path_meta("mpc.np")["hi"]) + 1
+"""Points of the longest prediction, Np + 1 at the schema's largest Np (a buffer of fixed size,
+so that the scene node is created once)."""
+REFERENCE_POINTS = REFERENCE_POINTS_MAX
 
 GREEN, AMBER, RED = np.array([40, 180, 70]), np.array([255, 170, 0]), np.array([220, 30, 30])
 REF_GREY, TRAIL_BLUE = (150, 150, 150), (30, 110, 220)
