@@ -51,12 +51,13 @@ class PlantFault:
         self.calls, self.broken = 0, True
         monkeypatch.setattr(sim_module, "period_kernel", self)
 
-    def __call__(self, eta: np.ndarray, nu: np.ndarray, *rest: Any) -> tuple[Any, ...]:
+    def __call__(self, state: sim_module.PeriodState, *rest: Any) -> sim_module.PeriodOutput:
         if self.broken and self.calls >= self.first:
-            nu = nu.copy()
+            nu = state.nu.copy()
             nu[self.dof] = np.nan
+            state = state._replace(nu=nu)
         self.calls += 1
-        return self.real(eta, nu, *rest)
+        return self.real(state, *rest)
 
     def repair(self) -> None:
         self.broken = False

@@ -412,3 +412,28 @@ def test_limits_active_flags_the_bounds_that_hold_the_command(spiral_cfg: RunCon
     np.testing.assert_array_equal(flags[:, 1], at_rate)
     np.testing.assert_array_equal(flags[:, 0], at_abs)
     assert at_rate[:, 0].sum() >= 3 and at_abs[:, 0].sum() >= 3  # both really happen
+
+
+def test_the_period_kernel_takes_its_bundles_fields_by_name() -> None:
+    """The compiled kernel's positional parameters are the bundles' fields, in their order and
+    under their names; its results, PeriodState's and then the rest of PeriodOutput's."""
+    import inspect
+
+    from uuv_dash import sim as sim_module
+
+    params = list(inspect.signature(sim_module._period_steps.py_func).parameters)
+    assert params == [*sim_module.PeriodState._fields, *sim_module.PeriodInput._fields,
+                      *sim_module.PeriodParams._fields]
+    sim = Simulation(config.with_values(RunConfig(), {"sim.duration": 0.1}), "backstepping")
+    st = sim.smc_state
+    state = sim_module.PeriodState(sim.eta, sim.nu, st.sigma1, st.sigma2, st.tau_est,
+                                   np.zeros(4), False)
+    cmd = np.array([0.5, 0.0, 0.1, 0.0])
+    rows = np.zeros((0, 4))
+    inputs = sim_module.PeriodInput(sim.eta, sim.nu, rows, rows, rows, rows, np.zeros(4), cmd,
+                                    cmd)
+    out = sim_module.period_kernel(state, inputs, sim._params)
+    assert isinstance(out.state, sim_module.PeriodState) and out.state.saturated in (True, False)
+    np.testing.assert_array_equal(state.eta, sim.eta)  # the inputs are not changed
+    assert out.state.nu[0] > 0.0 and out.s.shape == (4,) and out.sat_steps.shape == (5,)
+    assert np.all(np.isfinite(out.tau_sum)) and out.peak.shape == (5,)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -38,6 +39,84 @@ Array = np.ndarray
 
 class DivergedError(RuntimeError):
     """The plant state became non-finite; the run cannot go on (reset recovers)."""
+
+
+class PeriodState(NamedTuple):
+    """The state :func:`period_kernel` advances over one control period; vectors (4,)."""
+
+    eta: Array
+    """True pose (m, rad), earth frame."""
+    nu: Array
+    """True velocity (m/s, rad/s), body frame."""
+    sigma1: Array
+    """SMC integrators and adaptive estimate (``smc.SmcState``), kept as given under the PID."""
+    sigma2: Array
+    tau_est: Array
+    integral: Array
+    """The PID's integral of the pose error, kept as given under the SMC."""
+    saturated: bool
+    """Anti-windup flag of the last inner step: a demanded thrust was past f_max."""
+
+
+class PeriodInput(NamedTuple):
+    """What one period's inner steps see besides the state; vectors (4,)."""
+
+    eta_m: Array
+    """Pose and velocity the controllers measure at the first inner step."""
+    nu_m: Array
+    eta_noise: Array
+    """(n_inner, 4) measurement noise of the inner steps (row i for step i; row 0 is already in
+    eta_m), or (0, 4) for none; likewise ``nu_noise``."""
+    nu_noise: Array
+    ref_eta: Array
+    """(n_inner, 4) reference pose and its rate at each inner step (PID), else (0, 4)."""
+    ref_eta_dot: Array
+    prev_cmd: Array
+    """The previous period's velocity command, the increment to this one and this one."""
+    dnu: Array
+    cmd: Array
+
+
+class PeriodParams(NamedTuple):
+    """The constants of the inner loop, built once per config (``Simulation._build``)."""
+
+    n_inner: int
+    dt: float
+    """Inner step (s)."""
+    pid: bool
+    """True: the force-level PID runs the inner steps, else the adaptive SMC."""
+    ramp: bool
+    """SMC command ramped across the period (True) or held."""
+    feedforward: bool
+    smc_gains: Array
+    """(7, 4) ``AdaptiveSmc.gains``."""
+    pid_gains: Array
+    """(3, 4) kp, ki, kd (zeros under the SMC)."""
+    plant: Array
+    """(3, 4) ``VehicleModel.coefficients`` of the true plant."""
+    current: Array
+    """(3,) earth-frame current (m/s)."""
+    tau_d: Array
+    """(4,) body-frame force disturbance."""
+    B: Array
+    """(4, 5) allocation matrix, B^+ (5, 4) its pseudo-inverse, f_max (N) the thrust limit."""
+    B_pinv: Array
+    f_max: float
+    saturate: bool
+
+
+class PeriodOutput(NamedTuple):
+    """What :func:`period_kernel` returns: fresh arrays, the inputs are not changed."""
+
+    state: PeriodState
+    s: Array
+    """(4,) the SMC's surface after the last inner step (zeros under the PID)."""
+    tau_sum: Array
+    """(4,) sum of the demanded tau over the inner steps."""
+    peak: Array
+    """(5,) signed peak of the normalised thrust demand."""
+    sat_steps: Array
+    """(5,) inner steps with |demand| > 1."""
 
 
 @dataclass(frozen=True)
@@ -93,14 +172,18 @@ class Simulation:
         self.spec = CONTROLLERS[self.controller]
         self.cfg = cfg
         self.outer: OuterController | None = self.spec.make(cfg)
-        self.pid = Pid(cfg.pid) if self.spec.inner == "pid" else None
         self._build(cfg)
         self.reset()
 
     # -- configuration -----------------------------------------------------------------------
 
     def _build(self, cfg: RunConfig) -> None:
-        """The plant, the model, the allocation, the reference and the SMC of ``cfg``."""
+        """The plant, the model, the allocation, the reference, the SMC or the PID of ``cfg``
+        and the inner loop's constants; the PID's integral is kept."""
+        integral = getattr(getattr(self, "pid", None), "integral", None)
+        self.pid = Pid(cfg.pid) if self.spec.inner == "pid" else None
+        if self.pid is not None and integral is not None:
+            self.pid.integral = integral
         d = cfg.disturbance
         self.plant = VehicleModel.from_config(cfg.vehicle)
         self.model = VehicleModel.from_config(cfg.vehicle, 1.0 + d.mass_mismatch,
@@ -113,6 +196,12 @@ class Simulation:
         # measurement noise std (4,) of eta and of nu, None for a channel without noise
         self._noise_std = tuple(np.asarray(std, dtype=float) if any(std) else None
                                 for std in (d.noise_eta_std, d.noise_nu_std))
+        th = self.thrusters
+        self._params = PeriodParams(
+            cfg.inner_steps, cfg.sim.inner_dt, self.pid is not None,
+            cfg.smc.command_hold == "ramp", cfg.smc.feedforward, self.smc.gains,
+            _PID_OFF if self.pid is None else self.pid.gains, self.plant.coefficients,
+            self.current, self.tau_d, th.B, th.B_pinv, float(th.f_max), cfg.thrusters.saturate)
 
     def set_config(self, cfg: RunConfig) -> Change:
         """Apply a new config at a step boundary as :func:`~uuv_dash.changes.classify` says,
@@ -133,10 +222,6 @@ class Simulation:
             self._t0, self.k = self.t, 0
         self.cfg = cfg
         self._build(cfg)
-        if self.pid is not None:
-            integral = self.pid.integral
-            self.pid = Pid(cfg.pid)
-            self.pid.integral = integral
         if self.outer is not None:
             self.outer.configure(cfg)
         return change
@@ -215,17 +300,15 @@ class Simulation:
             ref_eta, ref_eta_dot, integral = floats(ref.eta), floats(ref.eta_dot), pid.integral
         else:
             ref_eta, ref_eta_dot, integral = _NO_ROWS, _NO_ROWS, _ZEROS
-        # The inner steps run as one compiled call: on 4- and 5-vectors the interpreter's (or
-        # numpy's) cost per operation is many times the arithmetic (docs/performance.md).
-        st, plant, thrusters = self.smc_state, self.plant, self.thrusters
-        vectors, peak, sat, saturated = period_kernel(
-            self.eta, self.nu, eta_m, nu_m, eta_noise, nu_noise,
-            st.sigma1, st.sigma2, st.tau_est, self._saturated, pid is not None, integral,
-            ref_eta, ref_eta_dot, prev_cmd, dnu, cmd, cfg.smc.command_hold == "ramp", n_inner,
-            dt, self.smc.gains, cfg.smc.feedforward, _PID_OFF if pid is None else pid.gains,
-            plant.coefficients, self.current, self.tau_d, thrusters.B, thrusters.B_pinv,
-            thrusters.f_max, cfg.thrusters.saturate)
-        eta, nu, sigma1, sigma2, tau_est, s, integral, tau_sum = vectors  # rows ETA ... TAU_SUM
+        st = self.smc_state
+        out = period_kernel(
+            PeriodState(self.eta, self.nu, st.sigma1, st.sigma2, st.tau_est, integral,
+                        self._saturated),
+            PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd, dnu,
+                        cmd),
+            self._params)
+        new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps
+        eta, nu = new.eta, new.nu
 
         self.k += 1
         self.t = self._t0 + self.k * (n_inner * dt)
@@ -236,22 +319,22 @@ class Simulation:
             status = plan.status if plan is not None else "ok"
         self.eta, self.nu = eta, nu
         if pid is None:
-            self.smc_state = SmcState(sigma1, sigma2, tau_est)
+            self.smc_state = SmcState(new.sigma1, new.sigma2, new.tau_est)
         else:
-            pid.integral = integral
-        self._saturated = saturated
+            pid.integral = new.integral
+        self._saturated = new.saturated
         if self.outer is not None:
             self.nu_cmd = cmd
         eta_d, _, nu_d = self.reference.at(self.t)
         if plan is None:
             return StepRecord(
                 t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-                tau=tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
+                tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
                 solve_time_s=0.0, step_time_s=0.0, status=status, iterations=0, s=s,
                 tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS)
         return StepRecord(
             t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-            tau=tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
+            tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
             solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
             status=status, iterations=int(plan.iterations), s=s,
             tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
@@ -301,49 +384,47 @@ def thrust_summary(values: Array) -> tuple[Array, Array]:
     return peak, count
 
 
-ETA, NU, SIGMA1, SIGMA2, TAU_EST, S, INTEGRAL, TAU_SUM = range(8)
-"""Rows of the (8, 4) vectors :func:`period_kernel` returns."""
+def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
+                  ) -> PeriodOutput:
+    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
+    allocation -> RK4 plant at each, in that order, from ``state`` (the true plant state and
+    the controllers' integrators before the period) to the returned one; the inputs are not
+    changed.
+
+    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26) tracking nu_c
+    ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the ramp's rate as
+    nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
+    (:func:`~uuv_dash.baselines.pid_force`) on the reference rows. The controllers see the
+    measured eta_m, nu_m at the first inner step and the true state plus that step's noise row
+    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_thrust`,
+    clipped at f_max if ``saturate``) and the plant (:func:`~uuv_dash.vehicle.rk4_step`, eqs.
+    3-4, with the current and the force disturbance). While a demanded thrust is past f_max
+    (saturation on), the next step's SMC integrators hold (anti-windup).
+
+    The one place where the bundles meet the compiled code's positional parameters: numba's
+    dispatcher types a named tuple in Python, at ~13 us a call against ~4 us for the same
+    arrays as separate arguments (docs/performance.md), so the kernel takes the fields in the
+    bundles' order under the fields' names (tests/test_sim.py checks both).
+    """
+    out = _period_steps(*state, *inputs, *params)
+    return PeriodOutput(PeriodState(*out[:7]), *out[7:])
 
 
 @kernel
-def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise: Array,
-                  nu_noise: Array, sigma1_0: Array, sigma2_0: Array, tau_est0: Array,
-                  saturated: bool, pid: bool, integral0: Array, ref_eta: Array,
-                  ref_eta_dot: Array, prev_cmd: Array, dnu: Array, cmd: Array, ramp: bool,
-                  n_inner: int, dt: float, smc_gains: Array, feedforward: bool,
-                  pid_gains: Array, plant: Array, current: Array, tau_d: Array, B: Array,
-                  B_pinv: Array, f_max: float, saturate: bool,
-                  ) -> tuple[Array, Array, Array, bool]:
-    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
-    allocation -> RK4 plant at each, in that order. The inputs are not changed.
-
-    State in: the true eta0, nu0 (4,); what the controllers see at the first inner step,
-    eta_m, nu_m (4,); the noise of the later ones, rows 1.. of eta_noise, nu_noise (n_inner, 4),
-    or (0, 4) for none (``Simulation._noise``); the SMC state sigma1_0, sigma2_0, tau_est0 (4,)
-    and the anti-windup flag ``saturated`` of the step before.
-
-    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26, gains (7, 4))
-    tracking nu_c ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the
-    ramp's rate as nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
-    (:func:`~uuv_dash.baselines.pid_force`, gains (3, 4), its integral0 (4,)) on the reference
-    rows ref_eta, ref_eta_dot (n_inner, 4). Then the allocation
-    (:func:`~uuv_dash.allocation.allocate_thrust`, B (4, 5), B^+ (5, 4), f_max in N, clipped if
-    ``saturate``) and the plant (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, coefficients
-    (3, 4), earth-frame current (3,), force disturbance tau_d (4,)). While a demanded thrust is
-    past f_max (saturation on), the next step's SMC integrators hold (anti-windup).
-
-    Returns (vectors, peak, sat_steps, saturated): ``vectors`` (8, 4) with rows (ETA ...
-    TAU_SUM) eta, nu, sigma1, sigma2, tau_est after the period (the SMC's as given under the
-    PID), the SMC's last surface s (zeros under the PID), the PID's integral (as given under
-    the SMC) and the sum of the demanded tau over the inner steps; per thruster (5,) the
-    signed peak of the normalised demand and the number of inner steps with |demand| > 1; and
-    the last step's anti-windup flag.
-    """
-    vectors = np.zeros((8, 4))  # the state is advanced in these rows, the inputs are kept
-    eta, nu, integral, tau_sum = vectors[ETA], vectors[NU], vectors[INTEGRAL], vectors[TAU_SUM]
-    sigma1, sigma2, tau_est, s = vectors[SIGMA1], vectors[SIGMA2], vectors[TAU_EST], vectors[S]
-    eta[:], nu[:], integral[:] = eta0, nu0, integral0
-    sigma1[:], sigma2[:], tau_est[:] = sigma1_0, sigma2_0, tau_est0
+def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
+                  integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
+                  eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
+                  prev_cmd: Array, dnu: Array, cmd: Array, n_inner: int, dt: float, pid: bool,
+                  ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
+                  plant: Array, current: Array, tau_d: Array, B: Array, B_pinv: Array,
+                  f_max: float, saturate: bool,
+                  ) -> tuple[Array, Array, Array, Array, Array, Array, bool, Array, Array,
+                             Array, Array]:
+    """:func:`period_kernel` on the fields of its bundles; returns those of PeriodState, then
+    the rest of PeriodOutput's."""
+    eta, nu, integral = eta.copy(), nu.copy(), integral.copy()  # the state is advanced in these
+    sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
+    s, tau_sum = np.zeros(4), np.zeros(4)
     nu_c = cmd.copy()  # the held command, or the ramp's value at each step
     rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
     tau, tau_applied = np.empty(4), np.empty(4)
@@ -378,7 +459,7 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
         saturated = saturate and over
         rk4_step(eta, nu, tau_applied, dt, plant, current, True, tau_d)
     peak, sat_steps = thrust_summary(demands)
-    return vectors, peak, sat_steps, saturated
+    return eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps
 
 
 def _limits_active(plan: OuterResult) -> Array:
