@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from oracles import allocate, max_tau
 
 from uuv_dash.allocation import Thrusters, allocate_thrust, thrust_matrix
 from uuv_dash.config import ThrusterConfig
@@ -49,7 +50,7 @@ def test_feasible_tau_is_reproduced_exactly() -> None:
     th = Thrusters(ThrusterConfig())
     for _ in range(200):
         tau = RNG.uniform(-1.0, 1.0, 4) * [100.0, 100.0, 50.0, 30.0]
-        alloc = th.allocate(tau)
+        alloc = allocate(th, tau)
         assert np.all(np.abs(alloc.f_demand) <= th.f_max)  # feasible: nothing saturates
         np.testing.assert_allclose(th.B @ alloc.f_demand, tau, rtol=0, atol=1e-11)
         np.testing.assert_allclose(alloc.tau_applied, tau, rtol=0, atol=1e-11)
@@ -60,7 +61,7 @@ def test_feasible_tau_is_reproduced_exactly() -> None:
 def test_pinv_gives_the_minimum_norm_thrust() -> None:
     th = Thrusters(ThrusterConfig())
     tau = np.array([50.0, -20.0, 10.0, 5.0])
-    f = th.allocate(tau).f_demand
+    f = allocate(th, tau).f_demand
     # any other solution differs by a null-space vector of B; pinv's is orthogonal to it
     null = np.linalg.svd(th.B)[2][-1]
     np.testing.assert_allclose(th.B @ null, 0.0, atol=1e-12)
@@ -72,14 +73,14 @@ def test_sign_pattern_of_pure_forces() -> None:
     th = Thrusters(ThrusterConfig())
 
     def sign(tau: list[float]) -> list[int]:
-        return np.sign(np.round(th.allocate(np.array(tau)).f_demand, 12)).astype(int).tolist()
+        return np.sign(np.round(allocate(th, np.array(tau)).f_demand, 12)).astype(int).tolist()
 
     # pure positive yaw moment (bow to starboard): T1, T4 push, T2, T3 pull (paper-notes §1)
     assert sign([0, 0, 0, 10]) == [1, -1, -1, 1, 0]
     assert sign([10, 0, 0, 0]) == [1, 1, 1, 1, 0]  # surge: all four forward
     assert sign([0, 10, 0, 0]) == [1, -1, 1, -1, 0]  # sway to starboard: T1/T3 diagonal pair
     assert sign([0, 0, 10, 0]) == [0, 0, 0, 0, 1]  # heave: only the vertical thruster
-    f = th.allocate(np.array([0.0, 0.0, 0.0, 10.0])).f_demand
+    f = allocate(th, np.array([0.0, 0.0, 0.0, 10.0])).f_demand
     np.testing.assert_allclose(np.abs(f[:4]), abs(f[0]), rtol=1e-12)  # symmetric magnitudes
 
 
@@ -89,22 +90,22 @@ def test_max_tau_values() -> None:
     arm = 0.35 * c + 0.22 * c  # lx sin(a) + ly cos(a)
     # each horizontal thruster carries a quarter of a pure force; heave is T5 alone
     expected = [4 * c * 127.5, 4 * c * 127.5, 127.5, 4 * arm * 127.5]
-    np.testing.assert_allclose(th.max_tau(), expected, rtol=1e-12)
-    assert th.max_tau()[0] == pytest.approx(360.62, abs=0.01)
-    assert th.max_tau()[3] == pytest.approx(205.56, abs=0.01)
+    np.testing.assert_allclose(max_tau(th), expected, rtol=1e-12)
+    assert max_tau(th)[0] == pytest.approx(360.62, abs=0.01)
+    assert max_tau(th)[3] == pytest.approx(205.56, abs=0.01)
     # exactly at max_tau one thruster sits at f_max; a little more saturates it
-    for i, tmax in enumerate(th.max_tau()):
+    for i, tmax in enumerate(max_tau(th)):
         tau = np.zeros(4)
         tau[i] = tmax
-        assert np.abs(th.allocate(tau).norm_demand).max() == pytest.approx(1.0, rel=1e-12)
+        assert np.abs(allocate(th, tau).norm_demand).max() == pytest.approx(1.0, rel=1e-12)
         tau[i] = 1.01 * tmax
-        assert np.abs(th.allocate(tau).norm_demand).max() > 1.0
+        assert np.abs(allocate(th, tau).norm_demand).max() > 1.0
 
 
 def test_saturation_on_clips_applied_but_logs_the_demand() -> None:
     th = Thrusters(ThrusterConfig(saturate=True))
     tau = np.array([900.0, -300.0, -400.0, 50.0])
-    alloc = th.allocate(tau)
+    alloc = allocate(th, tau)
     np.testing.assert_allclose(th.B @ alloc.f_demand, tau, atol=1e-10)  # demand is unclipped
     assert np.abs(alloc.f_demand).max() > 127.5
     np.testing.assert_array_equal(alloc.f_applied, np.clip(alloc.f_demand, -127.5, 127.5))
@@ -117,7 +118,7 @@ def test_saturation_on_clips_applied_but_logs_the_demand() -> None:
 
 def test_clipping_keeps_unsaturated_thrusters() -> None:
     th = Thrusters(ThrusterConfig(saturate=True))
-    alloc = th.allocate(np.array([10.0, 0.0, 500.0, 0.0]))  # only T5 over the limit
+    alloc = allocate(th, np.array([10.0, 0.0, 500.0, 0.0]))  # only T5 over the limit
     np.testing.assert_array_equal(alloc.f_applied[:4], alloc.f_demand[:4])
     assert alloc.f_applied[4] == 127.5
     np.testing.assert_allclose(alloc.tau_applied, [10.0, 0.0, 127.5, 0.0], atol=1e-12)
@@ -126,7 +127,7 @@ def test_clipping_keeps_unsaturated_thrusters() -> None:
 def test_saturation_off_passes_the_demand_through() -> None:
     th = Thrusters(ThrusterConfig(saturate=False))
     tau = np.array([900.0, -300.0, -400.0, 50.0])
-    alloc = th.allocate(tau)
+    alloc = allocate(th, tau)
     np.testing.assert_array_equal(alloc.f_applied, alloc.f_demand)
     np.testing.assert_allclose(alloc.tau_applied, tau, atol=1e-12)
     np.testing.assert_allclose(th.B @ alloc.f_applied, tau, atol=1e-10)
@@ -134,9 +135,9 @@ def test_saturation_off_passes_the_demand_through() -> None:
 
 def test_normalisation_uses_f_max() -> None:
     th = Thrusters(ThrusterConfig(f_max=50.0))
-    alloc = th.allocate(np.array([0.0, 0.0, 25.0, 0.0]))
+    alloc = allocate(th, np.array([0.0, 0.0, 25.0, 0.0]))
     np.testing.assert_allclose(alloc.norm_demand, [0, 0, 0, 0, 0.5], atol=1e-15)
-    np.testing.assert_allclose(th.max_tau()[2], 50.0, rtol=1e-12)
+    np.testing.assert_allclose(max_tau(th)[2], 50.0, rtol=1e-12)
 
 
 
@@ -168,13 +169,13 @@ def test_allocation_kernel_is_pinv_and_clip(saturate: bool) -> None:
         else:
             np.testing.assert_array_equal(f_applied, f)
             np.testing.assert_array_equal(tau_applied, tau)
-        alloc = th.allocate(tau)  # the array API gives the same numbers
+        alloc = allocate(th, tau)  # the array API gives the same numbers
         for got, want in zip((alloc.f_demand, alloc.f_applied, alloc.tau_applied,
                               alloc.norm_demand), (f, f_applied, tau_applied, norm), strict=True):
             np.testing.assert_array_equal(got, want)
 
 
 def test_allocation_kernel_keeps_a_nan_demand_nan() -> None:
-    alloc = Thrusters(ThrusterConfig(saturate=True)).allocate(np.array([np.nan, 0, 0, 0]))
+    alloc = allocate(Thrusters(ThrusterConfig(saturate=True)), np.array([np.nan, 0, 0, 0]))
     assert np.isnan(alloc.f_demand[:4]).all() and np.isnan(alloc.f_applied[:4]).all()
     assert np.isnan(alloc.norm_demand[:4]).all() and np.isnan(alloc.tau_applied).any()

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from oracles import eta_dot, pid_step
 
 from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
 from uuv_dash.config import BacksteppingConfig, PidConfig, RunConfig, SpiralReference
@@ -19,7 +20,7 @@ from uuv_dash.controllers import OuterResult
 from uuv_dash.metrics import metrics, stack
 from uuv_dash.reference import Reference, Spiral, Waypoints, make_reference
 from uuv_dash.sim import Simulation
-from uuv_dash.vehicle import eta_dot, rotation, ssa, wrap_angle
+from uuv_dash.vehicle import rotation, ssa, wrap_angle
 
 
 def test_pose_error_wraps_heading_only() -> None:
@@ -123,10 +124,10 @@ def test_pid_force_and_integral() -> None:
     e = eta_d - eta
     j = rotation(psi)
     kp, kd = np.array(cfg.kp), np.array(cfg.kd)
-    tau1 = pid.force(eta_d, eta_d_dot, eta, nu, 0.01)
+    tau1 = pid_step(pid, eta_d, eta_d_dot, eta, nu, 0.01)
     np.testing.assert_allclose(tau1, j.T @ (kp * e + kd * (eta_d_dot - j @ nu)), rtol=1e-13)
     np.testing.assert_allclose(pid.integral, 0.01 * e, rtol=1e-14)
-    tau2 = pid.force(eta_d, eta_d_dot, eta, nu, 0.01)  # now the integral contributes
+    tau2 = pid_step(pid, eta_d, eta_d_dot, eta, nu, 0.01)  # now the integral contributes
     np.testing.assert_allclose(tau2 - tau1, j.T @ (np.array(cfg.ki) * 0.01 * e), rtol=1e-10)
     pid.reset()
     np.testing.assert_array_equal(pid.integral, 0.0)
@@ -134,7 +135,7 @@ def test_pid_force_and_integral() -> None:
 
 def test_pid_wraps_the_heading_error() -> None:
     pid = Pid(PidConfig(kp=(0.0, 0.0, 0.0, 10.0), ki=(0.0,) * 4, kd=(0.0,) * 4))
-    tau = pid.force(np.array([0, 0, 0, 3.0]), np.zeros(4), np.array([0, 0, 0, -3.0]),
+    tau = pid_step(pid, np.array([0, 0, 0, 3.0]), np.zeros(4), np.array([0, 0, 0, -3.0]),
                     np.zeros(4), 0.01)
     assert tau[3] == pytest.approx(10.0 * (6.0 - 2 * math.pi), rel=1e-12)  # -2.83, not +60
 

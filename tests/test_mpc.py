@@ -8,12 +8,13 @@ from typing import Any
 import numpy as np
 import piqp
 import pytest
+from oracles import eta_dot
 from scipy.optimize import Bounds, LinearConstraint, minimize
 
 from uuv_dash.config import LimitsConfig, MpcConfig, SpiralReference, WaypointsReference
 from uuv_dash.mpc import KinematicMpc, MpcResult, QpData, jacobians
 from uuv_dash.reference import Reference, make_reference
-from uuv_dash.vehicle import eta_dot, rotation
+from uuv_dash.vehicle import rotation
 
 T = 0.1
 SPIRAL = make_reference(SpiralReference())

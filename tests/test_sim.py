@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from oracles import allocate, pid_step, smc_control
 from support import PlantFault
 
 from uuv_dash import config
@@ -284,13 +285,13 @@ def stepwise_period(sim: Simulation, before: dict, cmd: np.ndarray) -> dict:
         if i > 0:
             eta_m, nu_m = measure(eta, nu)
         if pid is not None:
-            tau = pid.force(ref.eta[i], ref.eta_dot[i], eta_m, nu_m, dt)
+            tau = pid_step(pid, ref.eta[i], ref.eta_dot[i], eta_m, nu_m, dt)
         else:
             nu_c = prev + (i + 1) / n * dnu if ramp else cmd
             rate = dnu / (n * dt) if ramp else np.zeros(4)
-            out = sim.smc.control(state, nu_c, rate, nu_m, dt, saturated)
+            out = smc_control(sim.smc, state, nu_c, rate, nu_m, dt, saturated)
             tau, s, state = out.tau, out.s, out.state
-        alloc = sim.thrusters.allocate(tau)
+        alloc = allocate(sim.thrusters, tau)
         taus.append(tau)
         demands.append(alloc.norm_demand)
         saturated = cfg.thrusters.saturate and bool(np.any(np.abs(alloc.norm_demand) > 1.0))

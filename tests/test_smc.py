@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from oracles import smc_control
 from scipy.linalg import expm
 
 from uuv_dash.config import SmcConfig, VehicleConfig
@@ -51,7 +52,7 @@ def closed_loop(cfg: SmcConfig, model: VehicleModel, nu_c: np.ndarray, t_end: fl
     gamma = np.asarray(cfg.gamma)
     rows: list[tuple[np.ndarray, ...]] = []
     for _ in range(round(t_end / dt)):
-        out = smc.control(state, nu_c, np.zeros(4), nu, dt)
+        out = smc_control(smc, state, nu_c, np.zeros(4), nu, dt)
         with np.errstate(divide="ignore", invalid="ignore"):
             v = 0.5 * np.sum(PLANT.m_diag * out.s**2) + 0.5 * np.sum(
                 np.where(gamma > 0, (state.tau_est + d) ** 2 / gamma, 0.0))
@@ -100,7 +101,7 @@ def test_one_step_is_the_documented_law() -> None:
                   np.array([5.0, -4.0, 3.0, -2.0]))
     nu_c, nu_c_dot, nu = np.array([0.5, 0.1, -0.2, 0.3]), np.array([0.2, 0.0, -0.1, 0.5]), \
         np.array([0.4, 0.2, 0.0, -0.1])
-    out = AdaptiveSmc(cfg, model).control(st, nu_c, nu_c_dot, nu, 0.02)
+    out = smc_control(AdaptiveSmc(cfg, model), st, nu_c, nu_c_dot, nu, 0.02)
     e = nu_c - nu
     s = e + 2 * lam * st.sigma1 + lam**2 * st.sigma2
     d_hat = (0.9 * np.array(VCFG.linear_damping)
@@ -116,16 +117,17 @@ def test_one_step_is_the_documented_law() -> None:
     np.testing.assert_array_equal(st.sigma1, [0.1, -0.2, 0.3, 0.0])
 
     # no feed-forward: nu_c_dot is ignored
-    no_ff = AdaptiveSmc(SmcConfig(lam=cfg.lam, k=cfg.k, gamma=cfg.gamma, feedforward=False),
-                        model).control(st, nu_c, nu_c_dot, nu, 0.02)
+    no_ff = smc_control(AdaptiveSmc(SmcConfig(lam=cfg.lam, k=cfg.k, gamma=cfg.gamma,
+                                              feedforward=False), model),
+                        st, nu_c, nu_c_dot, nu, 0.02)
     np.testing.assert_allclose(no_ff.tau, tau - 1.1 * M * nu_c_dot, rtol=1e-13)
 
 
 def test_saturated_step_holds_the_integrators() -> None:
     smc = AdaptiveSmc(FAST, PLANT)
     st = SmcState(np.ones(4), 2 * np.ones(4), 3 * np.ones(4))
-    free = smc.control(st, NU_C, np.zeros(4), np.zeros(4), DT)
-    held = smc.control(st, NU_C, np.zeros(4), np.zeros(4), DT, saturated=True)
+    free = smc_control(smc, st, NU_C, np.zeros(4), np.zeros(4), DT)
+    held = smc_control(smc, st, NU_C, np.zeros(4), np.zeros(4), DT, saturated=True)
     np.testing.assert_array_equal(held.tau, free.tau)  # the force is the same...
     np.testing.assert_array_equal(held.s, free.s)
     assert held.state is st  # ...but nothing is integrated (conditional-integration anti-windup)
@@ -262,7 +264,7 @@ def test_smc_kernel_is_the_law_of_the_docstring(feedforward: bool, saturated: bo
 def test_control_wraps_the_kernel_without_touching_its_state() -> None:
     smc = AdaptiveSmc(FAST, PLANT)
     st = SmcState(np.ones(4), 2 * np.ones(4), 3 * np.ones(4))
-    out = smc.control(st, NU_C, 0.0, np.zeros(4), DT)  # a scalar rate is broadcast
+    out = smc_control(smc, st, NU_C, 0.0, np.zeros(4), DT)  # a scalar rate is broadcast
     for value, given in zip((st.sigma1, st.sigma2, st.tau_est), (1.0, 2.0, 3.0), strict=True):
         np.testing.assert_array_equal(value, given)
     np.testing.assert_allclose(out.state.sigma1, 1.0 + DT * NU_C, rtol=1e-15)

@@ -10,10 +10,11 @@ import math
 
 import numpy as np
 import pytest
+from oracles import current_body, eta_dot, nu_dot
 from scipy.integrate import solve_ivp
 
 from uuv_dash.config import VehicleConfig
-from uuv_dash.vehicle import VehicleModel, current_body, eta_dot, rotation, ssa
+from uuv_dash.vehicle import VehicleModel, rotation, ssa
 
 PSIS = np.concatenate([np.linspace(-4 * np.pi, 4 * np.pi, 101), [0.0, np.pi / 2, -np.pi, 1e-9]])
 RNG = np.random.default_rng(20240601)
@@ -265,10 +266,10 @@ def test_current_acts_through_the_damping_only() -> None:
     vc = np.array([0.4, 0.0, 0.0])
     eta = np.zeros(4)
     # moving with the water: no force at all
-    np.testing.assert_allclose(model.nu_dot(eta, np.array([0.4, 0, 0, 0]), np.zeros(4), vc),
+    np.testing.assert_allclose(nu_dot(model, eta, np.array([0.4, 0, 0, 0]), np.zeros(4), vc),
                                0.0, atol=1e-15)
     # at rest in the current: drag of the relative velocity -0.4, divided by M
-    acc = model.nu_dot(eta, np.zeros(4), np.zeros(4), vc)
+    acc = nu_dot(model, eta, np.zeros(4), np.zeros(4), vc)
     assert acc[0] == pytest.approx((20 * 0.4 + 150 * 0.16) / 90.0, rel=1e-14)
 
 
@@ -276,9 +277,9 @@ def test_force_disturbance_adds_to_tau() -> None:
     model = VehicleModel.from_config(VehicleConfig())
     eta, nu = np.zeros(4), np.array([0.3, -0.1, 0.2, 0.5])
     tau, tau_d = np.array([10.0, 20.0, -5.0, 1.0]), np.array([-3.0, 4.0, 5.0, -0.5])
-    np.testing.assert_allclose(model.nu_dot(eta, nu, tau, tau_d=tau_d),
-                               model.nu_dot(eta, nu, tau + tau_d), rtol=1e-15)
-    np.testing.assert_allclose(model.nu_dot(eta, nu, tau),
+    np.testing.assert_allclose(nu_dot(model, eta, nu, tau, tau_d=tau_d),
+                               nu_dot(model, eta, nu, tau + tau_d), rtol=1e-15)
+    np.testing.assert_allclose(nu_dot(model, eta, nu, tau),
                                (tau - model.damping(nu)) / model.m_diag, rtol=1e-15)
 
 

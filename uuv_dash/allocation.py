@@ -8,8 +8,6 @@ x forward, y starboard, z down (NED body axes); N positive turns the bow to star
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from uuv_dash.config import ThrusterConfig
@@ -31,20 +29,6 @@ def thrust_matrix(cfg: ThrusterConfig) -> Array:
     ])
 
 
-@dataclass(frozen=True)
-class Allocation:
-    """What the thrusters were asked for and what they gave in one inner step."""
-
-    f_demand: Array
-    """Demanded thrust per thruster (5,), N."""
-    f_applied: Array
-    """Applied thrust (5,), N: clipped at +-f_max when saturation is on."""
-    tau_applied: Array
-    """Generalised force actually delivered, B f_applied (4,)."""
-    norm_demand: Array
-    """Demanded normalised thrust f_demand / f_max (5,); |value| > 1 means saturation."""
-
-
 class Thrusters:
     """Pseudo-inverse allocation with optional saturation of the applied thrust."""
 
@@ -53,18 +37,6 @@ class Thrusters:
         self.B = floats(thrust_matrix(cfg))
         self.B_pinv = floats(np.linalg.pinv(self.B))
         self.f_max = cfg.f_max
-
-    def allocate(self, tau: Array) -> Allocation:
-        """Allocate tau (4,) to the five thrusters (:func:`allocate_thrust`); the demand is kept
-        whatever happens."""
-        f, f_applied, tau_applied, norm = np.empty(5), np.empty(5), np.empty(4), np.empty(5)
-        allocate_thrust(floats(tau, (4,)), self.B, self.B_pinv, float(self.f_max),
-                        bool(self.cfg.saturate), f, f_applied, tau_applied, norm)
-        return Allocation(f, f_applied, tau_applied, norm)
-
-    def max_tau(self) -> Array:
-        """Largest pure force per DOF (4,) reachable without saturating any thruster."""
-        return self.f_max / np.abs(self.B_pinv).max(axis=0)
 
 
 @kernel

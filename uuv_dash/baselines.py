@@ -79,17 +79,6 @@ class Pid:
     def reset(self) -> None:
         self.integral = np.zeros(4)
 
-    def force(self, eta_d: Array, eta_d_dot: Array, eta: Array, nu: Array, dt: float) -> Array:
-        """tau (4,) for one inner step of ``dt`` seconds (:func:`pid_force`)."""
-        integral, tau = np.array(self.integral, dtype=float), np.empty(4)
-        pid_force(self.gains, integral, floats(eta_d, _V), floats(eta_d_dot, _V),
-                  floats(eta, _V), floats(nu, _V), float(dt), tau)
-        self.integral = integral
-        return tau
-
-
-_V = (4,)
-
 
 @kernel
 def pid_force(gains: Array, integral: Array, eta_d: Array, eta_d_dot: Array, eta: Array,

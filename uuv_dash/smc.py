@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uuv_dash.config import SmcConfig
-from uuv_dash.jit import floats, kernel
+from uuv_dash.jit import kernel
 from uuv_dash.vehicle import VehicleModel
 
 Array = np.ndarray
@@ -41,15 +41,6 @@ class SmcState:
     tau_est: Array = field(default_factory=_zeros)
 
 
-@dataclass(frozen=True)
-class SmcOutput:
-    """One inner step: force ``tau`` (4,), surface ``s`` (4,) and the next integrator state."""
-
-    tau: Array
-    s: Array
-    state: SmcState
-
-
 class AdaptiveSmc:
     """The inner loop; ``model`` is the controller's (possibly mismatched) M_hat, D_hat."""
 
@@ -64,27 +55,9 @@ class AdaptiveSmc:
         self.gains = np.array([2.0 * self.lam, self.lam**2, *model.coefficients, self.k,
                                self.gamma], dtype=float)
 
-    def control(self, state: SmcState, nu_c: Array, nu_c_dot: Array, nu: Array,
-                dt: float, saturated: bool = False) -> SmcOutput:
-        """Force for command ``nu_c`` (4,) with rate ``nu_c_dot`` (4,) at measured ``nu`` (4,).
-
-        The integrators advance by forward Euler over the inner step ``dt`` (s), except while
-        the thrusters are ``saturated``: then they hold (conditional-integration anti-windup),
-        because integrating an error the actuators cannot remove only stores up an overshoot.
-        """
-        sigma1, sigma2, tau_est = (np.array(v, dtype=float) for v in
-                                   (state.sigma1, state.sigma2, state.tau_est))
-        tau, s = np.empty(4), np.empty(4)
-        smc_law(self.gains, self.cfg.feedforward, sigma1, sigma2, tau_est, floats(nu_c, _V),
-                floats(nu_c_dot, _V), floats(nu, _V), float(dt), bool(saturated), tau, s)
-        if saturated:
-            return SmcOutput(tau, s, state)
-        return SmcOutput(tau, s, SmcState(sigma1, sigma2, tau_est))
-
 
 TWO_LAM, LAM2, M_HAT, D_LIN, D_QUAD, K, GAMMA = range(7)
 """Rows of ``AdaptiveSmc.gains``."""
-_V = (4,)  # the vectors' shape (a scalar command or rate is broadcast to it)
 
 
 @kernel

@@ -50,19 +50,6 @@ def rotation(psi: float) -> Array:
                      [0.0, 0.0, 0.0, 1.0]])
 
 
-def eta_dot(eta: Array, nu: Array) -> Array:
-    """Kinematics eta_dot = J(psi) nu, shapes (4,) -> (4,)."""
-    c, s = np.cos(eta[3]), np.sin(eta[3])
-    return np.array([c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2], nu[3]])
-
-
-def current_body(psi: float, current: Array) -> Array:
-    """Earth-frame current (3,) in body coordinates as a 4-vector (zero yaw rate)."""
-    c, s = np.cos(psi), np.sin(psi)
-    return np.array([c * current[0] + s * current[1], -s * current[0] + c * current[1],
-                     current[2], 0.0])
-
-
 @dataclass(frozen=True)
 class VehicleModel:
     """Diagonal model: ``m_diag`` (4,) = M, ``d_lin`` (4,), ``d_quad`` (4,) damping magnitudes."""
@@ -83,15 +70,6 @@ class VehicleModel:
     def damping(self, nu: Array) -> Array:
         """D(nu) nu, shape (4,)."""
         return (self.d_lin + self.d_quad * np.abs(nu)) * nu
-
-    def nu_dot(self, eta: Array, nu: Array, tau: Array, current: Array | None = None,
-               tau_d: Array | None = None) -> Array:
-        """Acceleration (4,) from eq. 4 with the current as relative velocity."""
-        nu_r = nu if current is None else nu - current_body(eta[3], current)
-        force = tau - self.damping(nu_r)
-        if tau_d is not None:
-            force = force + tau_d
-        return force / self.m_diag
 
     @cached_property
     def coefficients(self) -> Array:
@@ -123,7 +101,7 @@ def _rates(psi: float, u: float, v: float, w: float, r: float, tau: Array, coef:
     # Compiled, cos and sin of an infinite psi are NaN (Python's math.cos would raise): a
     # blown-up run goes on to its "diverged" status.
     c, s = cos(psi), sin(psi)
-    if has_current:  # nu_r = nu - current_body(psi, current)
+    if has_current:  # nu_r = nu - the current in body axes
         ur = u - (c * current[0] + s * current[1])
         vr = v - (-s * current[0] + c * current[1])
         wr = w - current[2]
