@@ -460,3 +460,29 @@ def test_non_finite_data_and_solution_do_not_raise() -> None:
     res = mpc.step(0.0, np.array([1.0, 0, 0, 0]), nu_prev, SPIRAL)
     assert res.status == "fallback-hold" and res.solver_status == "non-finite-solution"
     assert mpc.failures == 1 and np.isfinite(res.nu_cmd).all()
+
+
+@pytest.mark.parametrize(("n_p", "n_c"), [(1, 1), (10, 5), (20, 20)])
+def test_the_buffer_layouts_place_every_constant(n_p: int, n_c: int) -> None:
+    """The packing of the controller's flat buffers: each piece sits where the layout says."""
+    from uuv_dash.mpc import _consts_layout, _layout
+
+    mpc_cfg = MpcConfig(np=n_p, nc=n_c, q=(1.0, 2.0, 3.0, 4.0), r=(5.0, 6.0, 7.0, 8.0),
+                        sample_time=0.2)
+    lim = LimitsConfig()
+    mpc = KinematicMpc(mpc_cfg, lim)
+    n = 4 * n_c
+    o_r, o_max, o_min, o_rdn, o_rup, o_dmin, o_dmax, o_T, end = _consts_layout(n_p, n)
+    c = mpc._consts
+    assert len(c) == end
+    np.testing.assert_array_equal(c[:o_r], np.tile(2.0 * np.array(mpc_cfg.q), n_p))
+    np.testing.assert_array_equal(c[o_r:o_max], np.tile(2.0 * np.array(mpc_cfg.r), n_c))
+    np.testing.assert_array_equal(c[o_max:o_min], lim.nu_max)
+    np.testing.assert_array_equal(c[o_min:o_rdn], lim.nu_min)
+    np.testing.assert_array_equal(c[o_rdn:o_rup].reshape(n_c, 4)[-1], n_c * np.array(lim.dnu_min))
+    np.testing.assert_array_equal(c[o_rup:o_dmin].reshape(n_c, 4)[0], lim.dnu_max)
+    np.testing.assert_array_equal(c[o_dmin:o_dmax], lim.dnu_min)
+    np.testing.assert_array_equal(c[o_dmax:o_T], lim.dnu_max)
+    assert c[o_T] == 0.2 and o_T + 1 == end
+    *_, work_end = _layout(n_p, n)
+    assert len(mpc._work) == work_end == 4 * n_p * (n + 9) + 9 + 4 * n_p + n * n + 3 * n

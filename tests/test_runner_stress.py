@@ -68,9 +68,9 @@ def _log(rng: random.Random, lo: float, hi: float) -> float:
 VALID: dict[str, Callable[[random.Random], Any]] = {
     "mpc.np": lambda r: r.randint(1, 60),
     "mpc.nc": lambda r: r.randint(1, 30),  # rejected whenever > np
-    "mpc.sample_time": lambda r: r.choice([0.05, 0.1, 0.15, 0.2]),  # cold; may not divide
-    "sim.inner_dt": lambda r: r.choice([0.01, 0.02, 0.025, 0.05]),  # cold; may not divide
-    "controller": lambda r: r.choice(CONTROLLERS),  # cold
+    "mpc.sample_time": lambda r: r.choice([0.05, 0.1, 0.15, 0.2]),  # rebuild; may not divide
+    "sim.inner_dt": lambda r: r.choice([0.01, 0.02, 0.025, 0.05]),  # rebuild; may not divide
+    "controller": lambda r: r.choice(CONTROLLERS),  # restart
     "sim.duration": lambda r: r.uniform(2.0, 60.0),
     "thrusters.saturate": lambda r: r.random() < 0.8,
     "disturbance.mass_mismatch": lambda r: r.uniform(-0.5, 0.5),

@@ -60,11 +60,8 @@ ACTIVE_TOL = 1e-7
 """A bound counts as active within this distance (m/s, rad/s)."""
 DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
                                     "eps_abs": 1e-8, "eps_rel": 1e-9,
-                                    # No Ruiz scaling: in SI units these QPs are well scaled, and
-                                    # without it PIQP needs 6 iterations instead of 7 on the paper's
-                                    # presets (fewer on average for every weight tried; the worst
-                                    # case grows only at Q/R ratios of 1e7 and more). See
-                                    # docs/performance.md.
+                                    # no Ruiz scaling: in SI units these QPs are well scaled
+                                    # (the measurements: docs/performance.md)
                                     "preconditioner_iter": 0}
 _CH = 10
 """Cumulative-sum channels, sums over j < m of: 0 cos psi_d, 1 sin psi_d, 2 -y_d_dot, 3 x_d_dot,
@@ -99,8 +96,8 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
 
     ``work`` (written by ``_condense``): [Theta | Psi, offset] (4 N (n + 9)), z (9), y (4 N),
     P (n n), c, h_l, h_u (n each). Returns the offsets of z, y, P, c, h_l, h_u and the end.
-    One flat array each (this and ``_consts_layout``), because every array a kernel takes or
-    returns costs ~0.1-0.4 us.
+    One flat buffer each (this and ``_consts_layout``) rather than many arrays: every array a
+    kernel takes or returns has a dispatch cost (docs/performance.md).
     """
     o_z = 4 * N * (n + 9)
     o_y = o_z + 9
@@ -109,12 +106,17 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
     return o_z, o_y, o_P, o_c, o_c + n, o_c + 2 * n, o_c + 3 * n
 
 
+_CONSTS_FIXED = 17
+"""Entries of ``consts`` that do not grow with the horizons: nu_max, nu_min, dnu_min, dnu_max
+(4 each) and T."""
+
+
 @kernel
 def _consts_layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int, int, int]:
     """Offsets in ``consts`` (set by ``configure``, in this order): 2 Qbar's diagonal (4 N),
     2 Rbar's (n), nu_max, nu_min (4 each), the ramp terms (k + 1) dnu_min and (k + 1) dnu_max
     (n each), dnu_min, dnu_max (4 each), T (1). Returns the offsets of Rbar, nu_max, nu_min,
-    the two ramp terms, dnu_min, dnu_max, T and the end (4 N + 3 n + 17)."""
+    the two ramp terms, dnu_min, dnu_max, T and the end (4 N + 3 n + _CONSTS_FIXED)."""
     o_r = 4 * N
     o_max = o_r + n
     o_rdn = o_max + 8
@@ -149,7 +151,7 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, consts: Arr
     """
     N = eta_d.shape[0] - 1
     rows = 4 * N
-    n = (consts.shape[0] - rows - 17) // 3  # the length _consts_layout gives
+    n = (consts.shape[0] - rows - _CONSTS_FIXED) // 3  # the length _consts_layout gives
     o_z, o_y, o_P, o_c, o_hl, o_hu, _ = _layout(N, n)
     o_r, o_max, o_min, o_rdn, o_rup, o_dmin, _, o_T, _ = _consts_layout(N, n)
     qbar2, r2 = consts[:o_r], consts[o_r:o_max]
@@ -193,10 +195,8 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, consts: Arr
         for m in range(9):
             acc += rest[r, m] * z[m]
         y[r] = acc
-    # P = Theta' 2 Qbar Theta + 2 Rbar and c = Theta' 2 Qbar y: one BLAS product is faster
-    # here than loops that skip Theta's structural zeros (3.9 against 4.8 us per condensing at
-    # (10, 5)); at the paper's sizes it is below OpenBLAS's threading threshold, and the CLI,
-    # the app and the benchmarks run BLAS single-threaded anyway.
+    # P = Theta' 2 Qbar Theta + 2 Rbar and c = Theta' 2 Qbar y: one BLAS product rather than
+    # loops that skip Theta's structural zeros (the faster of the two, docs/performance.md).
     W = np.empty((rows, n))
     for r in range(rows):
         for i in range(n):
