@@ -5,12 +5,11 @@ for every field, and the dashboard's runner obeys it."""
 from __future__ import annotations
 
 import dataclasses
-import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
+from support import poll
 
 from uuv_dash import config
 from uuv_dash.changes import Change, changed_fields, classify, field_change
@@ -24,7 +23,7 @@ from uuv_dash.config import (
     path_meta,
     with_values,
 )
-from uuv_dash.dashboard.runner import SimRunner, Snapshot
+from uuv_dash.dashboard.runner import SimRunner
 from uuv_dash.sim import Simulation
 
 H, B, R = Change.HOT, Change.REBUILD, Change.RESTART
@@ -159,17 +158,6 @@ def test_a_rebuilt_period_keeps_t_on_its_new_grid() -> None:
 # --- the dashboard's runner obeys the class --------------------------------------------------
 
 
-def wait_for(runner: SimRunner, pred: Callable[[Snapshot], bool], timeout: float = 10.0
-             ) -> Snapshot:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        snap = runner.snapshot()
-        if pred(snap):
-            return snap
-        time.sleep(0.005)
-    raise AssertionError(f"condition not met within {timeout} s")
-
-
 @pytest.mark.parametrize(("change", "values"), [
     (Change.HOT, {"mpc.q[0]": 3.0, "smc.k[0]": 50.0}),
     (Change.REBUILD, {"mpc.np": 15, "mpc.nc": 6}),
@@ -183,10 +171,11 @@ def test_the_runner_applies_each_class_as_classified(change: Change,
     runner.start()
     try:
         runner.step(5)
-        before = wait_for(runner, lambda s: s.main.steps == 5)
+        before = poll("5 steps", lambda: (s := runner.snapshot()).main.steps == 5 and s)
         eta = runner._sim.eta.copy()  # read while the thread is paused and idle
         runner.propose(values)
-        after = wait_for(runner, lambda s: s.cfg_version > before.cfg_version)
+        after = poll("the change", lambda: (s := runner.snapshot()).cfg_version
+                     > before.cfg_version and s)
         if change is Change.RESTART:
             assert after.t == 0.0 and after.run_id > before.run_id
             np.testing.assert_array_equal(runner._sim.eta, cfg.initial_state.eta)
