@@ -32,10 +32,9 @@ import pytest
 from support import poll
 
 from uuv_dash import config as conf
-from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig
+from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig, get_path
 from uuv_dash.dashboard import files as dash_files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
-from uuv_dash.dashboard.widgets import get_value
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
@@ -69,9 +68,9 @@ def _log(rng: random.Random, lo: float, hi: float) -> float:
 VALID: dict[str, Callable[[random.Random], Any]] = {
     "mpc.np": lambda r: r.randint(1, 60),
     "mpc.nc": lambda r: r.randint(1, 30),  # rejected whenever > np
-    "mpc.sample_time": lambda r: r.choice([0.05, 0.1, 0.15, 0.2]),  # cold; may not divide
-    "sim.inner_dt": lambda r: r.choice([0.01, 0.02, 0.025, 0.05]),  # cold; may not divide
-    "controller": lambda r: r.choice(CONTROLLERS),  # cold
+    "mpc.sample_time": lambda r: r.choice([0.05, 0.1, 0.15, 0.2]),  # rebuild; may not divide
+    "sim.inner_dt": lambda r: r.choice([0.01, 0.02, 0.025, 0.05]),  # rebuild; may not divide
+    "controller": lambda r: r.choice(CONTROLLERS),  # restart
     "sim.duration": lambda r: r.uniform(2.0, 60.0),
     "thrusters.saturate": lambda r: r.random() < 0.8,
     "disturbance.mass_mismatch": lambda r: r.uniform(-0.5, 0.5),
@@ -336,7 +335,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         while not stop.is_set():
             cfg = r.snapshot().cfg
             for p in OWNED:
-                v = get_value(cfg, p)
+                v = get_path(cfg, p)
                 if v < seen[p]:
                     backwards.add(p)
                 seen[p] = max(seen[p], v)
@@ -360,7 +359,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         assert last == dict.fromkeys(OWNED, OFFSET + 150)
         assert r.alive and revalidates(final)
         assert backwards == set(), f"accepted changes were lost: {sorted(backwards)}"
-        assert {p: get_value(final, p) for p in OWNED} == last
+        assert {p: get_path(final, p) for p in OWNED} == last
     finally:
         stop.set()
         r.stop(5.0)
