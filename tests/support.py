@@ -15,8 +15,14 @@ import pytest
 from uuv_dash import cli
 from uuv_dash import sim as sim_module
 
+PATIENCE = 120.0
+"""Seconds a condition wait allows by default. Everything the tests wait for happens within a
+second or two on a quiet machine; CI shares a 2-core machine whose speed varies several-fold
+from day to day, so a wait must hold on a machine 10x slower than a good day and more. A longer
+wait only costs time when the test fails anyway."""
 
-def poll(what: str, pred: Callable[[], Any], timeout: float = 30.0, every: float = 0.005
+
+def poll(what: str, pred: Callable[[], Any], timeout: float = PATIENCE, every: float = 0.005
          ) -> Any:
     """Wait until ``pred()`` is truthy and return it (fails naming ``what`` after ``timeout``)."""
     end = time.monotonic() + timeout
@@ -25,7 +31,24 @@ def poll(what: str, pred: Callable[[], Any], timeout: float = 30.0, every: float
         if value:
             return value
         time.sleep(every)
-    raise AssertionError(f"timed out waiting for {what}")
+    value = pred()  # once more: a starved test process may have slept through the deadline
+    if value:
+        return value
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def holds(what: str, pred: Callable[[], Any], seconds: float, every: float = 0.005) -> None:
+    """Check that ``pred()`` stays truthy for ``seconds`` (a thing that must NOT happen).
+
+    A slow machine can only make this check weaker (fewer chances for the wrong thing to
+    happen), never make it fail; it is the one kind of fixed window a test may use.
+    """
+    end = time.monotonic() + seconds
+    while True:
+        assert pred(), f"{what} stopped holding"
+        if time.monotonic() >= end:
+            return
+        time.sleep(every)
 
 
 def run_cli(argv: list[str]) -> tuple[int, str, str]:

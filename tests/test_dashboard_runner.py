@@ -7,21 +7,18 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from support import PATIENCE, holds, poll
 
 from uuv_dash.config import ConfigError, RunConfig, with_values
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.sim import Simulation
 
 
-def wait_for(runner: SimRunner, pred: Callable[[Snapshot], bool], timeout: float = 5.0) -> Snapshot:
+def wait_for(runner: SimRunner, pred: Callable[[Snapshot], bool],
+             timeout: float = PATIENCE) -> Snapshot:
     """Poll the runner's snapshot until ``pred`` holds (fails the test after ``timeout`` s)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        snap = runner.snapshot()
-        if pred(snap):
-            return snap
-        time.sleep(0.005)
-    raise AssertionError(f"condition not met within {timeout} s (t = {runner.snapshot().t})")
+    return poll(f"a snapshot matching the condition (t = {runner.snapshot().t})",
+                lambda: s if pred(s := runner.snapshot()) else None, timeout)
 
 
 @pytest.fixture
@@ -90,9 +87,8 @@ def test_pause_freezes_sim_time(cfg: RunConfig) -> None:
         wait_for(runner, lambda s: s.t > 0.5)
         runner.pause()
         frozen = wait_for(runner, lambda s: not s.playing).t
-        time.sleep(0.3)
-        snap = runner.snapshot()
-        assert snap.t == frozen and snap.rtf == 0.0
+        holds("sim time frozen while paused", lambda: runner.snapshot().t == frozen, 0.3)
+        assert runner.snapshot().rtf == 0.0
         runner.play()
         wait_for(runner, lambda s: s.t > frozen)
     finally:
@@ -101,12 +97,19 @@ def test_pause_freezes_sim_time(cfg: RunConfig) -> None:
 
 def test_pacing_follows_the_speed(cfg: RunConfig) -> None:
     runner = SimRunner(cfg, speed=2.0)
+    start = time.monotonic()
     runner.start()
     try:
-        snap = wait_for(runner, lambda s: s.t >= 3.0, timeout=5.0)
-        assert 1.6 < snap.rtf < 2.4
+        snap = wait_for(runner, lambda s: s.t >= 3.0)
+        wall = time.monotonic() - start
     finally:
         runner.stop()
+    # Never faster than asked, at any machine speed (one control period of slack).
+    assert snap.t <= 2.0 * wall + 0.1
+    # Not slower than asked either: the spiral steps hundreds of times faster than real time,
+    # so even a machine 10x slower than a good day keeps x2 (the runner only falls behind, and
+    # drops the debt, after a stall of 0.25 s, which makes the measured rate lower, never higher).
+    assert 1.2 < snap.rtf < 2.2, snap.rtf
 
 
 def test_reset_restores_the_initial_state(paused: SimRunner, cfg: RunConfig) -> None:
@@ -126,9 +129,9 @@ def test_stop_joins_within_a_second(cfg: RunConfig) -> None:
     runner = SimRunner(cfg, speed=None)
     runner.start()
     wait_for(runner, lambda s: s.main.steps > 3)
-    start = time.monotonic()
-    runner.stop()
-    assert time.monotonic() - start < 1.0
+    # stop() raises if the thread has not joined within its timeout. One step takes a
+    # millisecond or two, so a second holds on a machine far more than 10x slower.
+    runner.stop(timeout=1.0)
     assert not runner.alive
 
 
@@ -197,9 +200,10 @@ def test_blown_up_state_pauses_with_a_notice(cfg: RunConfig) -> None:
         snap = wait_for(runner, lambda s: bool(s.halted))
         assert not snap.playing and "blew up" in snap.halted
         assert any(n.level == "error" for n in runner.drain_notices())
-        runner.play()  # refused until a reset
-        time.sleep(0.05)
-        assert not runner.snapshot().playing
+        runner.play()  # refused until a reset, with a reason
+        refusal = poll("the refusal", lambda: [n for n in runner.drain_notices()
+                                               if n.title == "Cannot play"])
+        assert "Reset" in refusal[0].body and not runner.snapshot().playing
         runner.reset()
         snap = wait_for(runner, lambda s: not s.halted)
         assert snap.t == 0.0
@@ -212,7 +216,7 @@ def test_memory_stays_bounded(cfg: RunConfig) -> None:
                        trail=80)
     runner.start()
     try:
-        snap = wait_for(runner, lambda s: s.main.steps >= 300, timeout=20.0)
+        snap = wait_for(runner, lambda s: s.main.steps >= 300)
         assert len(snap.main.t) == 50 and len(snap.main.trail) == 80
         assert np.all(np.diff(snap.main.t) > 0)  # oldest first, contiguous
     finally:

@@ -19,7 +19,7 @@ class LoopThread:
         self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
         self.thread.start()
 
-    def run(self, coro: object, timeout: float = 5.0) -> object:
+    def run(self, coro: object, timeout: float = 60.0) -> object:
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout)  # type: ignore[arg-type]
 
     def close(self) -> None:
@@ -121,7 +121,7 @@ def test_many_threads_setting_wake_every_round(loop_thread: LoopThread) -> None:
     for t in threads:
         t.start()
     try:
-        assert loop_thread.run(consume(500), timeout=30.0) == 500
+        assert loop_thread.run(consume(500), timeout=300.0) == 500
     finally:
         stop.set()
         for t in threads:

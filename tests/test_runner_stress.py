@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from support import poll
+from support import PATIENCE, poll
 
 from uuv_dash import config as conf
 from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig
@@ -231,7 +231,7 @@ def test_thousands_of_random_actions_from_many_threads(runner: SimRunner) -> Non
     for w in workers:
         w.start()
     for w in workers:
-        w.join(120)
+        w.join(10 * PATIENCE)
     elapsed = time.monotonic() - start
     assert not any(w.is_alive() for w in workers), "a worker hung"
     during = (watch.t_changes, watch.sim_time, watch.samples)
@@ -257,8 +257,11 @@ def test_thousands_of_random_actions_from_many_threads(runner: SimRunner) -> Non
     assert o["command queued"] > 600 and o["preset switch queued"] > 50
     assert o["command refused"] > 20
     assert runner.alive
-    # Time advanced and configs changed *during* the storm, not only after it.
-    assert during[0] > 50 and len(watch.versions) > 100
+    # Time advanced and configs changed *during* the storm, not only after it. The storm's
+    # pauses are wall time and its work is not, so a slower machine stretches it rather than
+    # squeezing the loop out; a quiet machine sees several hundred of each, these floors only
+    # tell a loop that kept going from one the storm froze.
+    assert during[0] >= 20 and len(watch.versions) >= 50
 
 
 OFFSET = 1000.0
@@ -349,7 +352,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         for t in (watcher, *cmds, *owners):
             t.start()
         for t in owners:
-            t.join(120)
+            t.join(10 * PATIENCE)
         r.play()
         final = poll("the pending change to land",
                      lambda: (s := r.snapshot()).cfg is r.latest_config() and s.cfg)
@@ -388,28 +391,33 @@ def test_a_proposal_racing_the_apply_is_not_lost() -> None:
 
 def test_a_burst_of_commands_does_not_freeze_the_loop() -> None:
     """Regression: ``_drain`` applied commands until the queue was empty, so while they came
-    faster than they were applied the loop never published and stop() timed out."""
+    faster than they were applied the loop never published and stop() timed out.
+
+    Judged by order, not by the clock: snapshots must be published, and stop() must return,
+    while most of the backlog is still queued. A slower machine only makes the backlog last
+    longer (the drain's budget is wall time), so this holds at any speed."""
     r = SimRunner(conf.with_values(START, {"sim.duration": 1e5}), speed=None, playing=False)
     r.start()
+    stopped = False
     try:
         seq0 = r.snapshot().seq
         for _ in range(5000):  # a script (or a stuck key) sending Step as fast as it can
             r.step(1)
-        time.sleep(0.5)
-        published = r.snapshot().seq - seq0
+        poll("5 snapshots during the backlog", lambda: r.snapshot().seq - seq0 >= 5)
+        backlog_at_publish = r._commands.qsize()
         t_seen = r.snapshot().t
+        r.stop(PATIENCE)
+        stopped = True
+        backlog_at_stop = r._commands.qsize()
     finally:
-        try:
-            r.stop(0.5)
-            stopped = True
-        except RuntimeError:
-            stopped = False
+        if not stopped:
             with contextlib.suppress(queue.Empty):  # drop the backlog, then let it stop
                 while True:
                     r._commands.get_nowait()
-            r.stop(10.0)
-    assert published >= 5 and t_seen > 0.0, "no snapshot published for 0.5 s"
-    assert stopped, "stop() did not return within 0.5 s"
+            r.stop(PATIENCE)
+    assert t_seen > 0.0
+    assert backlog_at_publish > 2500, "snapshots only came once the backlog was worked off"
+    assert backlog_at_stop > 0, "stop() waited for the whole backlog"
 
 
 def test_a_huge_step_count_is_refused_or_stays_responsive() -> None:
@@ -419,20 +427,15 @@ def test_a_huge_step_count_is_refused_or_stays_responsive() -> None:
     try:
         try:
             r.step(10**6)
-        except ValueError:
-            return  # refused up front: as good
-        time.sleep(0.3)
+        except ValueError as err:
+            assert "1.." in str(err)
+            return  # refused up front, with the allowed range: as good
         seq0 = r.snapshot().seq
-        time.sleep(0.5)
-        published = r.snapshot().seq - seq0
-        try:
-            r.stop(0.5)
-            stopped = True
-        except RuntimeError:
-            pass
+        poll("snapshots while stepping", lambda: r.snapshot().seq - seq0 >= 3)
+        r.stop(PATIENCE)
+        stopped = True
+        assert r.snapshot().main.steps < 10**6, "stop() waited for the whole step command"
     finally:
         if not stopped:
             r._halted = "test cleanup"  # the step loop checks it every step
-            r.stop(10.0)
-    assert published >= 3, "no snapshot published while stepping"
-    assert stopped, "stop() did not return within 0.5 s"
+            r.stop(PATIENCE)

@@ -5,19 +5,24 @@ it can while two browser pages drag sliders with the keyboard, type numbers (som
 open folders, pick dropdown entries and press Play / Pause / Step / Reset. Every second the soak
 records the process's resident memory, its thread count and the simulation's progress.
 
-Every ``calib_every_s`` the tuning stops for a few seconds and the spiral preset is reloaded at
-maximum speed with both pages still attached: the steps per second in these identical windows
-are comparable across the run, whatever the random tuning did in between. Promises checked:
+Promises checked at any machine speed (``test_soak_short``, the default run):
 
 * memory is flat after warm-up (growth below a generous bound), and so is the thread count;
-* the step rate does not decay: the simulation thread's CPU time per step in late calibration
-  windows against early ones, same run, the best of each half (steps per wall second are
-  reported, not asserted);
-* the render loop never raises;
-* the simulation and render threads, the server and both pages are alive at the end.
+* the render loop never raises and no page reports a JavaScript error;
+* the simulation and render threads, the server and both pages are alive at the end;
+* every edit the pages sent was committed, and either applied (it is the running config at
+  the end) or refused with the ConfigError's reason; every command the pages sent was applied;
+* every page made changes it waited for until they were running (a typed weight, at least one
+  per page), so the run does not pass on pages that never got through.
 
-``test_soak_short`` (45 s of soak once the pages have loaded, a calibration window every 7 s)
-runs by default;
+Nothing in the short soak is counted against the clock: on a slow machine it does fewer random
+actions, and waits longer for the ones it checks. How fast the loop runs, and whether that rate
+decays, is measured in the long soak only (``calib_every_s``): every so often the tuning stops
+for a few seconds and the spiral preset is reloaded at maximum speed with both pages still
+attached, and the simulation thread's CPU time per step in late windows is compared with early
+ones, the best of each half (steps per wall second are reported, not asserted).
+
+``test_soak_short`` (45 s of soak once the pages have loaded) runs by default;
 ``test_soak_long`` is ``slow``: run it with ``pytest -m slow tests/test_soak.py``
 (``SOAK_SECONDS``, default 600), or ``python -m benchmarks.soak --minutes 15`` for a JSON report.
 """
@@ -37,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from support import PATIENCE, poll
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
@@ -44,7 +50,13 @@ CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
 MB = 1024 * 1024
-TIMEOUT_MS = 5000
+TIMEOUT_MS = int(PATIENCE * 1000) // 4
+"""One random gesture (an element can re-render under the pointer: then the page could not)."""
+LOAD_MS = int(3 * PATIENCE * 1000)
+"""The first load of a page: plotly, the scene and every widget in software WebGL."""
+WEIGHTS = (("Q x", "mpc.q[0]"), ("Q y", "mpc.q[1]"), ("Q psi", "mpc.q[3]"),
+           ("R u", "mpc.r[0]"), ("R v", "mpc.r[1]"), ("R r", "mpc.r[3]"))
+"""Number boxes of the MPC folder whose every positive value is legal: the checked edits."""
 
 
 def _chromium_rss(pid: int) -> float:
@@ -69,15 +81,65 @@ def _thread_cpu(proc: Any, thread: threading.Thread | None) -> float:
     return 0.0
 
 
+class Ledger:
+    """What the dashboard did with what the pages sent, recorded by wrapping the runner's entry
+    points on this dashboard only: every proposal (accepted, or refused with its ConfigError)
+    and every command."""
+
+    COMMANDS = ("play", "pause", "step", "reset", "set_speed", "set_comparison", "load_config")
+
+    def __init__(self, runner: Any) -> None:
+        from uuv_dash.config import ConfigError
+
+        self.lock = threading.Lock()
+        self.accepted = 0
+        self.refused: list[tuple[str, str]] = []
+        """(path, message) of each refused proposal."""
+        self.commands: Counter[str] = Counter()
+        propose = runner.propose
+
+        def recording_propose(values: Any) -> Any:
+            try:
+                new = propose(values)
+            except ConfigError as err:
+                with self.lock:
+                    self.refused.append((err.path, err.message))
+                raise
+            with self.lock:
+                self.accepted += 1
+            return new
+
+        runner.propose = recording_propose
+        for name in self.COMMANDS:
+            setattr(runner, name, self._counting(name, getattr(runner, name)))
+
+    def _counting(self, name: str, real: Callable[..., Any]) -> Callable[..., Any]:
+        def recording(*args: Any, **kwargs: Any) -> Any:
+            with self.lock:
+                self.commands[name] += 1
+            return real(*args, **kwargs)
+
+        return recording
+
+
+def settled(dash: Any) -> bool:
+    """No edit waiting to be committed, no command queued, the latest config running."""
+    runner = dash.runner
+    return (not dash.panels._edits and runner._commands.empty()
+            and runner.snapshot().cfg is runner.latest_config())
+
+
 class Tuner:
     """Random GUI actions on one page; counts what it did and what the page could not do."""
 
     KEYS = ("ArrowRight", "ArrowLeft", "ArrowUp", "ArrowDown", "PageUp", "PageDown", "Home")
     FOLDERS = ("SMC", "Limits", "Plant", "MPC")
 
-    def __init__(self, page: Any, rng: random.Random) -> None:
-        self.page, self.rng = page, rng
+    def __init__(self, page: Any, rng: random.Random, name: str = "page") -> None:
+        self.page, self.rng, self.name = page, rng, name
         self.done: Counter[str] = Counter()
+        self.checked: list[tuple[str, float]] = []
+        """Edits this page waited for until they were running: (path, value)."""
         self.page_errors: list[str] = []
         page.on("pageerror", lambda exc: self.page_errors.append(str(exc)))
 
@@ -120,6 +182,31 @@ class Tuner:
         name = self.rng.choice(["Play", "Play", "Play", "Pause", "Step", "Reset"])
         self.page.get_by_role("button", name=name, exact=True).click(timeout=TIMEOUT_MS)
 
+    def checked_edit(self, dash: Any) -> None:
+        """Type a new legal weight into an MPC box and wait until the simulation runs it.
+
+        Waits (generously) for the dashboard to settle first, so that no earlier edit or
+        preset load can replace the value before it is seen running."""
+        from uuv_dash.dashboard.widgets import get_value
+
+        runner = dash.runner
+        poll("the dashboard to settle before a checked edit", lambda: settled(dash))
+        label, path = self.rng.choice(WEIGHTS)
+        box = self.page.get_by_label(label, exact=True)
+        if not box.is_visible():  # the random tuning may have closed the folder
+            self.page.get_by_text("MPC", exact=True).first.click()
+            box.wait_for(state="visible")
+        current = get_value(runner.latest_config(), path)
+        value = current
+        while abs(value - current) <= 1e-6 * current:
+            value = float(f"{10 ** self.rng.uniform(-1, 3):.4g}")
+        box.fill(f"{value:g}")
+        box.press("Enter")
+        poll(f"{self.name}: {label} = {value:g} running ({path})",
+             lambda: abs(get_value(runner.snapshot().cfg, path) - value) <= 1e-9 * value)
+        self.checked.append((path, value))
+        self.done["checked edit"] += 1
+
     def act(self) -> None:
         kind = self.rng.choices(["slider", "number", "select", "folder", "button"],
                                 weights=[4, 4, 1, 1, 3])[0]
@@ -133,10 +220,16 @@ class Tuner:
 
 
 def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
-             warmup_s: float | None = None, calib_every_s: float | None = None,
-             calib_len_s: float = 3.0, sample_s: float = 1.0,
+             warmup_s: float | None = None, rates: bool = True,
+             calib_every_s: float | None = None, calib_len_s: float = 3.0,
+             sample_s: float = 1.0, check_every: int = 5,
              log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Run the soak for ``duration_s`` wall seconds and return its measurements."""
+    """Run the soak for ``duration_s`` wall seconds and return its measurements.
+
+    ``rates``: pause the tuning for a calibration window every ``calib_every_s`` (the long
+    soak's step-rate measurement); off, nothing is timed. Each page starts with a checked edit
+    (:meth:`Tuner.checked_edit`) and makes one again every ``check_every`` of its turns.
+    """
     import psutil
     from playwright.sync_api import sync_playwright
 
@@ -151,6 +244,7 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
     with contextlib.redirect_stdout(io.StringIO()):
         dash = Dashboard(spiral, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
                          speed=None, playing=True)
+    ledger = Ledger(dash.runner)
     dash.start()
     samples: list[dict[str, float]] = []
     calibrations: list[dict[str, float]] = []
@@ -176,12 +270,8 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
         runner.set_comparison(None)
         runner.set_speed(None)
         runner.play()
-        t_end = time.monotonic() + 10.0
-        while time.monotonic() < t_end:  # until the reload has happened
-            snap = runner.snapshot()
-            if snap.cfg is spiral and snap.playing and snap.main.steps > 0:
-                break
-            time.sleep(0.01)
+        snap = poll("the calibration reload", lambda: s if (s := runner.snapshot()).cfg is spiral
+                    and s.playing and s.main.steps > 0 else None)
         sim_thread, render_thread = runner._thread, dash._thread
         s0, w0, run0 = snap.main.steps, time.monotonic(), snap.run_id
         c0, r0 = _thread_cpu(proc, sim_thread), _thread_cpu(proc, render_thread)
@@ -204,18 +294,20 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
             tuners = []
             for i in range(clients):
                 ctx = browser.new_context(viewport={"width": 1000, "height": 700})
+                ctx.set_default_timeout(PATIENCE * 1000)
                 page = ctx.new_page()
-                page.goto(f"http://127.0.0.1:{dash.port}")
-                page.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
+                page.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
+                page.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
                 # The first plotly payload and scene take a while in software WebGL: the page is
                 # ready once a button responds.
-                page.get_by_role("button", name="Play", exact=True).click(timeout=90_000)
-                tuners.append(Tuner(page, random.Random(seed * 100 + i)))
-            end = time.monotonic() + 60
-            while len(dash.server.get_clients()) < clients and time.monotonic() < end:
-                time.sleep(0.05)
+                page.get_by_role("button", name="Play", exact=True).click(timeout=LOAD_MS)
+                tuners.append(Tuner(page, random.Random(seed * 100 + i), name=f"page {i}"))
+            poll(f"{clients} clients", lambda: len(dash.server.get_clients()) >= clients)
+            for tuner in tuners:  # whatever the machine's speed, every page gets through
+                tuner.checked_edit(dash)
             start = time.monotonic()
-            next_sample, next_calib, turn = start, start + warmup_s, 0
+            next_sample, turn = start, 0
+            next_calib = start + warmup_s if rates else float("inf")
             while (now := time.monotonic()) - start < duration_s:
                 if now >= next_sample:
                     sample(now - start)
@@ -229,8 +321,14 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
                     calibrate(now - start)
                     next_calib += calib_every_s
                     continue
-                tuners[turn % len(tuners)].act()  # the pages take turns
+                tuner = tuners[turn % len(tuners)]  # the pages take turns
+                if (turn // len(tuners)) % check_every == check_every - 1:
+                    tuner.checked_edit(dash)
+                else:
+                    tuner.act()
                 turn += 1
+            # Whatever was sent must now be worked off: committed edits, applied commands.
+            poll("the dashboard to settle after the tuning", lambda: settled(dash))
             sample(time.monotonic() - start)
             result = {
                 "duration_s": time.monotonic() - start, "clients": clients,
@@ -238,6 +336,9 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
                 "actions": sum((t.done for t in tuners), Counter()),
                 "actions_per_page": [sum(v for k, v in t.done.items() if "could not" not in k)
                                      for t in tuners],
+                "checked_per_page": [len(t.checked) for t in tuners],
+                "accepted": ledger.accepted, "refused": list(ledger.refused),
+                "commands": dict(ledger.commands), "settled": settled(dash),
                 "page_errors": [e for t in tuners for e in t.page_errors],
                 "config_versions": dash.runner.snapshot().cfg_version - versions0,
                 "clients_at_end": len(dash.server.get_clients()),
@@ -289,24 +390,34 @@ def summarize(r: dict[str, Any]) -> dict[str, Any]:
         "sim_hours": round(r["samples"][-1]["sim_s"] / 3600, 2),
         "chromium_mb_end": round(r["samples"][-1]["chromium_mb"]),
         "actions": dict(r["actions"]), "actions_per_page": r["actions_per_page"],
+        "checked_per_page": r["checked_per_page"], "accepted": r["accepted"],
+        "refused": len(r["refused"]), "commands": r["commands"],
         "config_versions": r["config_versions"],
         "page_errors": len(r["page_errors"]),
         "render_errors": r["render_errors"],
     }
 
 
-def check(r: dict[str, Any], s: dict[str, Any], rss_bound_mb: float) -> None:
+def check(r: dict[str, Any], s: dict[str, Any], rss_bound_mb: float, rates: bool = True
+          ) -> None:
+    """The soak's promises; ``rates``: also the step rate's (long soak, calibration windows)."""
     assert r["runner_alive"] and r["render_alive"]
     assert r["clients_at_end"] == r["clients"] and r["pages_open"] == r["clients"]
-    assert r["page_errors"] == []
-    # Both pages really tuned (software WebGL on a shared machine makes each action slow: a
-    # loaded machine has managed as few as 1 and 3 in the short soak).
-    assert min(r["actions_per_page"]) >= 1, r["actions"]
-    assert r["config_versions"] >= 3
+    assert r["page_errors"] == [], r["page_errors"]
+    assert r["render_errors"] == 0, "the render loop raised; see the captured stderr"
+    # Every page got changes through, waited for until running (not counted in a time window).
+    assert min(r["checked_per_page"]) >= 1, r["actions"]
+    assert r["config_versions"] >= sum(r["checked_per_page"]), r["config_versions"]
+    # Everything sent was worked off: no edit left uncommitted, no command left queued, the
+    # latest accepted config running; every refusal names its reason.
+    assert r["settled"], "edits or commands were still pending at the end"
+    assert r["accepted"] >= sum(r["checked_per_page"]), r["accepted"]
+    assert all(message for _path, message in r["refused"]), r["refused"]
     assert s["rss_growth_mb"] < rss_bound_mb, s
     assert s["threads_end"] <= s["threads_after_warmup"] + 4, s
+    if not rates:
+        return
     assert s["calibrations"] >= 2, s
-    assert r["render_errors"] == 0, "the render loop raised; see the captured stderr"
     # Same run, same config, same clients: a late window must not cost much more of the
     # simulation thread's own CPU per step. Steps per wall second are only reported: they
     # follow whatever else the shared machine runs (a CI run once saw 1797 -> 815 steps/s
@@ -321,11 +432,11 @@ needs_browser = pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium a
 @pytest.mark.e2e
 def test_soak_short() -> None:
     pytest.importorskip("playwright.sync_api")
-    # About five windows, so that early and late are each the best of two, not one sample.
-    r = run_soak(45.0, warmup_s=10.0, calib_every_s=7.0, calib_len_s=1.5)
+    # Nothing timed: how many random actions fit in 45 s is the machine's business.
+    r = run_soak(45.0, warmup_s=10.0, rates=False)
     s = summarize(r)
     print(f"\nsoak (short): {s}")
-    check(r, s, rss_bound_mb=60.0)
+    check(r, s, rss_bound_mb=60.0, rates=False)
 
 
 @needs_browser

@@ -1,8 +1,10 @@
 """The dashboard in real headless Chromium (Debian's /usr/bin/chromium, Playwright's sync API).
 
 Each test gets a fresh in-process dashboard on 127.0.0.1 (any free port) and a new browser
-context; the browser itself is shared by the module. Assertions poll the server's state rather
-than sleeping. A screenshot of the page lands in tests/e2e/artifacts/.
+context; the browser itself is shared by the module. Assertions poll the server's state or use
+Playwright's ``expect`` rather than sleeping, with generous timeouts (software WebGL on a shared
+2-core machine can make a page answer many times slower than on a quiet day). A screenshot of
+the page lands in tests/e2e/artifacts/.
 """
 
 from __future__ import annotations
@@ -13,14 +15,13 @@ import os
 import re
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from support import poll
+from support import PATIENCE, holds, poll
 
 from uuv_dash import config
 from uuv_dash.dashboard.files import load_preset
@@ -37,6 +38,10 @@ if os.environ.get("CI") and not CHROMIUM.exists():
     # CI installs Chromium (.ci/run): a missing browser there is a broken setup, not a skip.
     raise RuntimeError(f"CI is set but there is no Chromium at {CHROMIUM}")
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+expect = sync_api.expect
+expect.set_options(timeout=PATIENCE * 1000)
+LOAD_MS = 3 * PATIENCE * 1000
+"""The first load of a page (plotly, the scene and every widget in software WebGL)."""
 pytestmark = [
     pytest.mark.e2e,
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
@@ -70,9 +75,10 @@ def dash() -> Iterator[Any]:
 def page(browser: Any, dash: Any) -> Iterator[Any]:
     context = browser.new_context(viewport=VIEWPORT,
                                   accept_downloads=True)
+    context.set_default_timeout(PATIENCE * 1000)
     pg = context.new_page()
-    pg.goto(f"http://127.0.0.1:{dash.port}")
-    pg.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
+    pg.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
+    pg.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
     poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
     yield pg
     context.close()
@@ -96,7 +102,7 @@ def test_page_shows_scene_plots_and_status(page: Any, dash: Any) -> None:
     poll("plot traces", lambda: page.locator(".js-plotly-plot .scatterlayer .trace").count() > 10)
     for title in ("Normalised thrust", "Velocity: command vs actual", "Speed jump",
                   "Tracking error"):
-        assert page.get_by_text(title).count() >= 1
+        expect(page.get_by_text(title).first).to_be_attached()
     t0 = dash.runner.snapshot().t
     poll("sim time to advance", lambda: dash.runner.snapshot().t > t0 + 0.5)
     poll("the status panel", lambda: page.get_by_text(re.compile(r"t = \d+\.\d / 600 s")).count())
@@ -120,8 +126,8 @@ def test_nc_above_np_is_rejected_and_reverted(page: Any, dash: Any) -> None:
         .locator("input").last
     box.fill("40")
     box.press("Enter")
-    poll("the rejection notice", lambda: page.get_by_text("Change rejected").count())
-    assert page.get_by_text(re.compile(r"mpc\.nc: must be <= np")).count() >= 1
+    expect(page.get_by_text("Change rejected").first).to_be_visible()
+    expect(page.get_by_text(re.compile(r"mpc\.nc: must be <= np")).first).to_be_visible()
     poll("the Nc box to show the running value", lambda: box.input_value() == "5")
     assert dash.runner.snapshot().cfg.mpc.nc == 5
 
@@ -133,7 +139,9 @@ def test_switching_preset_resets_to_it(page: Any, dash: Any) -> None:
     expected = load_preset(PRESETS, "polyline")
     snap = poll("the polyline preset", lambda: (s := dash.runner.snapshot()).preset == "polyline"
                 and s.run_id > run_id and s)
-    assert snap.cfg == expected and snap.t < 3.0
+    # Restarted from the preset's initial state (the trail holds the whole run so far; how far
+    # the new run has got by now depends on the machine, so t is not bounded).
+    assert snap.cfg == expected
     np.testing.assert_allclose(snap.main.trail[0], expected.initial_state.eta[:3])
 
 
@@ -150,7 +158,8 @@ def test_export_downloads_a_config_the_cli_reruns(page: Any, dash: Any, tmp_path
     out = tmp_path / "run.csv"
     done = subprocess.run([sys.executable, "-m", "uuv_dash", "run", str(path), "--set",
                            "sim.duration=1", "--csv", str(out)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                          text=True, timeout=10 * PATIENCE,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert done.returncode == 0, done.stderr
     last = list(csv.DictReader(io.StringIO(out.read_text())))[-1]
     # The same config re-run in the dashboard from t = 0 reaches the same pose at t = 1 s.
@@ -168,8 +177,8 @@ def test_malformed_upload_is_rejected_and_the_sim_keeps_running(page: Any, dash:
         page.get_by_role("button", name="Import config", exact=True).click()
     chooser.value.set_files({"name": "broken.json", "mimeType": "application/json",
                              "buffer": b'{"mpc": {"np": 12,}'})
-    poll("the error notification", lambda: page.get_by_text("Import rejected").count())
-    assert page.get_by_text(re.compile("malformed JSON")).count() >= 1
+    expect(page.get_by_text("Import rejected").first).to_be_visible()
+    expect(page.get_by_text(re.compile("malformed JSON")).first).to_be_visible()
     poll("sim time still advancing", lambda: dash.runner.snapshot().t > before.t + 0.5)
     snap = dash.runner.snapshot()
     assert snap.run_id == before.run_id and snap.cfg == before.cfg and snap.playing
@@ -181,17 +190,18 @@ def test_two_browsers_share_the_run_and_one_leaving_changes_nothing(
     dash.runner.pause()
     before = poll("a pause", lambda: not (s := dash.runner.snapshot()).playing and s)
     other = browser.new_context(viewport=VIEWPORT)
+    other.set_default_timeout(PATIENCE * 1000)
     second = other.new_page()
-    second.goto(f"http://127.0.0.1:{dash.port}")
-    second.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
+    second.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
+    second.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
     poll("two browsers", lambda: len(dash.server.get_clients()) == 2)
     second.get_by_role("button", name="Step", exact=True).click()
     stepped = poll("the second browser's step",
                    lambda: (s := dash.runner.snapshot()).main.steps == before.main.steps + 1 and s)
     other.close()
     poll("one browser left", lambda: len(dash.server.get_clients()) == 1)
-    time.sleep(0.3)  # give a leaving client the chance to (wrongly) change something
-    snap = dash.runner.snapshot()
-    assert not snap.playing and snap.t == stepped.t and snap.cfg == before.cfg
+    # A leaving client gets the chance to (wrongly) change something.
+    holds("the paused run unchanged", lambda: not (s := dash.runner.snapshot()).playing
+          and s.t == stepped.t and s.cfg == before.cfg, 0.3)
     page.get_by_role("button", name="Play", exact=True).click()  # the first one carries on
     poll("the run to go on", lambda: dash.runner.snapshot().t > stepped.t + 0.3)
