@@ -2,8 +2,11 @@
 
 Runs ``tests/test_soak.py``'s soak (the dashboard at maximum speed, headless Chromium pages
 tuning at random) for as long as asked, prints a line of figures every 30 s, then the summary
-and the verdict of the same checks as the test. ``--out FILE`` also writes the summary and every
-sample as JSON (for docs/reliability.md).
+and the verdict of the same checks as the long soak: the short soak's (threads and pages alive,
+no page or render error, memory and threads flat, everything sent applied or refused with a
+reason, checked edits running) and the step rate's, from calibration windows (the simulation
+thread's CPU time per step late against early; steps per wall second are reported).
+``--out FILE`` also writes the summary and every sample as JSON (for docs/reliability.md).
 """
 
 from __future__ import annotations

@@ -15,7 +15,11 @@ PRESET_PATHS = sorted(PRESETS.glob("*.json"))
 
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Fill numba's cache before any test, so that the dashboards and CLIs the tests start in
-    subprocesses load the kernels instead of each compiling them (about 10 s on a fresh clone)."""
+    subprocesses load the kernels instead of each compiling them (about 10 s on a fresh clone).
+
+    With pytest-xdist this runs first in the controller, before it starts the workers (its own
+    hook is ``trylast``), so the workers only load the filled cache; had two processes compiled
+    at once, numba writes each cache file to a temporary name and renames it into place."""
     from uuv_dash.sim import compile_kernels
 
     compile_kernels()

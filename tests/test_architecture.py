@@ -20,7 +20,7 @@ def test_core_imports_neither_viser_nor_plotly() -> None:
             + "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('viser', 'plotly'))\n"
             + "print(','.join(bad))\n")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
+                          text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == ""
 
@@ -28,5 +28,5 @@ def test_core_imports_neither_viser_nor_plotly() -> None:
 @pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff is not installed")
 def test_ruff_clean() -> None:
     proc = subprocess.run(["ruff", "check", "."], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -14,6 +14,9 @@ from typing import Any
 
 import pytest
 
+# The module's tests share one benchmark run (a module fixture): keep them on one worker.
+pytestmark = pytest.mark.xdist_group("benchmarks")
+
 TABLES = ("mpc_step", "mpc_step_split", "peers", "closed_loop", "closed_loop_split",
           "dashboard_runner", "targets")
 SIZES = [(10, 5), (20, 10), (30, 30)]
@@ -25,7 +28,7 @@ def results(root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, A
     committed = root / "benchmarks" / "results.json"
     before = committed.read_bytes() if committed.exists() else None
     proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(out)],
-                          cwd=root, capture_output=True, text=True, timeout=300)
+                          cwd=root, capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
     # --out is honoured: the committed results are left alone
     assert (committed.read_bytes() if committed.exists() else None) == before

@@ -36,7 +36,7 @@ FLAGS = slice(DOCUMENTED_COLUMNS.index("at_nu_limit_u"), DOCUMENTED_COLUMNS.inde
 
 def run_cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "uuv_dash", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=600, check=False)
 
 
 @pytest.fixture(scope="module")

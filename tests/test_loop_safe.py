@@ -75,7 +75,7 @@ def test_loop_safe_event_defers_off_loop_set(loop_thread: LoopThread) -> None:
     event = LoopSafeEvent(loop_thread.loop)
     waiters, task = _parked_waiter(loop_thread, event)
     event.set()
-    future = asyncio.run_coroutine_threadsafe(asyncio.wait_for(task, 5.0), loop_thread.loop)
+    future = asyncio.run_coroutine_threadsafe(asyncio.wait_for(task, 60.0), loop_thread.loop)
     assert future.result(5.0) is True  # the waiter was woken, on the loop
     assert waiters.foreign == 0
     assert event.is_set()
@@ -109,7 +109,7 @@ def test_many_threads_setting_wake_every_round(loop_thread: LoopThread) -> None:
     async def consume(rounds: int) -> int:
         event._waiters = waiters  # type: ignore[attr-defined]
         for _ in range(rounds):
-            await asyncio.wait_for(event.wait(), 5.0)
+            await asyncio.wait_for(event.wait(), 60.0)
             event.clear()
         return rounds
 

@@ -314,7 +314,7 @@ class DelayAfterRelease:
             if self.handshake:
                 self.handshake = False
                 self.in_window.set()
-                self.proceed.wait(5.0)
+                self.proceed.wait(PATIENCE)
             elif self.pause:
                 time.sleep(self.pause)
         return out
@@ -378,7 +378,7 @@ def test_a_proposal_racing_the_apply_is_not_lost() -> None:
     r.start()
     try:
         r.propose({"mpc.q[0]": 111.0})  # taken by the sim thread, which then stalls
-        assert gate.in_window.wait(5.0)
+        assert gate.in_window.wait(PATIENCE)
         r.propose({"smc.k[0]": 222.0})  # a second widget commits at that moment
         gate.proceed.set()
         final = poll("both changes to land", lambda: (c := r.latest_config()).smc.k[0] == 222.0

@@ -430,6 +430,7 @@ needs_browser = pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium a
 
 @needs_browser
 @pytest.mark.e2e
+@pytest.mark.xdist_group("browser")  # never beside the browser tests (see tests/e2e)
 def test_soak_short() -> None:
     pytest.importorskip("playwright.sync_api")
     # Nothing timed: how many random actions fit in 45 s is the machine's business.
@@ -442,6 +443,7 @@ def test_soak_short() -> None:
 @needs_browser
 @pytest.mark.e2e
 @pytest.mark.slow
+@pytest.mark.xdist_group("browser")
 def test_soak_long() -> None:
     pytest.importorskip("playwright.sync_api")
     seconds = float(os.environ.get("SOAK_SECONDS", "600"))

@@ -44,6 +44,9 @@ LOAD_MS = 3 * PATIENCE * 1000
 """The first load of a page (plotly, the scene and every widget in software WebGL)."""
 pytestmark = [
     pytest.mark.e2e,
+    # One worker runs every browser test and the soak, one after the other: two Chromiums
+    # rendering WebGL in software at once would starve each other on a 2-core machine.
+    pytest.mark.xdist_group("browser"),
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
 
