@@ -1,5 +1,6 @@
 """``python -m benchmarks [--quick] [--out PATH] [--tables NAMES] [--show RESULTS]``, run from
-the repository root: measures, prints Markdown tables, writes the results as JSON."""
+the repository root: measures, prints Markdown tables, writes the results as JSON.
+``--tables plot_stream`` runs only the live-plot measurement in Chromium."""
 
 from __future__ import annotations
 
@@ -18,11 +19,22 @@ CALLER_BLAS_THREADS = os.environ.get("OPENBLAS_NUM_THREADS")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 # (after the environment is set: these import numpy)
-from benchmarks import closed_loop, mpc_step, peers, runner_cpu, step_split  # noqa: E402
+import numpy as np  # noqa: E402
+
+from benchmarks import (  # noqa: E402
+    closed_loop,
+    mpc_step,
+    peers,
+    plot_stream,
+    runner_cpu,
+    step_split,
+)
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
-TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner")
+TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner", "plot_stream")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
+BROWSER_TABLES = ("plot_stream",)
+"""Left out of ``--quick`` unless named in --tables: they start Chromium."""
 DEFAULT_OUT = ROOT / "benchmarks" / "results.json"
 
 
@@ -30,9 +42,11 @@ def _settings(quick: bool) -> dict[str, Any]:
     """Repetition counts: ``quick`` only checks that everything runs (CI), it proves nothing."""
     if quick:
         return {"call_stride": 15, "step_reps": 2, "peer_reps": 1, "closed_loop_reps": 1,
-                "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"]}
+                "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"],
+                "plot_window_s": 3.0, "plot_warmup_s": 1.0, "plot_reps": 1, "plot_pages": [1]}
     return {"call_stride": 1, "step_reps": 5, "peer_reps": 1, "closed_loop_reps": 5,
-            "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS)}
+            "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS),
+            "plot_window_s": 15.0, "plot_warmup_s": 5.0, "plot_reps": 2, "plot_pages": [1, 2]}
 
 
 def _log(text: str) -> None:
@@ -77,6 +91,18 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
            if r["kind"] == "runner" and r.get("status") == "measured"]
     add("dashboard runner at x1, CPU fraction of one core, worst preset",
         max(cpu) if cpu else None, "<", 0.25)
+
+    def stream(pages: int, key: str) -> float | None:
+        got = [r[key] for r in results.get("plot_stream", []) if r["path"] == "stream"
+               and r["pages"] == pages and r.get("status") == "measured"]
+        return float(np.median(got)) if got else None
+
+    add("live plots (stream), redraws/s of the slowest plot, 1 page",
+        stream(1, "redraws_min"), ">=", 5.0)
+    add("live plots (stream), redraws/s of the slowest plot, 2 pages",
+        stream(2, "redraws_min"), ">=", 2.5)
+    add("dashboard server at x1 with 2 pages (stream), CPU fraction of one core",
+        stream(2, "server_cpu"), "<", 0.25)
     return out
 
 
@@ -103,6 +129,10 @@ def report(results: dict[str, Any]) -> str:
                 ("closed_loop_split", "Where a closed-loop run's time goes (spiral, mpc-smc)",
                  closed_loop.SPLIT_COLUMNS),
                 ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
+                ("plot_stream", "Live plots in Chromium, spiral at x1: old path (figure) vs "
+                 "fast path (stream)", plot_stream.COLUMNS),
+                ("plot_stream_ratios", "Live plots: stream / figure, same run",
+                 plot_stream.RATIO_COLUMNS),
                 ("targets", "Targets", TARGET_COLUMNS)]
     for key, title, columns in sections:
         rows = results.get(key)
@@ -117,7 +147,9 @@ def report(results: dict[str, Any]) -> str:
 
 
 def _row_name(row: dict[str, Any]) -> str:
-    what = row.get("peer") or row.get("kind") or row.get("stage", "")
+    what = row.get("peer") or row.get("kind") or row.get("stage") or row.get("path", "")
+    if "pages" in row:
+        return f"{what}, {row['pages']} page(s)"
     where = f"({row['np']}, {row['nc']})" if "np" in row else row.get("preset", "")
     return f"{what} {where}".strip()
 
@@ -151,6 +183,13 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
         results["dashboard_runner"] = runner_cpu.run(
             settings["runner_window_s"], settings["runner_warmup_s"],
             presets=settings["runner_presets"], blas_threads=CALLER_BLAS_THREADS)
+    if "plot_stream" in chosen:
+        _log(f"plot_stream: {settings['plot_window_s']:g} s windows in Chromium, "
+             f"{settings['plot_reps']} repetition(s)")
+        results["plot_stream"] = plot_stream.run(
+            settings["plot_window_s"], settings["plot_warmup_s"],
+            pages=settings["plot_pages"], reps=settings["plot_reps"], log=_log)
+        results["plot_stream_ratios"] = plot_stream.ratios(results["plot_stream"])
     results["targets"] = targets(results)
     results["elapsed_s"] = time.perf_counter() - started
     return results
@@ -162,15 +201,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="small repetition counts: checks that it runs (CI), < 60 s")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help=f"where to write the JSON results (default: {DEFAULT_OUT})")
-    parser.add_argument("--tables", default=",".join(TABLES),
-                        help=f"comma-separated subset of {', '.join(TABLES)}")
+    parser.add_argument("--tables", default=None,
+                        help=f"comma-separated subset of {', '.join(TABLES)} (default: all; "
+                        f"with --quick all but {', '.join(BROWSER_TABLES)})")
     parser.add_argument("--show", type=Path, metavar="RESULTS",
                         help="print the tables of a results file instead of measuring")
     args = parser.parse_args(argv)
     if args.show is not None:
         print(report(json.loads(args.show.read_text(encoding="utf-8"))))
         return 0
-    chosen = [t.strip() for t in args.tables.split(",") if t.strip()]
+    if args.tables is None:
+        chosen = [t for t in TABLES if not (args.quick and t in BROWSER_TABLES)]
+    else:
+        chosen = [t.strip() for t in args.tables.split(",") if t.strip()]
     unknown = sorted(set(chosen) - set(TABLES))
     if unknown:
         parser.error(f"unknown table(s): {', '.join(unknown)}")

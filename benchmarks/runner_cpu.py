@@ -41,16 +41,20 @@ class _Child:
         self.proc.stdin.write(line + "\n")
         self.proc.stdin.flush()
 
-    def sim_time(self) -> float:
-        """The child's simulated time, s (the first answer also says it is ready)."""
+    def ask(self, question: str) -> str:
+        """Send one line, return the child's one-line answer (fails with its stderr if it died)."""
         assert self.proc.stdout is not None
-        self._send("t")
+        self._send(question)
         line = self.proc.stdout.readline()
         if not line:
             self.proc.wait(10)
             self.err.seek(0)
             raise RuntimeError("the child exited: " + self.err.read()[-2000:])
-        return float(line)
+        return line
+
+    def sim_time(self) -> float:
+        """The child's simulated time, s (the first answer also says it is ready)."""
+        return float(self.ask("t"))
 
     def stop(self) -> None:
         self._send("stop")

@@ -128,19 +128,19 @@ def _signals(fig) -> list:
 
 
 def test_refill_in_place_keeps_the_traces_and_replaces_the_data() -> None:
-    for key, (new, fill) in plots.PLOTS.items():
+    for key, (new, frame) in plots.PLOTS.items():
         fig = new()
-        fill(fig, snapshot(ghost=run_view("pid")))
+        plots.fill(fig, frame(snapshot(ghost=run_view("pid"))))
         count = len(fig.data)
-        fill(fig, snapshot(main=run_view(n=7)))
+        plots.fill(fig, frame(snapshot(main=run_view(n=7))))
         assert len(fig.data) == count, key
         assert {len(tr.x) for tr in _signals(fig)} == {7}, key  # replaced, not appended
         assert all(tr.visible is False for tr in fig.data if tr.uid.startswith("ghost")), key
 
 
 def test_empty_window_before_the_first_step() -> None:
-    for key, (new, fill) in plots.PLOTS.items():
-        fig = fill(new(), snapshot(main=run_view(n=0)))
+    for key, (new, frame) in plots.PLOTS.items():
+        fig = plots.fill(new(), frame(snapshot(main=run_view(n=0))))
         assert {len(tr.x) for tr in _signals(fig)} == {0}, key
 
 

@@ -1,18 +1,22 @@
 """Plotly figures of a snapshot: pure functions, testable without a server.
 
-Each plot has a builder (``new_*``: the figure with all its traces, empty) and a filler
-(``fill_*``: writes a snapshot's windows into those traces in place, inside one
-``batch_update``). The dashboard builds each figure once and refills it a few times a second,
-so the trace list never changes shape; the comparison run's traces always exist and are hidden
-when there is no comparison. ``*_figure(snap)`` is builder + filler, for tests and reports.
+Each plot has a builder (``new_*``: the figure with all its traces and styling, empty) and a
+frame function (``*_frame(snap)``: the snapshot's windows as a :class:`Frame`, trace key ->
+data). The dashboard builds each figure once and streams frames into it a few times a second
+(:class:`~uuv_dash.dashboard.stream.PlotStream`), so the trace list never changes shape; the
+comparison run's traces always exist and are hidden when there is no comparison.
+:func:`fill` writes a frame into a ``go.Figure`` instead (``fill_*``: the same per plot);
+``*_figure(snap)`` is builder + frame, for tests and reports.
 
-Data are sent as float32 (half the bytes of float64; plotly serialises numpy arrays as typed
-arrays). The comparison run is drawn dashed everywhere.
+Data are float32 (half the bytes of float64, sent as plotly.js typed arrays). The comparison
+run is drawn dashed everywhere.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import plotly.graph_objects as go
@@ -55,31 +59,47 @@ def _ends(run: RunView) -> Array:
     return f32([run.t[0], run.t[-1]]) if len(run.t) else f32([0.0, 1.0])
 
 
-class _Traces:
-    """Key -> trace index of a figure built once (so fillers address traces by key).
+@dataclass(frozen=True)
+class Frame:
+    """What one refresh writes into a plot built by a ``new_*`` builder.
 
-    The key is the trace's ``uid``, which :func:`_layout` sets to its name at build time; the
-    display name may change later (the comparison traces carry the controller's name).
+    ``traces``: trace key (the builder's ``uid``) -> properties to set (``x``, ``y`` and any
+    other: ``name``, ``visible``, ``marker``); ``layout``: a patch deep-merged into the layout.
+    The same frame goes to a ``go.Figure`` (:func:`fill`) or to a
+    :class:`~uuv_dash.dashboard.stream.PlotStream`, so both paths draw the same figure.
     """
 
-    def __init__(self, fig: go.Figure) -> None:
-        self.fig = fig
-        self.index = {t.uid: i for i, t in enumerate(fig.data)}
+    traces: dict[str, dict[str, Any]]
+    layout: dict[str, Any] = field(default_factory=dict)
 
-    def set(self, key: str, x: Array, y: Array, **props: object) -> None:
-        trace = self.fig.data[self.index[key]]
-        trace.x, trace.y = x, y
-        for k, v in props.items():
-            setattr(trace, k, v)
 
-    def ghost(self, key: str, ghost: RunView | None, get: Callable[[RunView], Array],
-              label: str) -> None:
-        """Fill a comparison trace from ``get(ghost)``, or hide and empty it (once) if none."""
-        if ghost is not None:
-            self.set(key, f32(ghost.t), f32(get(ghost)), visible=True,
-                     name=f"{label} ({ghost.controller})")
-        elif self.fig.data[self.index[key]].visible is not False:
-            self.set(key, f32([]), f32([]), visible=False)
+def fill(fig: go.Figure, frame: Frame) -> go.Figure:
+    """Write ``frame`` into ``fig`` in place (plotly validates every property) and return it.
+
+    A trace that is hidden and stays hidden is left alone: its data are not drawn.
+    """
+    index = {t.uid: i for i, t in enumerate(fig.data)}
+    with fig.batch_update():
+        for key, props in frame.traces.items():
+            trace = fig.data[index[key]]
+            if props.get("visible", True) is False and trace.visible is False:
+                continue
+            trace.update(props)
+        if frame.layout:
+            fig.update_layout(frame.layout)
+    return fig
+
+
+_HIDDEN = {"x": f32([]), "y": f32([]), "visible": False}
+
+
+def _ghost(ghost: RunView | None, get: Callable[[RunView], Array], label: str
+           ) -> dict[str, Any]:
+    """A comparison trace's properties: ``get(ghost)`` over its time, or hidden and empty."""
+    if ghost is None:
+        return dict(_HIDDEN)
+    return {"x": f32(ghost.t), "y": f32(get(ghost)), "visible": True,
+            "name": f"{label} ({ghost.controller})"}
 
 
 # --- (1) thrust ---------------------------------------------------------------------------------
@@ -109,34 +129,39 @@ def new_thrust() -> go.Figure:
     return fig
 
 
-def fill_thrust(fig: go.Figure, snap: Snapshot) -> go.Figure:
-    """Write ``snap`` into a figure from :func:`new_thrust`."""
-    tr = _Traces(fig)
+def thrust_frame(snap: Snapshot) -> Frame:
+    """The data of :func:`new_thrust` for ``snap``."""
     main, ghost = snap.main, snap.ghost
     ends = _ends(main)
     # The axis follows the main run; a comparison far beyond saturation (backstepping demands
     # tens) would flatten it, so its share of the range is capped at +-3.
     peak = max(1.2, 1.05 * float(np.max(np.abs(main.thrust), initial=0.0)))
-    with fig.batch_update():
-        t = f32(main.t)
-        for i, name in enumerate(THRUSTERS):
-            tr.set(name, t, f32(main.thrust[:, i]))
-            tr.ghost(f"ghost {name}", ghost, lambda g, i=i: g.thrust[:, i], name)
-            if ghost is not None:
-                ghost_peak = 1.05 * float(np.max(np.abs(ghost.thrust[:, i]), initial=0.0))
-                peak = max(peak, min(ghost_peak, 3.0))
-        tr.set("+1 saturation", ends, f32([1.0, 1.0]))
-        tr.set("-1 saturation", ends, f32([-1.0, -1.0]))
-        now = main.thrust_now
-        colors = [f"rgb({r},{g},{b})" for r, g, b in thrust_colors(now)]
-        tr.set("demand now", list(THRUSTERS), f32(now), marker={"color": colors})
+    traces: dict[str, dict[str, Any]] = {}
+    t = f32(main.t)
+    for i, name in enumerate(THRUSTERS):
+        traces[name] = {"x": t, "y": f32(main.thrust[:, i])}
+        traces[f"ghost {name}"] = _ghost(ghost, lambda g, i=i: g.thrust[:, i], name)
         if ghost is not None:
-            tr.set("ghost demand now", list(THRUSTERS), f32(ghost.thrust_now), visible=True,
-                   name=f"demand now ({ghost.controller})")
-        elif fig.data[tr.index["ghost demand now"]].visible is not False:
-            tr.set("ghost demand now", list(THRUSTERS), f32(np.zeros(5)), visible=False)
-        fig.update_yaxes(range=[-peak, peak], row=1, col=1)
-    return fig
+            ghost_peak = 1.05 * float(np.max(np.abs(ghost.thrust[:, i]), initial=0.0))
+            peak = max(peak, min(ghost_peak, 3.0))
+    traces["+1 saturation"] = {"x": ends, "y": f32([1.0, 1.0])}
+    traces["-1 saturation"] = {"x": ends, "y": f32([-1.0, -1.0])}
+    now = main.thrust_now
+    colors = [f"rgb({r},{g},{b})" for r, g, b in thrust_colors(now)]
+    traces["demand now"] = {"x": list(THRUSTERS), "y": f32(now), "marker": {"color": colors}}
+    if ghost is not None:
+        traces["ghost demand now"] = {"x": list(THRUSTERS), "y": f32(ghost.thrust_now),
+                                      "visible": True,
+                                      "name": f"demand now ({ghost.controller})"}
+    else:
+        traces["ghost demand now"] = {"x": list(THRUSTERS), "y": f32(np.zeros(5)),
+                                      "visible": False}
+    return Frame(traces, {"yaxis": {"range": [-peak, peak]}})
+
+
+def fill_thrust(fig: go.Figure, snap: Snapshot) -> go.Figure:
+    """Write ``snap`` into a figure from :func:`new_thrust`."""
+    return fill(fig, thrust_frame(snap))
 
 
 # --- (2) velocity: command and actual, with the limit band --------------------------------------
@@ -193,28 +218,33 @@ def new_velocity() -> go.Figure:
     return _finish_dof(fig, "Velocity: command vs actual (band: limits)", 420)
 
 
-def _fill_dof(fig: go.Figure, snap: Snapshot, signals: tuple[tuple[str, Callable], ...],
-              limits: tuple[tuple[float, ...], tuple[float, ...]]) -> go.Figure:
-    """Fill per-DOF rows: ``signals`` are (suffix, run -> (n, 4) array); limits (lo, hi)."""
-    tr = _Traces(fig)
+def _dof_frame(snap: Snapshot, signals: tuple[tuple[str, Callable], ...],
+               limits: tuple[tuple[float, ...], tuple[float, ...]]) -> Frame:
+    """Per-DOF rows: ``signals`` are (suffix, run -> (n, 4) array); limits (lo, hi)."""
     main, ghost = snap.main, snap.ghost
     ends = _ends(main)
     t = f32(main.t)
-    with fig.batch_update():
-        for i, dof in enumerate(DOF_NAMES):
-            tr.set(f"{dof} limits", *band_xy(ends, limits[0][i], limits[1][i]))
-            for suffix, get in signals:
-                key = f"{dof} {suffix}".strip()
-                tr.set(key, t, f32(get(main)[:, i]))
-                tr.ghost(f"ghost {key}", ghost, lambda g, get=get, i=i: get(g)[:, i], key)
-    return fig
+    traces: dict[str, dict[str, Any]] = {}
+    for i, dof in enumerate(DOF_NAMES):
+        x, y = band_xy(ends, limits[0][i], limits[1][i])
+        traces[f"{dof} limits"] = {"x": x, "y": y}
+        for suffix, get in signals:
+            key = f"{dof} {suffix}".strip()
+            traces[key] = {"x": t, "y": f32(get(main)[:, i])}
+            traces[f"ghost {key}"] = _ghost(ghost, lambda g, get=get, i=i: get(g)[:, i], key)
+    return Frame(traces)
+
+
+def velocity_frame(snap: Snapshot) -> Frame:
+    """The data of :func:`new_velocity` for ``snap``."""
+    lim = snap.cfg.limits
+    return _dof_frame(snap, (("cmd", lambda r: r.nu_cmd), ("", lambda r: r.nu)),
+                      (lim.nu_min, lim.nu_max))
 
 
 def fill_velocity(fig: go.Figure, snap: Snapshot) -> go.Figure:
     """Write ``snap`` into a figure from :func:`new_velocity`."""
-    lim = snap.cfg.limits
-    return _fill_dof(fig, snap, (("cmd", lambda r: r.nu_cmd), ("", lambda r: r.nu)),
-                     (lim.nu_min, lim.nu_max))
+    return fill(fig, velocity_frame(snap))
 
 
 # --- (3) speed jump: command change per sample, with its limits ---------------------------------
@@ -237,11 +267,15 @@ def new_jump() -> go.Figure:
     return _finish_dof(fig, "Speed jump: command change per sample", 380)
 
 
+def jump_frame(snap: Snapshot) -> Frame:
+    """The data of :func:`new_jump` for ``snap``."""
+    lim = snap.cfg.limits
+    return _dof_frame(snap, (("jump", lambda r: r.dnu_cmd),), (lim.dnu_min, lim.dnu_max))
+
+
 def fill_jump(fig: go.Figure, snap: Snapshot) -> go.Figure:
     """Write ``snap`` into a figure from :func:`new_jump`."""
-    lim = snap.cfg.limits
-    return _fill_dof(fig, snap, (("jump", lambda r: r.dnu_cmd),),
-                     (lim.dnu_min, lim.dnu_max))
+    return fill(fig, jump_frame(snap))
 
 
 # --- (4) tracking error ---------------------------------------------------------------------------
@@ -266,26 +300,31 @@ def new_error() -> go.Figure:
     return fig
 
 
+def error_frame(snap: Snapshot) -> Frame:
+    """The data of :func:`new_error` for ``snap``."""
+    main, ghost = snap.main, snap.ghost
+    t = f32(main.t)
+    traces: dict[str, dict[str, Any]] = {}
+    for i, name in enumerate(ERROR_NAMES):
+        traces[name] = {"x": t, "y": f32(main.error[:, i])}
+        traces[f"ghost {name}"] = _ghost(ghost, lambda g, i=i: g.error[:, i], name)
+    return Frame(traces)
+
+
 def fill_error(fig: go.Figure, snap: Snapshot) -> go.Figure:
     """Write ``snap`` into a figure from :func:`new_error`."""
-    tr = _Traces(fig)
-    main, ghost = snap.main, snap.ghost
-    with fig.batch_update():
-        for i, name in enumerate(ERROR_NAMES):
-            tr.set(name, f32(main.t), f32(main.error[:, i]))
-            tr.ghost(f"ghost {name}", ghost, lambda g, i=i: g.error[:, i], name)
-    return fig
+    return fill(fig, error_frame(snap))
 
 
 # --- convenience -------------------------------------------------------------------------------
 
-PLOTS: dict[str, tuple[Callable[[], go.Figure], Callable[[go.Figure, Snapshot], go.Figure]]] = {
-    "thrust": (new_thrust, fill_thrust),
-    "velocity": (new_velocity, fill_velocity),
-    "jump": (new_jump, fill_jump),
-    "error": (new_error, fill_error),
+PLOTS: dict[str, tuple[Callable[[], go.Figure], Callable[[Snapshot], Frame]]] = {
+    "thrust": (new_thrust, thrust_frame),
+    "velocity": (new_velocity, velocity_frame),
+    "jump": (new_jump, jump_frame),
+    "error": (new_error, error_frame),
 }
-"""Plot key -> (builder, filler), in display order."""
+"""Plot key -> (builder, frame of a snapshot), in display order."""
 
 
 def thrust_figure(snap: Snapshot) -> go.Figure:

@@ -18,19 +18,26 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+import plotly.graph_objects as go
 import viser
 
 from uuv_dash.config import RunConfig
 from uuv_dash.dashboard import loop_safe
 from uuv_dash.dashboard.panels import Panels, notify
-from uuv_dash.dashboard.plots import PLOTS
+from uuv_dash.dashboard.plots import PLOTS, fill
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.dashboard.scene import SceneView
 from uuv_dash.dashboard.status import status_markdown
+from uuv_dash.dashboard.stream import LivePlot
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 # viser 1.1's client sizes a plot as height = width * aspect (its docstring says width/height).
 PLOT_ASPECT = {"thrust": 0.55, "velocity": 0.95, "jump": 0.8, "error": 0.6}
+PLOT_CONFIG = {"displayModeBar": False}
+PLOT_PATHS = ("stream", "figure")
+"""How plots reach the browser: ``stream`` sends each refresh's data into a figure serialised
+once (:mod:`~uuv_dash.dashboard.stream`); ``figure`` refills a ``go.Figure`` and lets viser
+validate and serialise all of it (the old way, kept as the benchmark's baseline)."""
 
 
 class Dashboard:
@@ -43,12 +50,17 @@ class Dashboard:
         comparison: Start with this baseline running beside the main controller.
         speed, playing: Initial pacing (see :class:`SimRunner`).
         scene_hz, plot_hz: Render rates of the 3D scene and of each plot.
+        plot_path: One of :data:`PLOT_PATHS`.
     """
 
     def __init__(self, cfg: RunConfig, *, preset: str = "", presets_dir: Path = Path("presets"),
                  host: str = "127.0.0.1", port: int = 8080, comparison: str | None = None,
                  speed: float | None = 1.0, playing: bool = True, scene_hz: float = 30.0,
-                 plot_hz: float = 5.0) -> None:
+                 plot_hz: float = 5.0, plot_path: str = "stream") -> None:
+        if plot_path not in PLOT_PATHS:
+            raise ValueError(f"plot_path must be one of {', '.join(PLOT_PATHS)}, "
+                             f"not {plot_path!r}")
+        self.plot_path = plot_path
         if host not in LOCAL_HOSTS:
             print(f"warning: the dashboard listens on {host}: anyone who can reach this port "
                   "can watch and change the simulation", file=sys.stderr)
@@ -62,7 +74,7 @@ class Dashboard:
         self.scene_period = 1.0 / scene_hz
         self.plot_period = 1.0 / plot_hz
         self.plot_ms: deque[float] = deque(maxlen=200)
-        """Recent plot refresh times (fill + serialise), ms."""
+        """Recent plot refresh times in the render loop (frame, serialise, queue), ms."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._framed_reference: object = None
@@ -86,13 +98,20 @@ class Dashboard:
         snap = self.runner.snapshot()
         with panel.add_tab("Status and plots", viser.Icon.CHART_LINE):
             self.status = gui.add_markdown(status_markdown(snap))
-            self.figures = {}
-            self.plots = {}
-            for key, (new, fill) in PLOTS.items():
-                fig = fill(new(), snap)
-                self.figures[key] = fig
-                self.plots[key] = gui.add_plotly(fig, aspect=PLOT_ASPECT[key],
-                                                 config={"displayModeBar": False})
+            self.plots: dict[str, viser.GuiPlotlyHandle] = {}
+            self.live: dict[str, LivePlot] = {}
+            self.figures: dict[str, go.Figure] = {}
+            for key, (new, frame) in PLOTS.items():
+                if self.plot_path == "stream":
+                    live = LivePlot(gui, new(), aspect=PLOT_ASPECT[key], config=PLOT_CONFIG)
+                    first = frame(snap)
+                    live.update(first.traces, layout=first.layout)
+                    self.live[key], self.plots[key] = live, live.handle
+                else:
+                    fig = fill(new(), frame(snap))
+                    self.figures[key] = fig
+                    self.plots[key] = gui.add_plotly(fig, aspect=PLOT_ASPECT[key],
+                                                     config=PLOT_CONFIG)
         panel.dock_right()
         panel.set_width(480)
         self._plot_seq = {key: -1 for key in PLOTS}
@@ -176,8 +195,12 @@ class Dashboard:
         if self._plot_seq[key] == snap.seq:
             return
         t0 = time.perf_counter()
-        fig = PLOTS[key][1](self.figures[key], snap)
-        self.plots[key].figure = fig  # reassigning the same mutated figure sends it once
+        frame = PLOTS[key][1](snap)
+        if self.plot_path == "stream":
+            self.live[key].update(frame.traces, layout=frame.layout)
+        else:
+            # Reassigning the same mutated figure: viser validates and serialises all of it.
+            self.plots[key].figure = fill(self.figures[key], frame)
         self.plot_ms.append((time.perf_counter() - t0) * 1e3)
         self._plot_seq[key] = snap.seq
 

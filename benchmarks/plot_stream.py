@@ -1,0 +1,270 @@
+"""Live plots in real Chromium: how often each plot redraws, and what it costs the server.
+
+For each plot path (``figure``: a refilled ``go.Figure`` that viser validates and serialises,
+the old way; ``stream``: :mod:`uuv_dash.dashboard.stream`) and 1 or 2 headless Chromium pages,
+the dashboard runs the spiral at x1 in a child process (``python -m benchmarks.plot_stream
+--child PATH``) with its default rates (scene 30 Hz, plots 5 Hz). After a warm-up the parent
+counts, over a window:
+
+- each plot's ``plotly_afterplot`` events on each page (listeners installed in the page): its
+  redraws per second;
+- the page's animation frames per second (``requestAnimationFrame``): is the page saturated?
+  and the synchronous time of each ``Plotly.react`` call (viser's client redraws a plot with
+  it), per call and as a share of the page's time;
+- the server process's CPU time (user + system, all threads; psutil) and that of the browser's
+  processes, as fractions of one core;
+- from the child: the render loop's time per plot refresh (frame, serialise, queue; the
+  dashboard's own ``plot_ms``), plot refreshes and 3D scene updates per second.
+
+The measurements alternate between the two paths (figure, stream, stream, figure, ...), so
+both see the same machine; every number is from one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import ROOT, preset, timed
+from benchmarks.runner_cpu import _Child
+
+PATHS = ("figure", "stream")
+CHROMIUM = Path("/usr/bin/chromium")
+# As tests/e2e/test_browser.py: software rendering, nothing in the background.
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+VIEWPORT = {"width": 1280, "height": 800}
+PLOTS = 4
+
+# Counts each plot's redraws and the page's animation frames; re-attaches to plot divs that
+# appear later (viser mounts them when the figure arrives).
+COUNTER_JS = """() => {
+  if (window.__redraws) return;
+  window.__redraws = [];
+  window.__frames = 0;
+  window.__react = [0, 0];  // Plotly.react calls, their synchronous time (ms)
+  const wrap = () => {
+    if (!window.Plotly || window.Plotly.__timed) return;
+    const react = window.Plotly.react;
+    window.Plotly.react = function (...args) {
+      const t0 = performance.now();
+      const out = react.apply(this, args);
+      window.__react[0]++;
+      window.__react[1] += performance.now() - t0;
+      return out;
+    };
+    window.Plotly.__timed = true;
+  };
+  const frame = () => { window.__frames++; requestAnimationFrame(frame); };
+  requestAnimationFrame(frame);
+  const attach = () => document.querySelectorAll('.js-plotly-plot').forEach((gd, i) => {
+    if (gd.__counted || typeof gd.on !== 'function') return;
+    gd.__counted = true;
+    window.__redraws[i] = window.__redraws[i] || 0;
+    gd.on('plotly_afterplot', () => { window.__redraws[i]++; });
+  });
+  wrap();
+  attach();
+  setInterval(() => { wrap(); attach(); }, 250);
+}"""
+READ_JS = "() => [window.__redraws.slice(), window.__frames, window.__react.slice()]"
+
+
+def _wait(what: str, pred: Callable[[], Any], timeout: float = 90.0) -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise TimeoutError(f"timed out waiting for {what}")
+
+
+def _cpu_s(procs: Sequence[Any]) -> dict[int, float]:
+    """pid -> CPU time (user + system) of the processes still alive."""
+    out = {}
+    for proc in procs:
+        try:
+            t = proc.cpu_times()
+            out[proc.pid] = t.user + t.system
+        except Exception:  # exited meanwhile: its share is not counted
+            continue
+    return out
+
+
+def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: float,
+            rep: int = 0) -> dict[str, Any]:
+    """One row: ``pages`` Chromium pages on a dashboard whose plots take ``path``."""
+    import psutil
+
+    row: dict[str, Any] = {"path": path, "pages": pages, "rep": rep, "window_s": window_s}
+    cmd = [sys.executable, "-m", "benchmarks.plot_stream", "--child", path]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    contexts: list[Any] = []
+    with tempfile.TemporaryFile("w+") as err:
+        child = _Child(cmd, err, env)
+        try:
+            port = json.loads(child.ask("stats"))["port"]
+            tabs = []
+            for _ in range(pages):
+                ctx = browser.new_context(viewport=VIEWPORT)
+                contexts.append(ctx)
+                tab = ctx.new_page()
+                tab.goto(f"http://127.0.0.1:{port}")
+                tab.evaluate(COUNTER_JS)
+                tabs.append(tab)
+            for tab in tabs:
+                _wait("four plots drawing", lambda tab=tab: len(
+                    [c for c in tab.evaluate(READ_JS)[0] if c]) >= PLOTS)
+            time.sleep(warmup_s)
+            server = psutil.Process(child.proc.pid)
+            chrome = [p for p in psutil.Process().children(recursive=True)
+                      if "chrom" in p.name().lower()]
+            s0, c0, b0 = json.loads(child.ask("stats")), _cpu_s([server]), _cpu_s(chrome)
+            r0, w0 = [tab.evaluate(READ_JS) for tab in tabs], time.perf_counter()
+            time.sleep(window_s)
+            r1 = [tab.evaluate(READ_JS) for tab in tabs]
+            s1, c1, b1 = json.loads(child.ask("stats")), _cpu_s([server]), _cpu_s(chrome)
+            wall = time.perf_counter() - w0
+        except Exception as err_:  # reported in the table; the other rows still run
+            child.kill()
+            return {**row, "status": "skipped", "reason": f"{type(err_).__name__}: {err_}"}
+        finally:
+            for ctx in contexts:
+                ctx.close()
+        child.stop()
+    rates = [(b[0][i] - a[0][i]) / wall for a, b in zip(r0, r1, strict=True)
+             for i in range(PLOTS)]
+    frames = [(b[1] - a[1]) / wall for a, b in zip(r0, r1, strict=True)]
+    calls = sum(b[2][0] - a[2][0] for a, b in zip(r0, r1, strict=True))
+    react_ms = sum(b[2][1] - a[2][1] for a, b in zip(r0, r1, strict=True))
+    plot_ms = s1["plot_ms"][s0["refreshes"]:]
+    browsers = sum(b1[pid] - b0[pid] for pid in b1 if pid in b0)
+    return {**row, "status": "measured",
+            "redraws_min": min(rates), "redraws_mean": float(np.mean(rates)),
+            "page_fps": float(np.mean(frames)),
+            "react_ms": react_ms / calls if calls else None,
+            "react_share": react_ms / 1e3 / wall / pages,
+            "server_cpu": (c1[server.pid] - c0[server.pid]) / wall,
+            "browsers_cpu": browsers / wall,
+            "refresh_median_ms": float(np.median(plot_ms)) if plot_ms else None,
+            "refresh_p95_ms": float(np.percentile(plot_ms, 95)) if plot_ms else None,
+            "refreshes_per_s": (s1["refreshes"] - s0["refreshes"]) / wall / PLOTS,
+            "scene_per_s": (s1["scene"] - s0["scene"]) / wall,
+            "achieved_speed": (s1["t"] - s0["t"]) / wall}
+
+
+def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: int = 1,
+        log: Callable[[str], None] = print) -> list[dict[str, Any]]:
+    """The ``plot_stream`` table: both paths, alternating, for each page count."""
+    base = {"window_s": window_s}
+    try:
+        import psutil  # noqa: F401
+        from playwright.sync_api import sync_playwright
+    except ImportError as err:
+        return [{**base, "path": p, "pages": n, "status": "skipped",
+                 "reason": f"not installed: {err.name}"} for n in pages for p in PATHS]
+    if not CHROMIUM.exists():
+        return [{**base, "path": p, "pages": n, "status": "skipped",
+                 "reason": f"no Chromium at {CHROMIUM}"} for n in pages for p in PATHS]
+    rows = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
+                                     args=CHROMIUM_ARGS)
+        try:
+            turn = 0
+            for rep in range(reps):
+                for n in pages:
+                    order = PATHS if turn % 2 == 0 else PATHS[::-1]  # ABBA: no path always first
+                    turn += 1
+                    for path in order:
+                        log(f"plot_stream: {path}, {n} page(s), rep {rep + 1}/{reps}")
+                        rows.append(measure(path, n, browser, window_s, warmup_s, rep))
+        finally:
+            browser.close()
+    return sorted(rows, key=lambda r: (r["pages"], PATHS.index(r["path"]), r.get("rep", 0)))
+
+
+def ratios(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per page count: stream / figure medians over the repetitions (same run)."""
+    out = []
+    for n in sorted({r["pages"] for r in rows}):
+        got = {p: [r for r in rows if r["pages"] == n and r["path"] == p
+                   and r["status"] == "measured"] for p in PATHS}
+        if not all(got.values()):
+            continue
+
+        def med(p: str, key: str, got: dict = got) -> float:
+            return float(np.median([r[key] for r in got[p]]))
+
+        out.append({"pages": n,
+                    "redraws_ratio": med("stream", "redraws_min") / med("figure", "redraws_min"),
+                    "server_cpu_ratio": med("stream", "server_cpu") / med("figure", "server_cpu"),
+                    "refresh_ms_ratio": (med("stream", "refresh_median_ms")
+                                         / med("figure", "refresh_median_ms"))})
+    return out
+
+
+COLUMNS = [("path", "plot path"), ("pages", "pages"), ("rep", "rep"),
+           ("redraws_min", "redraws/s, slowest plot"), ("redraws_mean", "redraws/s, mean"),
+           ("page_fps", "page frames/s"), ("react_ms", "Plotly.react ms"),
+           ("react_share", "page time in Plotly.react"), ("server_cpu", "server CPU (of one core)"),
+           ("browsers_cpu", "browsers CPU (cores)"), ("refresh_median_ms", "refresh median ms"),
+           ("refresh_p95_ms", "refresh p95 ms"), ("refreshes_per_s", "refreshes/s/plot"),
+           ("scene_per_s", "scene updates/s"), ("achieved_speed", "speed"), ("status", "status")]
+RATIO_COLUMNS = [("pages", "pages"), ("redraws_ratio", "redraws/s (slowest plot), stream/figure"),
+                 ("server_cpu_ratio", "server CPU, stream/figure"),
+                 ("refresh_ms_ratio", "refresh median ms, stream/figure")]
+
+
+# --- the child --------------------------------------------------------------------------------
+
+
+def _child(path: str) -> int:
+    """The dashboard on the spiral at x1; answers each "stats" line with a JSON line."""
+    answers = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)  # whatever a library prints goes to stderr, not into the answers
+    sys.stdout = sys.stderr
+    from uuv_dash import config
+    from uuv_dash.dashboard.server import Dashboard
+
+    # Long enough not to reach the end (and pause) during a measurement.
+    cfg = config.with_values(preset("spiral"), {"sim.duration": 3600.0})
+    dash = Dashboard(cfg, preset="spiral", host="127.0.0.1", port=0, speed=1.0, playing=True,
+                     plot_path=path)
+    dash.plot_ms = deque(maxlen=1_000_000)  # every refresh of the run, not just the recent
+    scene: list[float] = []
+    dash.scene.update = timed(dash.scene.update, scene)  # type: ignore[method-assign]
+    dash.start()
+    try:
+        for line in sys.stdin:
+            if line.strip() == "stop":
+                break
+            print(json.dumps({"port": dash.port, "t": dash.runner.snapshot().t,
+                              "refreshes": len(dash.plot_ms), "plot_ms": list(dash.plot_ms),
+                              "scene": len(scene)}), file=answers, flush=True)
+    finally:
+        dash.stop()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--child", choices=PATHS, required=True)
+    args = parser.parse_args(argv)
+    return _child(args.child)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

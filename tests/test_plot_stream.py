@@ -1,0 +1,163 @@
+"""The plot fast path (uuv_dash/dashboard/stream.py): the JSON it sends is a figure plotly
+accepts, equal trace for trace to the old path's (a refilled ``go.Figure`` serialised by plotly),
+through a sequence of snapshots; overlays come and go; arrays are typed arrays."""
+
+from __future__ import annotations
+
+import base64
+import json
+from typing import Any
+
+import numpy as np
+import plotly.graph_objects as go
+import plotly.io as pio
+import pytest
+from test_dashboard_plots import run_view, snapshot
+
+from uuv_dash.dashboard import plots
+from uuv_dash.dashboard.stream import LivePlot, PlotStream, encode
+
+DTYPES = {"f4": np.float32, "f8": np.float64, "i4": np.int32, "u1": np.uint8}
+
+
+def decoded(obj: Any) -> Any:
+    """``obj`` (plotly JSON) with every typed array decoded to a plain list."""
+    if isinstance(obj, dict):
+        if "bdata" in obj:
+            values = np.frombuffer(base64.b64decode(obj["bdata"]), DTYPES[obj["dtype"]])
+            if "shape" in obj:
+                values = values.reshape([int(n) for n in obj["shape"].split(",")])
+            return values.tolist()
+        return {k: decoded(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [decoded(v) for v in obj]
+    return obj
+
+
+def accepted(figure_json: str) -> dict[str, Any]:
+    """Validate with plotly (every property of every trace) and return the plain figure."""
+    fig = pio.from_json(figure_json)
+    assert isinstance(fig, go.Figure)
+    return decoded(json.loads(figure_json))
+
+
+SEQUENCE = [
+    snapshot(),
+    snapshot(ghost=run_view("backstepping", scale=30.0)),  # a comparison appears
+    snapshot(ghost=run_view("pid", n=20)),
+    snapshot(main=run_view(n=7)),  # it disappears; the window shrinks
+    snapshot(main=run_view(n=0)),  # before the first step
+    snapshot(ghost=run_view("pid")),
+]
+
+
+@pytest.mark.parametrize("key", list(plots.PLOTS))
+def test_stream_equals_the_refilled_figure_through_a_sequence(key: str) -> None:
+    new, frame = plots.PLOTS[key]
+    old, stream = new(), PlotStream(new(), config={"displayModeBar": False})
+    uids = [t.uid for t in old.data]
+    for i, snap in enumerate(SEQUENCE):
+        f = frame(snap)
+        sent = accepted(stream.update(f.traces, layout=f.layout))
+        expected = decoded(json.loads(plots.fill(old, f).to_json()))
+        assert len(sent["data"]) == len(expected["data"]), (key, i)
+        for uid, got, want in zip(uids, sent["data"], expected["data"], strict=True):
+            assert got.pop("uid") == uid  # the key, sent so that plotly.js matches traces
+            assert got == want, (key, i, want.get("name"))  # x, y, names, colours, styles
+        assert sent["layout"] == expected["layout"], (key, i)
+        assert sent["config"] == {"displayModeBar": False}
+
+
+def trace_of(figure: dict[str, Any], uid: str) -> dict[str, Any]:
+    return next(t for t in figure["data"] if t["uid"] == uid)
+
+
+def test_stream_carries_the_snapshot_as_float32_typed_arrays() -> None:
+    snap = snapshot(ghost=run_view("pid"))
+    stream = PlotStream(plots.new_thrust())
+    raw = json.loads(stream.update(plots.thrust_frame(snap).traces))
+    assert raw["data"][2]["y"]["dtype"] == "f4"
+    sent = decoded(raw)
+    t3 = trace_of(sent, "T3")
+    np.testing.assert_array_equal(t3["y"], snap.main.thrust[:, 2].astype(np.float32))
+    np.testing.assert_array_equal(t3["x"], snap.main.t.astype(np.float32))
+    assert t3["line"]["color"] == plots.THRUSTER_COLORS[2] and t3["name"] == "T3"
+    ghost = trace_of(sent, "ghost T1")
+    assert ghost["visible"] is True and ghost["name"] == "T1 (pid)"
+    assert ghost["line"]["dash"] == "dash"
+    bar = trace_of(sent, "demand now")
+    assert bar["x"] == list(plots.THRUSTERS) and bar["type"] == "bar"
+    assert bar["marker"]["color"][3] == "rgb(220,30,30)"
+
+
+def test_untouched_traces_keep_their_last_data() -> None:
+    stream = PlotStream(plots.new_error())
+    stream.update(plots.error_frame(snapshot()).traces)
+    before = stream.trace("e_y")
+    stream.update({"e_x": {"x": np.arange(3.0), "y": np.ones(3)}})
+    assert stream.trace("e_y") == before
+    assert decoded(stream.trace("e_x")["y"]) == [1.0, 1.0, 1.0]
+
+
+def test_overlays_are_added_and_removed() -> None:
+    stream = PlotStream(plots.new_error())
+    t = np.linspace(0.0, 1.0, 5)
+    stream.add_trace("preview e_x", go.Scatter(name="preview", mode="lines",
+                                               line={"dash": "dash", "color": "#888"}),
+                     data={"x": t, "y": 2 * t}, before="e_x")
+    stream.add_trace("baseline", {"name": "baseline", "mode": "lines", "xaxis": "x2",
+                                  "yaxis": "y2", "line": {"color": "grey"}})
+    assert stream.keys[0] == "preview e_x" and stream.keys[-1] == "baseline"
+    sent = accepted(stream.json())
+    preview = sent["data"][0]
+    assert preview["line"] == {"dash": "dash", "color": "#888"}
+    np.testing.assert_allclose(preview["y"], 2 * t, rtol=1e-6)
+    assert sent["data"][-1]["type"] == "scatter" and sent["data"][-1]["yaxis"] == "y2"
+    stream.remove_trace("baseline")
+    stream.update({"preview e_x": {"visible": False}})
+    sent = accepted(stream.json())
+    assert [t["uid"] for t in sent["data"]] == list(stream.keys)
+    assert "baseline" not in stream.keys and sent["data"][0]["visible"] is False
+    with pytest.raises(ValueError, match="already"):
+        stream.add_trace("e_x", {"name": "again"})
+    with pytest.raises(KeyError, match="no trace 'nope'"):
+        stream.update({"nope": {"y": t}})
+    with pytest.raises(KeyError, match="no trace 'nope'"):
+        stream.remove_trace("nope")
+
+
+def test_heatmap_z_is_sent_with_its_shape() -> None:
+    z = np.arange(12.0).reshape(3, 4)
+    stream = PlotStream(go.Figure(go.Heatmap(uid="active", colorscale="Reds")))
+    raw = json.loads(stream.update({"active": {"z": z, "x": ["u", "v", "w", "r"],
+                                               "y": np.arange(3)}}))
+    assert raw["data"][0]["z"]["shape"] == "3, 4" and raw["data"][0]["z"]["dtype"] == "f4"
+    assert raw["data"][0]["y"]["dtype"] == "i4"  # int64 narrowed, as plotly.py does
+    sent = accepted(json.dumps(raw))
+    assert sent["data"][0]["z"] == z.tolist() and sent["data"][0]["x"] == ["u", "v", "w", "r"]
+
+
+def test_encode_keeps_lists_and_empties_and_nan_in_layout_becomes_null() -> None:
+    assert encode(["a", "b"]) == ["a", "b"] and encode(np.array([])) == []
+    assert encode(np.array(["a"])) == ["a"]
+    assert encode({"color": np.array([1.0])})["color"]["dtype"] == "f4"
+    stream = PlotStream(plots.new_error())
+    doc = json.loads(stream.update(layout={"yaxis": {"range": [float("nan"), 1.0]}}))
+    assert doc["layout"]["yaxis"]["range"] == [None, 1.0]
+    assert doc["layout"]["yaxis"]["title"]["text"] == "position (m)"  # merged, not replaced
+
+
+def test_live_plot_puts_the_stream_json_on_the_viser_handle() -> None:
+    import viser
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        live = LivePlot(server.gui, plots.new_jump(), aspect=0.8)
+        f = plots.jump_frame(snapshot())
+        live.update(f.traces, layout=f.layout)
+        assert live.handle._plotly_json_str == live.stream.json()
+        accepted(live.handle._plotly_json_str)
+        live.remove_trace("ghost u jump")
+        assert "ghost u jump" not in live.handle._plotly_json_str
+    finally:
+        server.stop()
