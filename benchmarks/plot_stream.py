@@ -78,7 +78,8 @@ COUNTER_JS = """() => {
   attach();
   setInterval(() => { wrap(); attach(); }, 250);
 }"""
-READ_JS = "() => [window.__redraws.slice(), window.__frames, window.__react.slice()]"
+READ_JS = ("() => [window.__redraws.slice(), window.__frames, window.__react.slice(), "
+           "performance.now()]")
 
 
 def _wait(what: str, pred: Callable[[], Any], timeout: float = 90.0) -> Any:
@@ -131,12 +132,17 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
             server = psutil.Process(child.proc.pid)
             chrome = [p for p in psutil.Process().children(recursive=True)
                       if "chrom" in p.name().lower()]
-            s0, c0, b0 = json.loads(child.ask("stats")), _cpu_s([server]), _cpu_s(chrome)
-            r0, w0 = [tab.evaluate(READ_JS) for tab in tabs], time.perf_counter()
+            # Each source is read on its own clock (a page answers late when it is busy): the
+            # pages' counts over their performance.now(), the child's over its monotonic
+            # clock, the CPU times over the parent's.
+            w0, c0, b0 = time.perf_counter(), _cpu_s([server]), _cpu_s(chrome)
+            s0 = json.loads(child.ask("stats"))
+            r0 = [tab.evaluate(READ_JS) for tab in tabs]
             time.sleep(window_s)
             r1 = [tab.evaluate(READ_JS) for tab in tabs]
-            s1, c1, b1 = json.loads(child.ask("stats")), _cpu_s([server]), _cpu_s(chrome)
-            wall = time.perf_counter() - w0
+            s1 = json.loads(child.ask("stats"))
+            w1, c1, b1 = time.perf_counter(), _cpu_s([server]), _cpu_s(chrome)
+            wall = w1 - w0
         except Exception as err_:  # reported in the table; the other rows still run
             child.kill()
             return {**row, "status": "skipped", "reason": f"{type(err_).__name__}: {err_}"}
@@ -144,25 +150,27 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
             for ctx in contexts:
                 ctx.close()
         child.stop()
-    rates = [(b[0][i] - a[0][i]) / wall for a, b in zip(r0, r1, strict=True)
+    spans = [(b[3] - a[3]) / 1e3 for a, b in zip(r0, r1, strict=True)]  # s, per page
+    rates = [(b[0][i] - a[0][i]) / span for a, b, span in zip(r0, r1, spans, strict=True)
              for i in range(PLOTS)]
-    frames = [(b[1] - a[1]) / wall for a, b in zip(r0, r1, strict=True)]
+    frames = [(b[1] - a[1]) / span for a, b, span in zip(r0, r1, spans, strict=True)]
     calls = sum(b[2][0] - a[2][0] for a, b in zip(r0, r1, strict=True))
     react_ms = sum(b[2][1] - a[2][1] for a, b in zip(r0, r1, strict=True))
+    child_s = s1["clock"] - s0["clock"]
     plot_ms = s1["plot_ms"][s0["refreshes"]:]
     browsers = sum(b1[pid] - b0[pid] for pid in b1 if pid in b0)
     return {**row, "status": "measured",
             "redraws_min": min(rates), "redraws_mean": float(np.mean(rates)),
             "page_fps": float(np.mean(frames)),
             "react_ms": react_ms / calls if calls else None,
-            "react_share": react_ms / 1e3 / wall / pages,
+            "react_share": react_ms / 1e3 / sum(spans),
             "server_cpu": (c1[server.pid] - c0[server.pid]) / wall,
             "browsers_cpu": browsers / wall,
             "refresh_median_ms": float(np.median(plot_ms)) if plot_ms else None,
             "refresh_p95_ms": float(np.percentile(plot_ms, 95)) if plot_ms else None,
-            "refreshes_per_s": (s1["refreshes"] - s0["refreshes"]) / wall / PLOTS,
-            "scene_per_s": (s1["scene"] - s0["scene"]) / wall,
-            "achieved_speed": (s1["t"] - s0["t"]) / wall}
+            "refreshes_per_s": (s1["refreshes"] - s0["refreshes"]) / child_s / PLOTS,
+            "scene_per_s": (s1["scene"] - s0["scene"]) / child_s,
+            "achieved_speed": (s1["t"] - s0["t"]) / child_s}
 
 
 def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: int = 1,
@@ -183,11 +191,10 @@ def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: i
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
                                      args=CHROMIUM_ARGS)
         try:
-            turn = 0
             for rep in range(reps):
-                for n in pages:
-                    order = PATHS if turn % 2 == 0 else PATHS[::-1]  # ABBA: no path always first
-                    turn += 1
+                for i, n in enumerate(pages):
+                    # Which path goes first alternates, per page count and across page counts.
+                    order = PATHS if (rep + i) % 2 == 0 else PATHS[::-1]
                     for path in order:
                         log(f"plot_stream: {path}, {n} page(s), rep {rep + 1}/{reps}")
                         rows.append(measure(path, n, browser, window_s, warmup_s, rep))
@@ -251,7 +258,8 @@ def _child(path: str) -> int:
         for line in sys.stdin:
             if line.strip() == "stop":
                 break
-            print(json.dumps({"port": dash.port, "t": dash.runner.snapshot().t,
+            print(json.dumps({"port": dash.port, "clock": time.monotonic(),
+                              "t": dash.runner.snapshot().t,
                               "refreshes": len(dash.plot_ms), "plot_ms": list(dash.plot_ms),
                               "scene": len(scene)}), file=answers, flush=True)
     finally:

@@ -55,21 +55,21 @@ SEQUENCE = [
 def test_stream_equals_the_refilled_figure_through_a_sequence(key: str) -> None:
     new, frame = plots.PLOTS[key]
     old, stream = new(), PlotStream(new(), config={"displayModeBar": False})
-    uids = [t.uid for t in old.data]
     for i, snap in enumerate(SEQUENCE):
         f = frame(snap)
         sent = accepted(stream.update(f.traces, layout=f.layout))
         expected = decoded(json.loads(plots.fill(old, f).to_json()))
         assert len(sent["data"]) == len(expected["data"]), (key, i)
-        for uid, got, want in zip(uids, sent["data"], expected["data"], strict=True):
-            assert got.pop("uid") == uid  # the key, sent so that plotly.js matches traces
+        for j, (got, want) in enumerate(zip(sent["data"], expected["data"], strict=True)):
+            # A plain uid of the stream's own: plotly.js builds CSS selectors from uids.
+            assert got.pop("uid") == f"trace{j + 1}"
             assert got == want, (key, i, want.get("name"))  # x, y, names, colours, styles
         assert sent["layout"] == expected["layout"], (key, i)
         assert sent["config"] == {"displayModeBar": False}
 
 
-def trace_of(figure: dict[str, Any], uid: str) -> dict[str, Any]:
-    return next(t for t in figure["data"] if t["uid"] == uid)
+def trace_of(figure: dict[str, Any], stream: PlotStream, key: str) -> dict[str, Any]:
+    return figure["data"][stream.keys.index(key)]
 
 
 def test_stream_carries_the_snapshot_as_float32_typed_arrays() -> None:
@@ -78,14 +78,14 @@ def test_stream_carries_the_snapshot_as_float32_typed_arrays() -> None:
     raw = json.loads(stream.update(plots.thrust_frame(snap).traces))
     assert raw["data"][2]["y"]["dtype"] == "f4"
     sent = decoded(raw)
-    t3 = trace_of(sent, "T3")
+    t3 = trace_of(sent, stream, "T3")
     np.testing.assert_array_equal(t3["y"], snap.main.thrust[:, 2].astype(np.float32))
     np.testing.assert_array_equal(t3["x"], snap.main.t.astype(np.float32))
     assert t3["line"]["color"] == plots.THRUSTER_COLORS[2] and t3["name"] == "T3"
-    ghost = trace_of(sent, "ghost T1")
+    ghost = trace_of(sent, stream, "ghost T1")
     assert ghost["visible"] is True and ghost["name"] == "T1 (pid)"
     assert ghost["line"]["dash"] == "dash"
-    bar = trace_of(sent, "demand now")
+    bar = trace_of(sent, stream, "demand now")
     assert bar["x"] == list(plots.THRUSTERS) and bar["type"] == "bar"
     assert bar["marker"]["color"][3] == "rgb(220,30,30)"
 
@@ -116,8 +116,11 @@ def test_overlays_are_added_and_removed() -> None:
     stream.remove_trace("baseline")
     stream.update({"preview e_x": {"visible": False}})
     sent = accepted(stream.json())
-    assert [t["uid"] for t in sent["data"]] == list(stream.keys)
-    assert "baseline" not in stream.keys and sent["data"][0]["visible"] is False
+    assert [t["name"] for t in sent["data"]][:2] == ["preview", "e_x"]
+    assert len(sent["data"]) == 9 and "baseline" not in stream.keys
+    # uids follow the trace, never reused: plotly.js can tell which trace went away
+    assert [t["uid"] for t in sent["data"]][:2] == ["trace9", "trace1"]
+    assert sent["data"][0]["visible"] is False
     with pytest.raises(ValueError, match="already"):
         stream.add_trace("e_x", {"name": "again"})
     with pytest.raises(KeyError, match="no trace 'nope'"):
@@ -161,3 +164,11 @@ def test_live_plot_puts_the_stream_json_on_the_viser_handle() -> None:
         assert "ghost u jump" not in live.handle._plotly_json_str
     finally:
         server.stop()
+
+
+def test_unknown_plot_path_is_rejected_by_name() -> None:
+    from uuv_dash.config import RunConfig
+    from uuv_dash.dashboard.server import Dashboard
+
+    with pytest.raises(ValueError, match="plot_path must be one of stream, figure"):
+        Dashboard(RunConfig(), port=0, plot_path="svg")

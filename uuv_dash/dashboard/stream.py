@@ -18,8 +18,9 @@ redraw (toggling ``visible`` on a trace that is always there does not).
     stream.remove_trace("baseline")
     send(handle, stream.json())                     # or LivePlot, which does both
 
-A trace's key is its ``uid`` (else its ``name``); the key is also sent as the trace's ``uid``
-so that plotly.js keeps per-trace state (legend toggles) across updates.
+A trace's key is its ``uid`` (else its ``name``). Each trace is sent with a plain uid of its own
+(``trace1``, ``trace2``, ... never reused), so that plotly.js matches traces across updates and
+knows which one was removed.
 """
 
 from __future__ import annotations
@@ -160,6 +161,7 @@ class PlotStream:
         # Once: plotly's own serialisation of the styling (uids kept: they are the keys).
         plain = json.loads(fig.to_json(remove_uids=False))
         self._traces: dict[str, _Trace] = {}
+        self._uids = 0
         for trace in plain.get("data", []):
             self._insert(trace, before=None)
         layout = plain.get("layout", {})
@@ -182,7 +184,10 @@ class PlotStream:
             raise ValueError("a streamed trace needs a uid or a name (its key)")
         if key in self._traces:
             raise ValueError(f"trace key {key!r} is already in the figure")
-        props["uid"] = key
+        # plotly.js builds CSS selectors from uids (".cb" + uid on cleanup): a key such as
+        # "+1 saturation" would throw there, so the wire uid is a plain one of our own.
+        self._uids += 1
+        props["uid"] = f"trace{self._uids}"
         trace = _Trace(props)
         if before is None:
             self._traces[key] = trace
