@@ -8,9 +8,11 @@ writes only the changed traces' data, as plotly.js typed arrays
 (``{"dtype": "f4", "bdata": <base64>}``, the form plotly.py itself emits, decoded natively by
 plotly.js >= 2.28), and the figure JSON is assembled from pre-serialised pieces.
 
-viser's client hands each new JSON to ``Plotly.react`` with the same layout, so the browser
-recomputes and redraws only the data; adding or removing a trace costs that plot one full
-redraw (toggling ``visible`` on a trace that is always there does not).
+viser's client hands each new JSON to ``Plotly.react``. The layout and config stay identical
+between updates, so plotly.js never rebuilds the plot from scratch (a changed config would);
+it does redraw the plot's traces and axes on every data change (its ``react`` treats any data
+change as a replot), which is the browser's cost per update, however few points change.
+Adding or removing a trace costs the same.
 
     stream = PlotStream(fig)                        # fig: a go.Figure, trace uids as keys
     stream.update({"T1": {"x": t, "y": thrust[:, 0]}}, layout={"yaxis": {"range": [-2, 2]}})
@@ -203,10 +205,10 @@ class PlotStream:
         """Add a trace (e.g. a dashed preview) styled by ``trace`` (a plotly trace object,
         validated once here, or a plain dict of trace properties), with optional first data.
 
-        ``before``: key of the trace to draw it under (default: on top). Costs the browser one
-        full redraw of this plot; for an overlay that comes and goes often, add it once and
-        toggle ``{"visible": False}`` instead. On a subplot, name its axes in the style
-        (``xaxis="x2", yaxis="y2"``).
+        ``before``: key of the trace to draw it under (default: on top). In the browser this
+        costs what any update costs (one redraw of the plot); on the server, an overlay that
+        comes and goes often can as well be added once and toggled with ``{"visible": ...}``.
+        On a subplot, name its axes in the style (``xaxis="x2", yaxis="y2"``).
         """
         if isinstance(trace, Mapping):
             plain = json.loads(_dumps(encode(dict(trace))))
