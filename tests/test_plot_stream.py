@@ -148,6 +148,10 @@ def test_encode_keeps_lists_and_empties_and_nan_in_layout_becomes_null() -> None
     doc = json.loads(stream.update(layout={"yaxis": {"range": [float("nan"), 1.0]}}))
     assert doc["layout"]["yaxis"]["range"] == [None, 1.0]
     assert doc["layout"]["yaxis"]["title"]["text"] == "position (m)"  # merged, not replaced
+    doc = json.loads(stream.update(layout={"yaxis": {"range": [np.float32(-2), np.int64(3)]},
+                                           "xaxis": {"tickvals": np.array([0.5, np.inf])}}))
+    assert doc["layout"]["yaxis"]["range"] == [-2.0, 3]
+    assert doc["layout"]["xaxis"]["tickvals"] == [0.5, None]
 
 
 def test_live_plot_puts_the_stream_json_on_the_viser_handle() -> None:

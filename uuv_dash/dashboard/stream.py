@@ -107,12 +107,20 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+def _plain(obj: Any) -> Any:
+    """numpy scalars and arrays left in a layout patch or a property, as JSON values."""
+    if isinstance(obj, np.generic | np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"cannot send a {type(obj).__name__} to plotly.js: {obj!r}")
+
+
 def _dumps(obj: Any) -> str:
     """Compact JSON; a non-finite number (rare: a NaN in a layout patch) is sent as null."""
     try:
-        return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_plain)
     except ValueError:
-        return json.dumps(_finite(obj), separators=(",", ":"), allow_nan=False)
+        return json.dumps(_finite(json.loads(json.dumps(obj, default=_plain))),
+                          separators=(",", ":"), allow_nan=False)
 
 
 def _key_json(name: str) -> str:
