@@ -63,10 +63,14 @@ def spec(
     length: int | None = None,
     unit: str = "",
     help: str = "",
+    log: bool = False,
 ) -> Any:
-    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``)."""
+    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``).
+
+    ``log`` marks a weight or gain whose useful values span decades: searches (``tune``,
+    ``sweep --sample``) draw it on a log scale."""
     meta = {"lo": lo, "hi": hi, "open_lo": open_lo, "choices": choices, "length": length,
-            "unit": unit, "help": help}
+            "unit": unit, "help": help, "log": log}
     if dataclasses.is_dataclass(default):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
@@ -293,8 +297,10 @@ class MpcConfig(Section):
 
     np: int = spec(10, lo=1, hi=100, help="prediction horizon Np (samples)")
     nc: int = spec(5, lo=1, hi=100, help="control horizon Nc (free increments)")
-    q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi")
-    r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr")
+    q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi",
+                   log=True)
+    r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr",
+                   log=True)
     sample_time: float = spec(0.1, lo=0.005, hi=2.0, unit="s", help="control period T")
 
     def _consistency(self) -> None:
@@ -306,9 +312,11 @@ class MpcConfig(Section):
 class SmcConfig(Section):
     """Adaptive sliding-mode velocity loop (eqs. 20-26; implementable form in docs/paper.md)."""
 
-    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda")
-    k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)")
-    gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma")
+    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda", log=True)
+    k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)",
+                   log=True)
+    gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma",
+                       log=True)
     feedforward: bool = spec(True, help="use the command's rate nu_c_dot in tau_eq")
     command_hold: str = spec("ramp", choices=("ramp", "step"),
                              help="ramp: interpolate nu_c across the period; step: hold it")
@@ -338,16 +346,16 @@ class LimitsConfig(Section):
 class BacksteppingConfig(Section):
     """Kinematic backstepping gains k1 (x, y), k2 (z), k3 (psi); the paper uses 12 for all."""
 
-    k: Vec3 = spec((12.0, 12.0, 12.0), lo=0.0, hi=1e4, unit="1/s")
+    k: Vec3 = spec((12.0, 12.0, 12.0), lo=0.0, hi=1e4, unit="1/s", log=True)
 
 
 @dataclass(frozen=True)
 class PidConfig(Section):
     """Force-level PID on the earth-frame pose error (paper: kp = 100, ki = 5, kd = 1)."""
 
-    kp: Vec4 = spec((100.0, 100.0, 100.0, 100.0), lo=0.0, hi=1e7)
-    ki: Vec4 = spec((5.0, 5.0, 5.0, 5.0), lo=0.0, hi=1e7)
-    kd: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e7)
+    kp: Vec4 = spec((100.0, 100.0, 100.0, 100.0), lo=0.0, hi=1e7, log=True)
+    ki: Vec4 = spec((5.0, 5.0, 5.0, 5.0), lo=0.0, hi=1e7, log=True)
+    kd: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e7, log=True)
 
 
 @dataclass(frozen=True)
@@ -613,3 +621,83 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     except (ValueError, RecursionError):  # not JSON: a bare word
         value = raw
     return path.strip(), value
+
+
+# ---------------------------------------------------------------------------------------------
+# Dotted paths: ``section.field`` or ``section.field[i]``, as ``with_values`` and ``--set`` take
+# ---------------------------------------------------------------------------------------------
+
+
+def split_path(dotted: str) -> tuple[list[str], int | None]:
+    """``"limits.nu_max[0]"`` -> ``(["limits", "nu_max"], 0)``, ``"mpc.np"`` -> ``(["mpc", "np"],
+    None)``. Only the syntax is checked (ConfigError naming ``dotted``), not that it exists."""
+    key_path, index = dotted, None
+    if dotted.endswith("]") and "[" in dotted:
+        key_path, _, idx = dotted[:-1].rpartition("[")
+        if not idx.isdigit():
+            raise ConfigError(dotted, "index must be a whole number")
+        index = int(idx)
+    parts = key_path.split(".")
+    if not all(parts):
+        raise ConfigError(dotted, "expected SECTION.FIELD or SECTION.FIELD[i]")
+    return parts, index
+
+
+def get_path(cfg: RunConfig, dotted: str) -> Any:
+    """The value at ``dotted`` in ``cfg`` (a tuple for a whole vector)."""
+    parts, index = split_path(dotted)
+    node: Any = cfg
+    for depth, part in enumerate(parts):
+        if not dataclasses.is_dataclass(node) or part not in {f.name for f in
+                                                              dataclasses.fields(node)}:
+            raise ConfigError(".".join(parts[: depth + 1]), "unknown key")
+        node = getattr(node, part)
+    if index is not None:
+        if not isinstance(node, tuple) or index >= len(node):
+            raise ConfigError(dotted, "index out of range")
+        node = node[index]
+    return node
+
+
+def _type_name(tp: Any) -> str:
+    if tp in (float, int, bool, str):
+        return tp.__name__
+    if typing.get_origin(tp) is Literal:
+        return "str"
+    return "list"
+
+
+def path_meta(dotted: str) -> dict[str, Any]:
+    """Field metadata at ``dotted`` (``lo``, ``hi``, ``open_lo``, ``unit``, ``help``, ``choices``,
+    ``log``) with ``type`` (of one value: float, int, bool, str, list), ``length`` (of a whole
+    vector, else None) and ``default`` (the schema's). Reference fields are looked up in every
+    reference kind. Unknown paths raise ConfigError naming the path."""
+    parts, index = split_path(dotted)
+    meta: dict[str, Any] = {}
+    tp: Any = RunConfig
+    default: Any = None
+    for depth, part in enumerate(parts):
+        kinds = list(REFERENCE_KINDS.values()) if typing.get_origin(tp) in (
+            Union, types.UnionType) else [tp]
+        owner = next((k for k in kinds if dataclasses.is_dataclass(k)
+                      and part in {f.name for f in dataclasses.fields(k)}), None)
+        if owner is None:
+            raise ConfigError(".".join(parts[: depth + 1]), "unknown key")
+        f = next(f for f in dataclasses.fields(owner) if f.name == part)
+        meta, tp, default = dict(f.metadata), _hints(owner)[part], getattr(owner(), part)
+    args = typing.get_args(tp)
+    vector = typing.get_origin(tp) is tuple
+    if vector:
+        length = meta.get("length") if len(args) == 2 and args[1] is Ellipsis else len(args)
+        item = args[0]
+    else:
+        length, item = None, tp
+    if index is not None:
+        if not vector or (length is not None and index >= length):
+            raise ConfigError(dotted, "index out of range")
+        default = default[index] if index < len(default) else None
+        length = None
+    out = {k: meta.get(k) for k in ("lo", "hi", "open_lo", "unit", "help", "choices", "log")}
+    out.update(type=_type_name(item) if (index is not None or not vector) else "list",
+               item=_type_name(item), length=length, default=default)
+    return out
