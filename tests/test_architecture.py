@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 CORE = ("config", "vehicle", "allocation", "reference", "mpc", "smc", "baselines", "sim",
-        "metrics", "cli", "files", "reproduce")
+        "metrics", "cli", "files", "reproduce", "batch", "sweep", "tune")
 
 
 def test_core_imports_neither_viser_nor_plotly() -> None:

@@ -1,4 +1,5 @@
-"""Headless command line: ``python -m uuv_dash run PRESET.json`` and ``reproduce``.
+"""Headless command line: ``python -m uuv_dash run PRESET.json``, ``reproduce``, ``sweep``,
+``tune``.
 
 Exit codes: 0 success, 2 bad input (unreadable file, bad ``--set``, invalid config: one line
 naming the field, no traceback), 3 the simulation diverged (non-finite plant state).
@@ -118,6 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="reproduction", help="output folder")
     rep.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
     rep.set_defaults(func=cmd_reproduce)
+    from uuv_dash import sweep, tune  # their options and commands live in their modules
+
+    sweep.add_parser(sub)
+    tune.add_parser(sub)
     return parser
 
 

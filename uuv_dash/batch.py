@@ -1,0 +1,317 @@
+"""Batch evaluation: one pure function from a config to its metrics, and engines that run many.
+
+``evaluate(config_json)`` is the unit of work of sweeps, tuning and the dashboard's previews.
+It is a top-level function of JSON in, plain dict out, with no shared state, so any worker
+process can import it by name (safe under ``spawn`` and ``forkserver``). A run is a pure
+function of its config (the noise is seeded), so ``result["metrics"]`` is bitwise the same in
+any process, engine or order; the solver's wall-clock times, which are not, are kept apart in
+``result["timing"]``.
+
+Engines share one interface, :class:`Engine`: ``imap(jobs)`` yields ``(index, result)`` as the
+runs finish, in any order, and never raises for a run (a run that fails is a result with its
+status). Faults of the machinery are absorbed: the local pool is replaced when a worker dies
+and the lost runs are run again; Dask re-runs the tasks of a lost worker itself.
+
+This module imports no numerical code at import time: a worker sets its BLAS thread count in
+the initializer before numpy loads.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+TIMING_KEYS = ("solve_time_ms",)
+"""Metrics measured on the wall clock: kept out of ``result["metrics"]`` (not reproducible)."""
+MAX_ATTEMPTS = 3
+"""Times a run is started before a worker death during it is taken as the run's own fault."""
+STATUSES = ("ok", "diverged", "error")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run: a config JSON document and an optional controller override."""
+
+    config_json: str
+    controller: str | None = None
+
+
+def worker_init() -> None:
+    """Prepare a worker process: one BLAS thread (the QPs are small: a threaded BLAS only adds
+    hand-off latency and fights the other workers for cores), Ctrl-C left to the driver, and
+    the compiled kernels loaded once (not by the first run)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    with contextlib.suppress(ValueError):  # not the main thread (a Dask plugin): the nanny's
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from uuv_dash.sim import compile_kernels
+
+    compile_kernels()
+
+
+def evaluate(config_json: str, controller: str | None = None) -> dict[str, Any]:
+    """Simulate one config; never raises.
+
+    Returns ``{"status", "error", "metrics", "timing", "wall_s"}``: ``status`` is ``"ok"``,
+    ``"diverged"`` (non-finite plant state; the metrics describe the run up to there) or
+    ``"error"`` (the config was refused or the run raised; ``error`` says why, ``metrics`` is
+    None); ``metrics`` is ``uuv_dash.metrics.metrics`` with non-finite floats as None and
+    without the ``TIMING_KEYS``, which are in ``timing``; ``wall_s`` is the run's wall time.
+    """
+    from uuv_dash import config as cfgmod
+    from uuv_dash.metrics import json_safe, metrics
+    from uuv_dash.sim import run_config
+
+    start = time.perf_counter()
+    try:
+        cfg = cfgmod.loads(config_json)
+        records = run_config(cfg, controller)
+        m = json_safe(metrics(records, cfg, controller))
+    except Exception as err:  # a failed run is a row with its cause
+        return {"status": "error", "error": f"{type(err).__name__}: {err}", "metrics": None,
+                "timing": {}, "wall_s": time.perf_counter() - start}
+    timing = {k: m.pop(k) for k in TIMING_KEYS if k in m}
+    return {"status": "diverged" if m.get("diverged") else "ok", "error": None, "metrics": m,
+            "timing": timing, "wall_s": time.perf_counter() - start}
+
+
+def _lost(error: str) -> dict[str, Any]:
+    return {"status": "error", "error": error, "metrics": None, "timing": {}, "wall_s": 0.0}
+
+
+class Engine(Protocol):
+    """Runs jobs on workers. ``imap`` yields ``(index into jobs, evaluate's result)`` as runs
+    finish; closing the iterator early (``break``, Ctrl-C) cancels what has not run."""
+
+    workers: int
+
+    def imap(self, jobs: Iterable[Job]) -> Iterator[tuple[int, dict[str, Any]]]: ...
+
+    def worker_pids(self) -> list[int]: ...
+
+    def close(self) -> None: ...
+
+    def __enter__(self) -> Engine: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+class _Context:
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+def default_workers() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _mp_context() -> multiprocessing.context.BaseContext:
+    # forkserver where there is one: a fork of a clean server process, never of a driver that
+    # may hold threads and locks (the dashboard); spawn elsewhere. Both import evaluate by name.
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    return multiprocessing.get_context(method)
+
+
+class LocalEngine(_Context):
+    """A ``ProcessPoolExecutor`` of ``workers`` processes (default: the cores), started on first
+    use and kept across ``imap`` calls. A pool broken by a dead worker is replaced and the runs
+    it lost are submitted again, each up to ``MAX_ATTEMPTS`` times in all."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers or default_workers()
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        self.restarts = 0
+        """Pools replaced after a worker died."""
+        self._pool: cf.ProcessPoolExecutor | None = None
+
+    def _executor(self) -> cf.ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = cf.ProcessPoolExecutor(self.workers, mp_context=_mp_context(),
+                                                initializer=worker_init)
+        return self._pool
+
+    def start(self) -> LocalEngine:
+        """Start the workers now (they also start on first use) and wait until they are ready."""
+        pool = self._executor()
+        for f in [pool.submit(os.getpid) for _ in range(self.workers)]:
+            f.result()
+        return self
+
+    def worker_pids(self) -> list[int]:
+        procs = getattr(self._pool, "_processes", None) or {}
+        return sorted(procs)
+
+    def imap(self, jobs: Iterable[Job]) -> Iterator[tuple[int, dict[str, Any]]]:
+        todo = list(jobs)
+        attempts = [0] * len(todo)
+        queue = list(range(len(todo)))
+        finished = False
+        try:
+            while queue:
+                pool = self._executor()
+                pending: dict[cf.Future[dict[str, Any]], int] = {}
+                for n, i in enumerate(queue):
+                    try:
+                        pending[pool.submit(evaluate, todo[i].config_json,
+                                            todo[i].controller)] = i
+                    except cf.process.BrokenProcessPool:  # it broke while we were submitting
+                        queue = queue[n:]
+                        break
+                    attempts[i] += 1
+                else:
+                    queue = []
+                lost = []
+                for fut in cf.as_completed(pending):
+                    try:
+                        result = fut.result()
+                    except cf.process.BrokenProcessPool:
+                        # A worker died: every run of this pool not yet returned is lost.
+                        lost.append(pending[fut])
+                        continue
+                    yield pending[fut], result
+                if lost or queue:
+                    self._replace_pool()
+                for i in sorted(lost):
+                    if attempts[i] >= MAX_ATTEMPTS:
+                        yield i, _lost(f"a worker died {attempts[i]} times while it was queued "
+                                       "or running")
+                    else:
+                        queue.append(i)
+                queue.sort()
+            finished = True
+        finally:
+            if not finished:
+                self._abort()
+
+    def _replace_pool(self) -> None:
+        self.restarts += 1
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = None
+
+    def _abort(self) -> None:
+        """Stop now: cancel the queue and end the workers (they hold only a run each)."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+def _kernels_plugin() -> Any:
+    """A Dask worker plugin running :func:`worker_init` once on every worker, present and
+    future (a worker that a nanny restarts after a crash gets it again). Built on call: the
+    base class is Dask's, and this module must import without Dask."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class KernelsPlugin(WorkerPlugin):
+        name = "uuv-dash-kernels"
+        idempotent = True
+
+        def setup(self, worker: Any) -> None:
+            worker_init()
+
+    return KernelsPlugin()
+
+
+class DaskEngine(_Context):
+    """A Dask ``distributed.Client``: on an existing cluster (``scheduler="tcp://HOST:PORT"``) or
+    on a ``LocalCluster`` of ``workers`` single-threaded processes, each under a nanny that
+    restarts it if it dies. Tasks lost with a worker are re-run by the scheduler (up to
+    ``distributed.scheduler.allowed-failures`` times); a task also gets ``retries``."""
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None,
+                 retries: int = 2) -> None:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as err:  # the extra is not installed
+            raise RuntimeError("the dask engine needs the 'dask' extra: "
+                               "pip install 'uuv-dash[dask]'") from err
+        self.retries = retries
+        self._cluster = None
+        if scheduler:
+            self._client = Client(scheduler, timeout="20s")
+        else:
+            # Workers inherit the environment: one BLAS thread before their numpy loads.
+            os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+            self._cluster = LocalCluster(n_workers=workers or default_workers(),
+                                         threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=40)
+            self._client = Client(self._cluster)
+        self._client.register_plugin(_kernels_plugin())
+        self.workers = workers or max(1, len(self._client.scheduler_info()["workers"]))
+
+    @property
+    def client(self) -> Any:
+        return self._client
+
+    def worker_pids(self) -> list[int]:
+        return sorted(self._client.run(os.getpid).values())
+
+    def imap(self, jobs: Iterable[Job]) -> Iterator[tuple[int, dict[str, Any]]]:
+        from distributed import as_completed
+
+        futures = {}
+        for i, job in enumerate(jobs):
+            # pure=False: every call is its own task, even for two equal configs.
+            fut = self._client.submit(evaluate, job.config_json, job.controller, pure=False,
+                                      retries=self.retries)
+            futures[fut] = i
+        done_ok = False
+        try:
+            for fut in as_completed(list(futures)):
+                i = futures[fut]
+                try:
+                    yield i, fut.result()
+                except Exception as err:  # the task failed past its retries
+                    yield i, _lost(f"{type(err).__name__}: {err}")
+            done_ok = True
+        finally:
+            if not done_ok:
+                self._client.cancel(list(futures))
+
+    def close(self) -> None:
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+ENGINES = ("local", "dask")
+
+
+def make_engine(kind: str = "local", workers: int | None = None,
+                scheduler: str | None = None) -> LocalEngine | DaskEngine:
+    """The engine ``kind`` (``local`` or ``dask``); ``scheduler`` implies dask."""
+    if scheduler or kind == "dask":
+        return DaskEngine(workers, scheduler)
+    if kind != "local":
+        raise ValueError(f"unknown engine {kind!r} (known: {', '.join(ENGINES)})")
+    return LocalEngine(workers)

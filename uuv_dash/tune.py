@@ -1,0 +1,507 @@
+"""``python -m uuv_dash tune PRESET[,PRESET...]``: multi-objective tuning of gains on Optuna.
+
+The driver owns the study (ask-and-tell); the runs go to an engine (``uuv_dash.batch``), a
+batch of ``engine.workers`` trials at a time, told back in trial order, so a seeded study is
+the same whatever the order in which runs finish. Each trial runs on every preset, and each
+objective (minimised) takes the worst preset. The hard requirements are Optuna constraints
+(feasible when every value is <= 0), not penalties: no command-limit violation, no divergence,
+no solver failure and, unless ``--thrust-limit none``, every |normalised thrust| <= 1.
+
+Search ranges come from the schema (``config.path_meta``): a field marked ``log`` (weights,
+gains) spans one decade either side of its schema default on a log scale, within its bounds;
+any other field its schema bounds, if they are finite and narrow. ``--range`` narrows either.
+
+For the dashboard and scripts: :func:`run_study` runs in any thread, reports each finished
+trial through a callback and stops when an event is set. The study lives in its storage
+(SQLite under ``--out`` by default): running the same command again continues it, and trials a
+killed driver left running are evaluated again first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+import threading
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from uuv_dash import config as cfgmod
+from uuv_dash.batch import Engine, Job, make_engine
+from uuv_dash.files import write_atomic
+from uuv_dash.sweep import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    BadInputError,
+    Progress,
+    Range,
+    add_engine_options,
+    check_engine_options,
+    check_field,
+    load_base,
+    parse_range,
+)
+
+if TYPE_CHECKING:
+    import optuna
+
+DEFAULT_PARAMS = ("mpc.q", "mpc.r", "smc.lam", "smc.k")
+DEFAULT_OBJECTIVES = ("rms_position_error_after_5s_m", "peak_thrust_norm")
+OBJECTIVE_METRICS = (
+    "peak_thrust_norm", "peak_thrust_norm_first_5s", "saturated_fraction",
+    "final_position_error_m", "rms_position_error_m", "rms_position_error_after_5s_m",
+    "final_heading_error_rad", "solver_failures", "max_abs_nu_cmd", "max_abs_dnu_cmd",
+    "cmd_limit_violations",
+)
+"""Metrics an objective can be (vectors count by their largest |element|): the reproducible
+numeric ones (``docs/metrics.md``); solver times are wall-clock and cannot be."""
+CONSTRAINTS = ("cmd_limit_violations", "diverged", "solver_failures", "thrust_over_limit")
+SAMPLERS = ("tpe", "nsga2")
+LOG_SPAN = 10.0
+"""A log-scale field is searched from its default / LOG_SPAN to its default x LOG_SPAN."""
+FAILED = 1e12
+"""Objective and constraint value of a run without metrics (refused config, crash)."""
+
+
+# --- the specification ------------------------------------------------------------------------
+
+
+def search_ranges(params: Sequence[str], narrowed: Sequence[Range] = ()) -> list[Range]:
+    """One Range per scalar of ``params`` (vectors per element), from the schema, with
+    ``narrowed`` (parsed ``--range``, one per element) replacing the default of its element."""
+    out: list[Range] = []
+    for name in params:
+        meta = check_field(name, "--params")
+        if meta["item"] not in ("float", "int"):
+            raise BadInputError(f"--params {name}: cannot tune a {meta['item']} field")
+        if meta["type"] == "list" and meta["length"] is None:
+            raise BadInputError(f"--params {name}: a list of variable length; give its elements")
+        elements = ([(f"{name}[{i}]", meta["default"][i]) for i in range(meta["length"])]
+                    if meta["type"] == "list" else [(name, meta["default"])])
+        for element, default in elements:
+            out.append(_default_range(element, default, meta))
+    by_name = {r.field: r for r in out}
+    for r in narrowed:
+        if r.field not in by_name:
+            raise BadInputError(f"--range {r.field}: not one of the tuned parameters")
+        meta = cfgmod.path_meta(r.field)
+        if (meta["lo"] is not None and r.lo < meta["lo"]) or (
+                meta["hi"] is not None and r.hi > meta["hi"]):
+            raise BadInputError(f"--range {r.field}: {r.lo:g}:{r.hi:g} leaves the field's bounds "
+                           f"[{meta['lo']:g}, {meta['hi']:g}]")
+        by_name[r.field] = Range(r.field, r.lo, r.hi, r.log or by_name[r.field].log,
+                                 by_name[r.field].integer)
+    return [by_name[r.field] for r in out]
+
+
+def _default_range(element: str, default: float, meta: dict[str, Any]) -> Range:
+    lo, hi, integer = meta["lo"], meta["hi"], meta["item"] == "int"
+    if meta.get("log") and default > 0:
+        a, b = default / LOG_SPAN, default * LOG_SPAN
+        a = max(a, lo) if lo is not None else a
+        b = min(b, hi) if hi is not None else b
+        if meta.get("open_lo") and lo is not None and a <= lo:
+            a = lo * (1 + 1e-9) if lo > 0 else default / LOG_SPAN
+        return Range(element, a, b, True, integer)
+    if lo is None or hi is None or hi - lo > 1e4 or hi <= lo:
+        raise BadInputError(f"--params {element}: no default search range; give --range "
+                       f"{element}=LO:HI")
+    return Range(element, lo, hi, False, integer)
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """What a study tunes. ``presets`` are ``(name, config JSON)``; a trial's config for a
+    preset is that JSON with the trial's parameter values set."""
+
+    presets: tuple[tuple[str, str], ...]
+    params: tuple[Range, ...]
+    objectives: tuple[str, ...] = DEFAULT_OBJECTIVES
+    controller: str | None = None
+    sampler: str = "tpe"
+    seed: int | None = 0
+    thrust_limit: float | None = 1.0
+    """Constraint max |normalised thrust| <= this; None drops the constraint."""
+    storage: str | None = None
+    """An Optuna storage URL (``sqlite:///path.db``); None keeps the study in memory."""
+    study_name: str = "tune"
+
+    def signature(self) -> dict[str, Any]:
+        """What a continued study must share with the one in storage."""
+        return {"presets": [n for n, _ in self.presets],
+                "params": [[r.field, r.lo, r.hi, r.log] for r in self.params],
+                "objectives": list(self.objectives), "controller": self.controller,
+                "thrust_limit": self.thrust_limit}
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """One finished trial, as ``on_trial`` receives it and ``pareto.json`` lists it."""
+
+    number: int
+    params: dict[str, float]
+    values: tuple[float, ...]
+    """Objective values (worst preset each), in ``spec.objectives`` order."""
+    constraints: tuple[float, ...]
+    """In ``CONSTRAINTS`` order (the last only with a thrust limit); feasible iff all <= 0."""
+    feasible: bool
+    configs: dict[str, str] = field(repr=False)
+    """Preset name -> the config JSON that was run (re-runs to the same metrics)."""
+    metrics: dict[str, dict[str, Any] | None] = field(repr=False)
+    statuses: dict[str, str] = field(default_factory=dict)
+
+
+def objective(name: str, m: dict[str, Any] | None) -> float:
+    """The value of metric ``name`` as an objective: vectors by their largest |element|; a
+    missing value (a run without metrics, a diverged run's NaN) is ``FAILED``."""
+    value = None if m is None else m.get(name)
+    if isinstance(value, list):
+        finite = [abs(v) for v in value if v is not None]
+        value = max(finite) if len(finite) == len(value) and finite else None
+    if value is None or isinstance(value, bool) or not math.isfinite(float(value)):
+        return FAILED
+    return float(value)
+
+
+def constraint_values(m: dict[str, Any] | None, thrust_limit: float | None) -> list[float]:
+    """The constraints of one run, feasible iff every value <= 0."""
+    if m is None:
+        return [FAILED] * (len(CONSTRAINTS) - (thrust_limit is None))
+    out = [float(m.get("cmd_limit_violations") or 0), 1.0 if m["diverged"] else 0.0,
+           float(m["solver_failures"])]
+    if thrust_limit is not None:
+        out.append(min(objective("peak_thrust_norm", m) - thrust_limit, FAILED))
+    return out
+
+
+def _constraints(trial: optuna.trial.FrozenTrial) -> Sequence[float]:
+    """Optuna's ``constraints_func``: the driver stores the values before telling the trial."""
+    return trial.user_attrs["constraints"]
+
+
+# --- the study --------------------------------------------------------------------------------
+
+
+def make_sampler(spec: TuneSpec) -> optuna.samplers.BaseSampler:
+    import optuna
+
+    if spec.sampler == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=spec.seed, constraints_func=_constraints)
+    if spec.sampler == "tpe":
+        with warnings.catch_warnings():  # multivariate and constant_liar are "experimental"
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            # constant_liar: the trials of one batch are asked before any is told; it keeps
+            # them from all landing on the same point.
+            return optuna.samplers.TPESampler(seed=spec.seed, constraints_func=_constraints,
+                                              multivariate=True, constant_liar=True)
+    raise BadInputError(f"--sampler: must be one of {', '.join(SAMPLERS)}, got {spec.sampler!r}")
+
+
+def open_study(spec: TuneSpec) -> optuna.Study:
+    """Create the study, or load it from ``spec.storage`` to continue it (BadInputError if the
+    stored one tunes something else)."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        study = optuna.create_study(storage=spec.storage, study_name=spec.study_name,
+                                    directions=["minimize"] * len(spec.objectives),
+                                    sampler=make_sampler(spec), load_if_exists=True)
+    except ValueError as err:  # e.g. other directions than the stored study's
+        raise BadInputError(f"--study {spec.study_name}: {err}") from None
+    stored = study.user_attrs.get("spec")
+    if stored is None:
+        study.set_user_attr("spec", spec.signature())
+    elif stored != json.loads(json.dumps(spec.signature())):
+        raise BadInputError(f"--study {spec.study_name}: the stored study tunes other presets, "
+                       "parameters, objectives or constraints; give another --study or --out")
+    return study
+
+
+def trial_configs(spec: TuneSpec, params: dict[str, Any]) -> dict[str, str | None]:
+    """Preset name -> the trial's config JSON (None if the schema refuses the values)."""
+    out: dict[str, str | None] = {}
+    for name, base in spec.presets:
+        try:
+            out[name] = cfgmod.dumps(cfgmod.with_values(cfgmod.loads(base), params))
+        except cfgmod.ConfigError:
+            out[name] = None
+    return out
+
+
+def _suggest(trial: optuna.Trial, spec: TuneSpec) -> dict[str, Any]:
+    if trial.params:  # a trial resumed from storage keeps its values
+        return dict(trial.params)
+    return {r.field: (trial.suggest_int(r.field, int(r.lo), int(r.hi), log=r.log) if r.integer
+                      else trial.suggest_float(r.field, r.lo, r.hi, log=r.log))
+            for r in spec.params}
+
+
+def _finish(study: optuna.Study, trial: optuna.Trial, spec: TuneSpec, params: dict[str, Any],
+            configs: dict[str, str | None], results: dict[str, dict[str, Any]]) -> TrialResult:
+    metrics = {p: results[p]["metrics"] if p in results else None for p in configs}
+    statuses = {p: results[p]["status"] if p in results else "error" for p in configs}
+    values = tuple(max(objective(o, metrics[p]) for p in configs) for o in spec.objectives)
+    per_preset = [constraint_values(metrics[p], spec.thrust_limit) for p in configs]
+    cons = tuple(max(col) for col in zip(*per_preset, strict=True))
+    trial.set_user_attr("constraints", list(cons))
+    trial.set_user_attr("statuses", statuses)
+    trial.set_user_attr("metrics", metrics)
+    study.tell(trial, list(values))
+    return TrialResult(trial.number, params, values, cons, all(c <= 0 for c in cons),
+                       {p: c for p, c in configs.items() if c is not None}, metrics, statuses)
+
+
+def run_study(spec: TuneSpec, engine: Engine, trials: int,
+              on_trial: Callable[[TrialResult], None] | None = None,
+              stop: threading.Event | None = None,
+              study: optuna.Study | None = None) -> list[TrialResult]:
+    """Run ``trials`` new trials (after re-running those a killed driver left running).
+
+    Safe in a background thread. ``on_trial`` is called in this thread for each finished trial,
+    in trial order. Setting ``stop`` ends the study at the next finished run: trials not
+    finished are told as failed. Returns the finished trials of this call.
+    """
+    import optuna
+
+    study = study or open_study(spec)
+    stop = stop or threading.Event()
+    running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
+    resumed = [optuna.Trial(study, ft._trial_id) for ft in running]
+    finished: list[TrialResult] = []
+    new = 0
+    while not stop.is_set() and (resumed or new < trials):
+        batch = resumed[: engine.workers]
+        resumed = resumed[len(batch):]
+        while len(batch) < engine.workers and new < trials and not resumed:
+            batch.append(study.ask())
+            new += 1
+        asked = [(t, _suggest(t, spec)) for t in batch]
+        asked = [(t, p, trial_configs(spec, p)) for t, p in asked]
+        jobs, owner = [], []
+        for n, (_, _, configs) in enumerate(asked):
+            for name, js in configs.items():
+                if js is not None:
+                    jobs.append(Job(js, spec.controller))
+                    owner.append((n, name))
+        results: list[dict[str, dict[str, Any]]] = [{} for _ in asked]
+        received = 0
+        it = engine.imap(jobs)
+        try:
+            for i, res in it:
+                n, name = owner[i]
+                results[n][name] = res
+                received += 1
+                if stop.is_set():
+                    break
+        finally:
+            it.close()
+            if received < len(jobs):  # stopped or interrupted mid-batch: the batch failed
+                for t, _, _ in asked:
+                    study.tell(t, state=optuna.trial.TrialState.FAIL)
+        if received < len(jobs):
+            break
+        for n, (t, p, configs) in enumerate(asked):
+            result = _finish(study, t, spec, p, configs, results[n])
+            finished.append(result)
+            if on_trial is not None:
+                on_trial(result)
+    return finished
+
+
+def result_of(spec: TuneSpec, ft: optuna.trial.FrozenTrial) -> TrialResult:
+    """A stored complete trial as a TrialResult (its configs rebuilt from its parameters)."""
+    configs = trial_configs(spec, ft.params)
+    cons = tuple(ft.user_attrs.get("constraints", ()))
+    return TrialResult(ft.number, dict(ft.params), tuple(ft.values), cons,
+                       bool(cons) and all(c <= 0 for c in cons),
+                       {p: c for p, c in configs.items() if c is not None},
+                       ft.user_attrs.get("metrics", {}), ft.user_attrs.get("statuses", {}))
+
+
+def pareto_front(results: Sequence[TrialResult]) -> list[TrialResult]:
+    """The feasible trials no other feasible trial dominates, by trial number."""
+    ok = [r for r in results if r.feasible]
+
+    def dominates(a: TrialResult, b: TrialResult) -> bool:
+        return all(x <= y for x, y in zip(a.values, b.values, strict=True)) and a.values != b.values
+
+    return sorted((r for r in ok if not any(dominates(o, r) for o in ok)),
+                  key=lambda r: r.number)
+
+
+def study_results(spec: TuneSpec, study: optuna.Study) -> list[TrialResult]:
+    """Every complete trial of the study (this run's and earlier ones)."""
+    import optuna
+
+    return [result_of(spec, ft) for ft in study.get_trials(
+        deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))]
+
+
+# --- outputs ----------------------------------------------------------------------------------
+
+
+def baseline(spec: TuneSpec, engine: Engine) -> dict[str, Any]:
+    """The presets as given (today's defaults): objectives, constraints and metrics."""
+    jobs = [Job(js, spec.controller) for _, js in spec.presets]
+    res = dict(engine.imap(jobs))
+    metrics = {name: res[i]["metrics"] for i, (name, _) in enumerate(spec.presets)}
+    values = [max(objective(o, m) for m in metrics.values()) for o in spec.objectives]
+    cons = [max(col) for col in zip(*(constraint_values(m, spec.thrust_limit)
+                                      for m in metrics.values()), strict=True)]
+    return {"values": values, "constraints": cons, "feasible": all(c <= 0 for c in cons),
+            "metrics": metrics}
+
+
+def config_name(number: int, preset: str) -> str:
+    return f"trial-{number:04d}-{preset}.json"
+
+
+def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
+                  front: Sequence[TrialResult], base: dict[str, Any] | None) -> None:
+    """pareto.csv, pareto.json, a config per Pareto trial and preset, report.html."""
+    names = [r.field for r in spec.params]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["trial", *spec.objectives, *names])
+    for r in front:
+        w.writerow([r.number, *(repr(v) for v in r.values), *(repr(r.params[n]) for n in names)])
+    write_atomic(out / "pareto.csv", buf.getvalue())
+    for r in front:
+        for preset, js in r.configs.items():
+            write_atomic(out / config_name(r.number, preset), js)
+    doc = {"study": spec.study_name, "objectives": list(spec.objectives),
+           "constraints": list(CONSTRAINTS[: len(front[0].constraints)] if front else CONSTRAINTS),
+           "params": [{"field": p.field, "lo": p.lo, "hi": p.hi, "log": p.log}
+                      for p in spec.params],
+           "presets": [n for n, _ in spec.presets], "trials_complete": len(results),
+           "baseline": base,
+           "pareto": [{"trial": r.number, "values": list(r.values), "params": r.params,
+                       "constraints": list(r.constraints),
+                       "configs": {p: config_name(r.number, p) for p in r.configs},
+                       "metrics": r.metrics} for r in front]}
+    write_atomic(out / "pareto.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    from uuv_dash.tune_report import tune_html
+
+    write_atomic(out / "report.html", tune_html(spec, results, front, base))
+
+
+# --- command line -----------------------------------------------------------------------------
+
+
+def add_parser(sub: Any) -> None:
+    """Register ``tune`` on the CLI's subparsers."""
+    tp = sub.add_parser("tune", help="multi-objective tuning of gains on one or more presets",
+                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    tp.add_argument("presets", help="comma-separated config files or preset names")
+    tp.add_argument("--params", default=",".join(DEFAULT_PARAMS), metavar="FIELD,...",
+                    help="fields to tune, vectors per element (default "
+                         f"{','.join(DEFAULT_PARAMS)})")
+    tp.add_argument("--range", action="append", default=[], metavar="FIELD=LO:HI[:log]",
+                    help="narrow a parameter's search range (repeatable)")
+    tp.add_argument("--objectives", default=",".join(DEFAULT_OBJECTIVES), metavar="METRIC,...",
+                    help=f"metrics to minimise, each over the worst preset (default "
+                         f"{','.join(DEFAULT_OBJECTIVES)}; vectors by their largest |element|)")
+    tp.add_argument("--thrust-limit", default="1", metavar="X|none",
+                    help="constraint max |normalised thrust| <= X (default 1; none drops it)")
+    tp.add_argument("--trials", type=int, default=50, help="new trials to run (default 50)")
+    tp.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+    tp.add_argument("--sampler", choices=SAMPLERS, default="tpe",
+                    help="tpe (default: sample-efficient at small budgets) or nsga2")
+    tp.add_argument("--controller", choices=cfgmod.CONTROLLERS, help="override the controller")
+    tp.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=JSON",
+                    help="override one field of every preset (repeatable)")
+    add_engine_options(tp)
+    tp.add_argument("--out", default="tune-out", help="output folder (default tune-out)")
+    tp.add_argument("--storage", metavar="URL",
+                    help="Optuna storage (default sqlite:///OUT/study.db)")
+    tp.add_argument("--study", default="tune", metavar="NAME", help="study name (default tune)")
+    tp.set_defaults(func=cmd_tune)
+
+
+def spec_from_args(args: argparse.Namespace) -> TuneSpec:
+    """The TuneSpec of the command line; BadInputError naming the field on bad input."""
+    check_engine_options(args)
+    if args.trials < 1:
+        raise BadInputError(f"--trials: must be >= 1, got {args.trials}")
+    presets = []
+    for name in [p for p in args.presets.split(",") if p.strip()]:
+        label, cfg = load_base(name.strip(), args.set, args.controller)
+        presets.append((label, cfgmod.dumps(cfg)))
+    if not presets:
+        raise BadInputError("no preset given")
+    params = [p.strip() for p in args.params.split(",") if p.strip()]
+    if not params:
+        raise BadInputError("--params: no field given")
+    narrowed = [r for text in args.range for r in parse_range(text, "--range")]
+    objectives = tuple(o.strip() for o in args.objectives.split(",") if o.strip())
+    for o in objectives:
+        if o not in OBJECTIVE_METRICS:
+            raise BadInputError(f"--objectives {o}: unknown metric (known: "
+                           f"{', '.join(OBJECTIVE_METRICS)})")
+    if not objectives:
+        raise BadInputError("--objectives: no metric given")
+    limit = None if args.thrust_limit.lower() == "none" else _positive(args.thrust_limit)
+    out = Path(args.out)
+    storage = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    spec = TuneSpec(tuple(presets), tuple(search_ranges(params, narrowed)), objectives,
+                    args.controller, args.sampler, args.seed, limit, storage, args.study)
+    for r in spec.params:  # both ends of every range must be valid configs
+        for end in (r.lo, r.hi):
+            value = int(end) if r.integer else end
+            if None in trial_configs(spec, {r.field: value}).values():
+                raise BadInputError(f"--range {r.field}: the schema refuses {value:g}")
+    return spec
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise BadInputError(f"--thrust-limit: expected a number or none, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise BadInputError(f"--thrust-limit: must be > 0, got {text!r}")
+    return value
+
+
+def describe(spec: TuneSpec, values: Sequence[float]) -> str:
+    return ", ".join(f"{o} {v:.4g}" for o, v in zip(spec.objectives, values, strict=True))
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    try:
+        spec = spec_from_args(args)
+        out = Path(args.out)
+        if spec.storage and spec.storage.startswith("sqlite:///"):
+            out.mkdir(parents=True, exist_ok=True)
+        study = open_study(spec)
+    except BadInputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    interrupted = False
+    with make_engine(args.engine, args.workers, args.scheduler) as engine, \
+            Progress(args.trials, f"tune {spec.study_name}") as bar:
+        try:
+            base = baseline(spec, engine)
+            run_study(spec, engine, args.trials, on_trial=lambda _: bar.advance(), study=study)
+        except KeyboardInterrupt:
+            interrupted = True
+            base = None
+    results = study_results(spec, study)
+    front = pareto_front(results)
+    write_outputs(out, spec, results, front, base)
+    print(f"tune {spec.study_name}: {len(results)} complete trials in the study, "
+          f"{len(front)} on the Pareto front" + (" (interrupted)" if interrupted else ""))
+    if base is not None:
+        print(f"  defaults   : {describe(spec, base['values'])}"
+              + ("" if base["feasible"] else " (infeasible)"))
+    for r in front:
+        files = ", ".join(str(out / config_name(r.number, p)) for p in r.configs)
+        print(f"  trial {r.number:>4}: {describe(spec, r.values)}; {files}")
+    return EXIT_INTERRUPTED if interrupted else 0
