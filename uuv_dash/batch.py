@@ -136,7 +136,7 @@ class LocalEngine(_Context):
     it lost are submitted again, each up to ``MAX_ATTEMPTS`` times in all."""
 
     def __init__(self, workers: int | None = None) -> None:
-        self.workers = workers or default_workers()
+        self.workers = default_workers() if workers is None else workers
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         self.restarts = 0

@@ -28,7 +28,7 @@ import sys
 import threading
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -180,11 +180,6 @@ def constraint_values(m: dict[str, Any] | None, thrust_limit: float | None) -> l
     return out
 
 
-def _constraints(trial: optuna.trial.FrozenTrial) -> Sequence[float]:
-    """Optuna's ``constraints_func``: the driver stores the values before telling the trial."""
-    return trial.user_attrs["constraints"]
-
-
 # --- the study --------------------------------------------------------------------------------
 
 
@@ -192,14 +187,14 @@ def make_sampler(spec: TuneSpec) -> optuna.samplers.BaseSampler:
     import optuna
 
     if spec.sampler == "nsga2":
-        return optuna.samplers.NSGAIISampler(seed=spec.seed, constraints_func=_constraints)
+        return optuna.samplers.NSGAIISampler(seed=spec.seed)
     if spec.sampler == "tpe":
         with warnings.catch_warnings():  # multivariate and constant_liar are "experimental"
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             # constant_liar: the trials of one batch are asked before any is told; it keeps
             # them from all landing on the same point.
-            return optuna.samplers.TPESampler(seed=spec.seed, constraints_func=_constraints,
-                                              multivariate=True, constant_liar=True)
+            return optuna.samplers.TPESampler(seed=spec.seed, multivariate=True,
+                                              constant_liar=True)
     raise BadInputError(f"--sampler: must be one of {', '.join(SAMPLERS)}, got {spec.sampler!r}")
 
 
@@ -218,10 +213,24 @@ def open_study(spec: TuneSpec) -> optuna.Study:
     stored = study.user_attrs.get("spec")
     if stored is None:
         study.set_user_attr("spec", spec.signature())
+        start = _start_values(spec)
+        if start is not None:  # today's values first: a reference point, and a warm start
+            study.enqueue_trial(start)
     elif stored != json.loads(json.dumps(spec.signature())):
         raise BadInputError(f"--study {spec.study_name}: the stored study tunes other presets, "
-                       "parameters, objectives or constraints; give another --study or --out")
+                            "parameters, objectives or constraints; give another --study or --out")
+    elif spec.seed is not None:
+        # A continued study must not replay the random draws of its first session.
+        study.sampler = make_sampler(replace(spec, seed=spec.seed + len(study.trials)))
     return study
+
+
+def _start_values(spec: TuneSpec) -> dict[str, Any] | None:
+    """The first preset's values of the tuned fields, if every one is inside its range."""
+    cfg = cfgmod.loads(spec.presets[0][1])
+    values = {r.field: cfgmod.get_path(cfg, r.field) for r in spec.params}
+    inside = all(r.lo <= values[r.field] <= r.hi for r in spec.params)
+    return values if inside else None
 
 
 def trial_configs(spec: TuneSpec, params: dict[str, Any]) -> dict[str, str | None]:
@@ -250,7 +259,9 @@ def _finish(study: optuna.Study, trial: optuna.Trial, spec: TuneSpec, params: di
     values = tuple(max(objective(o, metrics[p]) for p in configs) for o in spec.objectives)
     per_preset = [constraint_values(metrics[p], spec.thrust_limit) for p in configs]
     cons = tuple(max(col) for col in zip(*per_preset, strict=True))
-    trial.set_user_attr("constraints", list(cons))
+    # Optuna 5's way (constraints_func is deprecated): the samplers and best_trials read them.
+    for name, value in zip(CONSTRAINTS, cons, strict=False):
+        trial.set_constraint(name, value)
     trial.set_user_attr("statuses", statuses)
     trial.set_user_attr("metrics", metrics)
     study.tell(trial, list(values))
@@ -318,7 +329,8 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
 def result_of(spec: TuneSpec, ft: optuna.trial.FrozenTrial) -> TrialResult:
     """A stored complete trial as a TrialResult (its configs rebuilt from its parameters)."""
     configs = trial_configs(spec, ft.params)
-    cons = tuple(ft.user_attrs.get("constraints", ()))
+    stored = ft.constraints
+    cons = tuple(stored[name] for name in CONSTRAINTS if name in stored)
     return TrialResult(ft.number, dict(ft.params), tuple(ft.values), cons,
                        bool(cons) and all(c <= 0 for c in cons),
                        {p: c for p, c in configs.items() if c is not None},
