@@ -58,8 +58,20 @@ def _axis(rows: Sequence[dict[str, Any]], field: str) -> tuple[list[Any], bool]:
 
 
 def sweep_html(rows: Sequence[dict[str, Any]], fields: Sequence[str], preset: str) -> str:
+    """The figures of :func:`sweep_figures`, with the runs that are not ``ok`` listed."""
+    bad = [r for r in rows if r["status"] != "ok"]
+    intro = f"<p>{len(rows)} runs of {html.escape(preset)}; {len(bad)} not ok.</p>"
+    if bad:
+        intro += "<ul>" + "".join(
+            f"<li>run {r['run']}: {html.escape(str(r['status']))} "
+            f"{html.escape(str(r.get('error') or ''))}</li>" for r in bad) + "</ul>"
+    return _page(f"Sweep of {preset}", sweep_figures(rows, fields), intro)
+
+
+def sweep_figures(rows: Sequence[dict[str, Any]], fields: Sequence[str]
+                  ) -> list[tuple[str, go.Figure]]:
     """One varied field: each metric against it; two: a heatmap per metric; more: parallel
-    coordinates. Runs that are not ``ok`` are listed, and left out of the plots."""
+    coordinates. Only the ``ok`` runs are plotted."""
     ok = [r for r in rows if r["status"] == "ok"]
     metrics = [m for m in SWEEP_METRICS if any(_metric(r, m) is not None for r in ok)]
     figures: list[tuple[str, go.Figure]] = []
@@ -94,13 +106,7 @@ def sweep_html(rows: Sequence[dict[str, Any]], fields: Sequence[str], preset: st
                                                             "colorscale": "Viridis"}))
         fig.update_layout(height=520)
         figures.append(("Parallel coordinates", fig))
-    bad = [r for r in rows if r["status"] != "ok"]
-    intro = f"<p>{len(rows)} runs of {html.escape(preset)}; {len(bad)} not ok.</p>"
-    if bad:
-        intro += "<ul>" + "".join(
-            f"<li>run {r['run']}: {html.escape(str(r['status']))} "
-            f"{html.escape(str(r.get('error') or ''))}</li>" for r in bad) + "</ul>"
-    return _page(f"Sweep of {preset}", figures, intro)
+    return figures
 
 
 def tune_html(spec: TuneSpec, results: Sequence[TrialResult], front: Sequence[TrialResult],
