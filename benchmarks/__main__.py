@@ -18,10 +18,10 @@ CALLER_BLAS_THREADS = os.environ.get("OPENBLAS_NUM_THREADS")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 # (after the environment is set: these import numpy)
-from benchmarks import closed_loop, mpc_step, peers, runner_cpu, step_split  # noqa: E402
+from benchmarks import closed_loop, mpc_step, peers, runner_cpu, step_split, sweep  # noqa: E402
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
-TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner")
+TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner", "sweep")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
 DEFAULT_OUT = ROOT / "benchmarks" / "results.json"
 
@@ -30,9 +30,11 @@ def _settings(quick: bool) -> dict[str, Any]:
     """Repetition counts: ``quick`` only checks that everything runs (CI), it proves nothing."""
     if quick:
         return {"call_stride": 15, "step_reps": 2, "peer_reps": 1, "closed_loop_reps": 1,
-                "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"]}
+                "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"],
+                "sweep_runs": 4, "sweep_reps": 1}
     return {"call_stride": 1, "step_reps": 5, "peer_reps": 1, "closed_loop_reps": 5,
-            "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS)}
+            "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS),
+            "sweep_runs": 16, "sweep_reps": 5}
 
 
 def _log(text: str) -> None:
@@ -77,6 +79,11 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
            if r["kind"] == "runner" and r.get("status") == "measured"]
     add("dashboard runner at x1, CPU fraction of one core, worst preset",
         max(cpu) if cpu else None, "<", 0.25)
+    sweep_ratios = sweep.ratios(results.get("sweep", []))
+    add("sweep throughput, local pool 2 workers / 1 worker (spiral)",
+        sweep_ratios["local2_over_local1"], ">=", 1.7)
+    add("sweep throughput, dask 2 workers / local pool 2 workers (spiral)",
+        sweep_ratios["dask2_over_local2"], ">=", 0.9)
     return out
 
 
@@ -103,6 +110,7 @@ def report(results: dict[str, Any]) -> str:
                 ("closed_loop_split", "Where a closed-loop run's time goes (spiral, mpc-smc)",
                  closed_loop.SPLIT_COLUMNS),
                 ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
+                ("sweep", "Sweep engines on the spiral (whole runs)", sweep.COLUMNS),
                 ("targets", "Targets", TARGET_COLUMNS)]
     for key, title, columns in sections:
         rows = results.get(key)
@@ -117,7 +125,7 @@ def report(results: dict[str, Any]) -> str:
 
 
 def _row_name(row: dict[str, Any]) -> str:
-    what = row.get("peer") or row.get("kind") or row.get("stage", "")
+    what = row.get("peer") or row.get("kind") or row.get("engine") or row.get("stage", "")
     where = f"({row['np']}, {row['nc']})" if "np" in row else row.get("preset", "")
     return f"{what} {where}".strip()
 
@@ -151,6 +159,9 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
         results["dashboard_runner"] = runner_cpu.run(
             settings["runner_window_s"], settings["runner_warmup_s"],
             presets=settings["runner_presets"], blas_threads=CALLER_BLAS_THREADS)
+    if "sweep" in chosen:
+        _log(f"sweep: {settings['sweep_runs']} runs x {settings['sweep_reps']} per engine")
+        results["sweep"] = sweep.run(settings["sweep_runs"], settings["sweep_reps"])
     results["targets"] = targets(results)
     results["elapsed_s"] = time.perf_counter() - started
     return results

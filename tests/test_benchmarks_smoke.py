@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 TABLES = ("mpc_step", "mpc_step_split", "peers", "closed_loop", "closed_loop_split",
-          "dashboard_runner", "targets")
+          "dashboard_runner", "sweep", "targets")
 SIZES = [(10, 5), (20, 10), (30, 30)]
 
 
@@ -90,3 +90,15 @@ def test_targets_name_a_goal_and_a_verdict(results: dict[str, Any]) -> None:
     for t in results["targets"]:
         assert t["target"] and t["op"] in ("<=", ">=", "<")
         assert t["met"] in (True, False, None)
+
+
+def test_sweep_rows_cover_every_engine(results: dict[str, Any]) -> None:
+    rows = {(r["engine"], r["workers"]): r for r in results["sweep"]}
+    assert set(rows) == {("inline", 1), ("local", 1), ("local", 2), ("dask", 2)}
+    for r in rows.values():
+        assert r["throughput_median"] > 0 and r["run_ms"] > 0
+        assert r["overhead_ms"] == pytest.approx(
+            (r["runs"] / r["throughput_median"] * r["workers"] / r["runs"]) * 1e3 - r["run_ms"])
+    assert rows["local", 1]["speedup_vs_local_1"] == pytest.approx(1.0)
+    names = {t["target"] for t in results["targets"]}
+    assert any(n.startswith("sweep throughput, local pool") for n in names)
