@@ -190,3 +190,22 @@ def test_html_layout_follows_the_number_of_fields() -> None:
     assert heading == "Metrics against a"
     assert list(fig.data[0].y) == [0.1 * i for i in range(6)]  # rms_position_error_m
     assert list(fig.data[1].y) == [max(0.5, 0.2 * i) for i in range(6)]  # largest |thrust|
+
+
+def _comparable(row: dict[str, Any]) -> dict[str, Any]:
+    """A row without what the wall clock measured."""
+    return {k: v for k, v in row.items() if not k.startswith("solve_time_ms") and k != "wall_s"}
+
+
+def test_local_1_local_2_and_dask_give_identical_rows(tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    docs = []
+    for name, engine in (("l1", ["--workers", "1"]), ("l2", ["--workers", "2"]),
+                         ("dask", ["--engine", "dask", "--workers", "2"])):
+        out = tmp_path / f"{name}.json"
+        proc = cli("sweep", "spiral", "--sample", "smc.lam=0.5:2:log", "--samples", "5",
+                   "--seed", "2", *engine, "--json", str(out))
+        assert proc.returncode == 0, proc.stderr
+        docs.append([_comparable(r) for r in json.loads(out.read_text())["rows"]])
+    assert len(docs[0]) == 5 and all(r["status"] == "ok" for r in docs[0])
+    assert docs[0] == docs[1] == docs[2]

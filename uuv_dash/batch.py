@@ -267,7 +267,8 @@ class DaskEngine(_Context):
                                          dashboard_address=None, silence_logs=40)
             self._client = Client(self._cluster)
         self._client.register_plugin(_kernels_plugin())
-        self.workers = workers or max(1, len(self._client.scheduler_info()["workers"]))
+        # nthreads() lists every worker (scheduler_info() may list only a few).
+        self.workers = workers or max(1, sum(self._client.nthreads().values()))
 
     @property
     def client(self) -> Any:

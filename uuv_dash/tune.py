@@ -497,14 +497,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     interrupted = False
+    base: dict[str, Any] | None = None
+    resumed = sum(t.state.name == "RUNNING" for t in study.get_trials(deepcopy=False))
     with make_engine(args.engine, args.workers, args.scheduler) as engine, \
-            Progress(args.trials, f"tune {spec.study_name}") as bar:
+            Progress(args.trials + resumed, f"tune {spec.study_name}") as bar:
         try:
             base = baseline(spec, engine)
             run_study(spec, engine, args.trials, on_trial=lambda _: bar.advance(), study=study)
         except KeyboardInterrupt:
             interrupted = True
-            base = None
     results = study_results(spec, study)
     front = pareto_front(results)
     write_outputs(out, spec, results, front, base)
