@@ -19,7 +19,6 @@ from support import poll, run_cli
 from uuv_dash import batch, config, tune
 
 optuna = pytest.importorskip("optuna")
-sqlalchemy = pytest.importorskip("sqlalchemy")
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -37,14 +36,12 @@ def trials_of(out: Path, name: str = "tune") -> list[Any]:
     return study.get_trials(deepcopy=False)
 
 
-def completed(out: Path) -> int:
-    """Complete trials in the study under ``out`` (0 while it is not created yet)."""
-    if not (out / "study.db").exists():  # opening it here would create it
+def completed(out: Path, log: Path) -> int:
+    """Complete trials in the study under ``out``; 0 until the driver's log shows a finished
+    trial (opening the database while the driver creates it would race its schema setup)."""
+    if "tune tune: " not in log.read_text():
         return 0
-    try:
-        return sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials_of(out))
-    except (KeyError, sqlalchemy.exc.OperationalError):  # the file is there, the study not yet
-        return 0
+    return sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials_of(out))
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +137,8 @@ def test_a_driver_killed_mid_study_continues_from_its_storage(tmp_path: Path) ->
         proc = subprocess.Popen(args, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=err,
                                 start_new_session=True)
         try:
-            poll("three finished trials", lambda: completed(out) >= 3, timeout=300, every=0.2)
+            poll("three finished trials", lambda: completed(out, log) >= 3, timeout=300,
+                 every=0.2)
         finally:
             os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, as in a crash
             proc.wait(timeout=30)
@@ -228,3 +226,27 @@ def test_run_study_in_a_thread_reports_trials_and_stops(spiral_cfg: config.RunCo
         assert r.values[0] == again["metrics"]["rms_position_error_after_5s_m"]
         assert r.feasible == all(c <= 0 for c in r.constraints)
         assert config.loads(r.configs["spiral"]).smc.k[2] == r.params["smc.k[2]"]
+
+
+def test_ctrl_c_writes_the_front_of_the_finished_trials(tmp_path: Path) -> None:
+    out, log = tmp_path / "c", tmp_path / "err.txt"
+    with log.open("w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "uuv_dash", "tune", "spiral", "--trials",
+                                 "40", "--workers", "1", *SHORT, "--out", str(out)], cwd=ROOT,
+                                env=ENV, stdout=subprocess.PIPE, stderr=err, text=True)
+        try:
+            poll("two finished trials", lambda: completed(out, log) >= 2, timeout=300,
+                 every=0.2)
+            proc.send_signal(signal.SIGINT)
+            stdout, _ = proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+    assert proc.returncode == 130, log.read_text()
+    assert "Traceback" not in log.read_text() and "(interrupted)" in stdout
+    doc = json.loads((out / "pareto.json").read_text())
+    trials = trials_of(out)
+    complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert 2 <= doc["trials_complete"] == len(complete) < 40
+    assert all(t.state != optuna.trial.TrialState.RUNNING for t in trials)  # none left open
+    assert doc["pareto"] and all((out / f).exists() for e in doc["pareto"]
+                                 for f in e["configs"].values())

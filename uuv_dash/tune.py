@@ -20,6 +20,7 @@ killed driver left running are evaluated again first.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
@@ -287,43 +288,57 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
     resumed = [optuna.Trial(study, ft._trial_id) for ft in running]
     finished: list[TrialResult] = []
     new = 0
-    while not stop.is_set() and (resumed or new < trials):
-        batch = resumed[: engine.workers]
-        resumed = resumed[len(batch):]
-        while len(batch) < engine.workers and new < trials and not resumed:
-            batch.append(study.ask())
-            new += 1
-        asked = [(t, _suggest(t, spec)) for t in batch]
-        asked = [(t, p, trial_configs(spec, p)) for t, p in asked]
-        jobs, owner = [], []
-        for n, (_, _, configs) in enumerate(asked):
-            for name, js in configs.items():
-                if js is not None:
-                    jobs.append(Job(js, spec.controller))
-                    owner.append((n, name))
-        results: list[dict[str, dict[str, Any]]] = [{} for _ in asked]
-        received = 0
-        it = engine.imap(jobs)
-        try:
-            for i, res in it:
-                n, name = owner[i]
-                results[n][name] = res
-                received += 1
-                if stop.is_set():
-                    break
-        finally:
-            it.close()
-            if received < len(jobs):  # stopped or interrupted mid-batch: the batch failed
-                for t, _, _ in asked:
-                    study.tell(t, state=optuna.trial.TrialState.FAIL)
-        if received < len(jobs):
-            break
-        for n, (t, p, configs) in enumerate(asked):
-            result = _finish(study, t, spec, p, configs, results[n])
-            finished.append(result)
-            if on_trial is not None:
-                on_trial(result)
+    batch: list[optuna.Trial] = []
+    try:
+        while not stop.is_set() and (resumed or new < trials):
+            batch = resumed[: engine.workers]
+            resumed = resumed[len(batch):]
+            while len(batch) < engine.workers and new < trials and not resumed:
+                batch.append(study.ask())
+                new += 1
+            done = _run_batch(spec, engine, study, batch, stop)
+            if done is None:  # stopped mid-batch
+                break
+            batch = []
+            finished.extend(done)
+            for result in done:
+                if on_trial is not None:
+                    on_trial(result)
+    finally:
+        # A batch that did not finish (stop, Ctrl-C, an error) is failed, not left running:
+        # only a killed driver leaves trials to resume.
+        for t in batch:
+            with contextlib.suppress(Exception):  # already told
+                study.tell(t, state=optuna.trial.TrialState.FAIL)
     return finished
+
+
+def _run_batch(spec: TuneSpec, engine: Engine, study: optuna.Study, batch: list[optuna.Trial],
+               stop: threading.Event) -> list[TrialResult] | None:
+    """Evaluate and tell one batch of trials; None (nothing told) if ``stop`` was set first."""
+    asked = [(t, p, trial_configs(spec, p)) for t in batch for p in [_suggest(t, spec)]]
+    jobs, owner = [], []
+    for n, (_, _, configs) in enumerate(asked):
+        for name, js in configs.items():
+            if js is not None:
+                jobs.append(Job(js, spec.controller))
+                owner.append((n, name))
+    results: list[dict[str, dict[str, Any]]] = [{} for _ in asked]
+    received = 0
+    it = engine.imap(jobs)
+    try:
+        for i, res in it:
+            n, name = owner[i]
+            results[n][name] = res
+            received += 1
+            if stop.is_set():
+                break
+    finally:
+        it.close()
+    if received < len(jobs):
+        return None
+    return [_finish(study, t, spec, p, configs, results[n])
+            for n, (t, p, configs) in enumerate(asked)]
 
 
 def result_of(spec: TuneSpec, ft: optuna.trial.FrozenTrial) -> TrialResult:
