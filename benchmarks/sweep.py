@@ -6,9 +6,9 @@ pool with 1 and with 2 workers, and Dask on a LocalCluster with 2 workers. Engin
 and warmed (one pass, untimed) first, then timed in turns, repetition by repetition, so that a
 noisy spell of the shared machine spreads over all of them.
 
-Per-run overhead = (wall time x workers / runs) - the run's own time measured inside the
-worker: what the engine adds to each run (submission, pickling, result transfer, idle workers
-at the end of the batch).
+Per-run overhead = (mean wall time of a sweep x workers / runs) - the mean of the runs' own
+times measured inside the workers: what the engine adds to each run (submission, pickling,
+result transfer, idle workers at the end of the batch).
 """
 
 from __future__ import annotations
@@ -82,10 +82,13 @@ def run(runs: int, reps: int) -> list[dict[str, Any]]:
     for (kind, workers), times in walls.items():
         wall = float(np.median(times))
         run_s = float(np.mean(inner[kind, workers]))
+        # Overhead from means (the same runs as run_s), so that it is not a median minus a mean.
+        mean_wall = float(np.mean(times))
         rows.append({"engine": kind, "workers": workers, "runs": runs,
                      "throughput_median": runs / wall, "speedup_vs_local_1": runs / wall / base,
                      "run_ms": run_s * 1e3,
-                     "overhead_ms": (wall * workers / runs - run_s) * 1e3, "reps": reps})
+                     "sweep_mean_s": mean_wall,
+                     "overhead_ms": (mean_wall * workers / runs - run_s) * 1e3, "reps": reps})
     if skipped:
         rows.append({"engine": "dask", "workers": 2, "status": "skipped", "reason": skipped})
     return rows

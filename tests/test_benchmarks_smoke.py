@@ -98,7 +98,7 @@ def test_sweep_rows_cover_every_engine(results: dict[str, Any]) -> None:
     for r in rows.values():
         assert r["throughput_median"] > 0 and r["run_ms"] > 0
         assert r["overhead_ms"] == pytest.approx(
-            (r["runs"] / r["throughput_median"] * r["workers"] / r["runs"]) * 1e3 - r["run_ms"])
+            r["sweep_mean_s"] * r["workers"] / r["runs"] * 1e3 - r["run_ms"])
     assert rows["local", 1]["speedup_vs_local_1"] == pytest.approx(1.0)
     names = {t["target"] for t in results["targets"]}
     assert any(n.startswith("sweep throughput, local pool") for n in names)

@@ -89,7 +89,9 @@ def _lost(error: str) -> dict[str, Any]:
 
 class Engine(Protocol):
     """Runs jobs on workers. ``imap`` yields ``(index into jobs, evaluate's result)`` as runs
-    finish; closing the iterator early (``break``, Ctrl-C) cancels what has not run."""
+    finish; closing the iterator early (``break``, Ctrl-C) cancels what has not run (the local
+    pool also ends its workers; the next ``imap`` starts new ones). One ``imap`` at a time per
+    engine, from one thread; ``worker_pids`` and ``close`` from that thread too."""
 
     workers: int
 
