@@ -17,6 +17,8 @@ from typing import Any
 CALLER_BLAS_THREADS = os.environ.get("OPENBLAS_NUM_THREADS")
 import uuv_dash  # noqa: E402, F401  (first: it sets OPENBLAS_NUM_THREADS before numpy loads)
 
+# isort: split
+
 # (after the environment is set: these import numpy)
 import numpy as np  # noqa: E402
 
@@ -27,10 +29,11 @@ from benchmarks import (  # noqa: E402
     plot_stream,
     runner_cpu,
     step_split,
+    sweep,
 )
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
-TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner", "plot_stream")
+TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner", "sweep", "plot_stream")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
 BROWSER_TABLES = ("plot_stream",)
 """Left out of ``--quick`` unless named in --tables: they start Chromium."""
@@ -42,10 +45,12 @@ def _settings(quick: bool) -> dict[str, Any]:
     if quick:
         return {"call_stride": 15, "step_reps": 2, "peer_reps": 1, "closed_loop_reps": 1,
                 "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"],
-                "plot_window_s": 3.0, "plot_warmup_s": 1.0, "plot_reps": 1, "plot_pages": [1]}
+                "plot_window_s": 3.0, "plot_warmup_s": 1.0, "plot_reps": 1, "plot_pages": [1],
+                "sweep_runs": 4, "sweep_reps": 1}
     return {"call_stride": 1, "step_reps": 5, "peer_reps": 1, "closed_loop_reps": 5,
             "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS),
-            "plot_window_s": 15.0, "plot_warmup_s": 5.0, "plot_reps": 2, "plot_pages": [1, 2]}
+            "plot_window_s": 15.0, "plot_warmup_s": 5.0, "plot_reps": 2, "plot_pages": [1, 2],
+            "sweep_runs": 16, "sweep_reps": 5}
 
 
 def _log(text: str) -> None:
@@ -90,6 +95,11 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
            if r["kind"] == "runner" and r.get("status") == "measured"]
     add("dashboard runner at x1, CPU fraction of one core, worst preset",
         max(cpu) if cpu else None, "<", 0.25)
+    sweep_ratios = sweep.ratios(results.get("sweep", []))
+    add("sweep throughput, local pool 2 workers / 1 worker (spiral)",
+        sweep_ratios["local2_over_local1"], ">=", 1.7)
+    add("sweep throughput, dask 2 workers / local pool 2 workers (spiral)",
+        sweep_ratios["dask2_over_local2"], ">=", 0.9)
 
     def stream(pages: int, key: str) -> float | None:
         got = [r[key] for r in results.get("plot_stream", []) if r["path"] == "stream"
@@ -128,6 +138,7 @@ def report(results: dict[str, Any]) -> str:
                 ("closed_loop_split", "Where a closed-loop run's time goes (spiral, mpc-smc)",
                  closed_loop.SPLIT_COLUMNS),
                 ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
+                ("sweep", "Sweep engines on the spiral (whole runs)", sweep.COLUMNS),
                 ("plot_stream", "Live plots in Chromium, spiral at x1: old path (figure) vs "
                  "fast path (stream)", plot_stream.COLUMNS),
                 ("plot_stream_ratios", "Live plots: stream / figure, same run",
@@ -146,7 +157,8 @@ def report(results: dict[str, Any]) -> str:
 
 
 def _row_name(row: dict[str, Any]) -> str:
-    what = row.get("peer") or row.get("kind") or row.get("stage") or row.get("path", "")
+    what = (row.get("peer") or row.get("kind") or row.get("engine") or row.get("stage")
+            or row.get("path", ""))
     if "pages" in row:
         return f"{what}, {row['pages']} page(s)"
     where = f"({row['np']}, {row['nc']})" if "np" in row else row.get("preset", "")
@@ -182,6 +194,9 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
         results["dashboard_runner"] = runner_cpu.run(
             settings["runner_window_s"], settings["runner_warmup_s"],
             presets=settings["runner_presets"], blas_threads=CALLER_BLAS_THREADS)
+    if "sweep" in chosen:
+        _log(f"sweep: {settings['sweep_runs']} runs x {settings['sweep_reps']} per engine")
+        results["sweep"] = sweep.run(settings["sweep_runs"], settings["sweep_reps"])
     if "plot_stream" in chosen:
         _log(f"plot_stream: {settings['plot_window_s']:g} s windows in Chromium, "
              f"{settings['plot_reps']} repetition(s)")

@@ -1,4 +1,5 @@
-"""Command line: ``python -m uuv_dash run PRESET``, ``reproduce`` and ``dash`` (the dashboard).
+"""Command line: ``python -m uuv_dash run PRESET``, ``reproduce``, ``sweep``, ``tune`` and ``dash``
+(the dashboard).
 
 Exit codes: 0 success, 2 bad input (unreadable file, bad ``--set``, invalid config: one line
 naming the field, no traceback), 3 the simulation diverged (non-finite plant state).
@@ -118,6 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="real-time multiplier")
     dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
     dash.set_defaults(func=cmd_dash)
+    from uuv_dash import sweep, tune  # their options and commands live in their modules
+
+    sweep.add_parser(sub)
+    tune.add_parser(sub)
     return parser
 
 

@@ -67,10 +67,14 @@ def spec(
     length: int | None = None,
     unit: str = "",
     help: str = "",
+    log: bool = False,
 ) -> Any:
-    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``)."""
+    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``).
+
+    ``log`` marks a weight or gain whose useful values span decades: searches (``tune``,
+    ``sweep --sample``) draw it on a log scale."""
     meta = {"lo": lo, "hi": hi, "open_lo": open_lo, "choices": choices, "length": length,
-            "unit": unit, "help": help}
+            "unit": unit, "help": help, "log": log}
     if dataclasses.is_dataclass(default):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
@@ -297,8 +301,10 @@ class MpcConfig(Section):
 
     np: int = spec(10, lo=1, hi=100, help="prediction horizon Np (samples)")
     nc: int = spec(5, lo=1, hi=100, help="control horizon Nc (free increments)")
-    q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi")
-    r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr")
+    q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi",
+                   log=True)
+    r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr",
+                   log=True)
     sample_time: float = spec(0.1, lo=0.005, hi=2.0, unit="s", help="control period T")
 
     def _consistency(self) -> None:
@@ -310,9 +316,11 @@ class MpcConfig(Section):
 class SmcConfig(Section):
     """Adaptive sliding-mode velocity loop (eqs. 20-26; implementable form in docs/paper.md)."""
 
-    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda")
-    k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)")
-    gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma")
+    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda", log=True)
+    k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)",
+                   log=True)
+    gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma",
+                       log=True)
     feedforward: bool = spec(True, help="use the command's rate nu_c_dot in tau_eq")
     command_hold: str = spec("ramp", choices=("ramp", "step"),
                              help="ramp: interpolate nu_c across the period; step: hold it")
@@ -342,16 +350,16 @@ class LimitsConfig(Section):
 class BacksteppingConfig(Section):
     """Kinematic backstepping gains k1 (x, y), k2 (z), k3 (psi); the paper uses 12 for all."""
 
-    k: Vec3 = spec((12.0, 12.0, 12.0), lo=0.0, hi=1e4, unit="1/s")
+    k: Vec3 = spec((12.0, 12.0, 12.0), lo=0.0, hi=1e4, unit="1/s", log=True)
 
 
 @dataclass(frozen=True)
 class PidConfig(Section):
     """Force-level PID on the earth-frame pose error (paper: kp = 100, ki = 5, kd = 1)."""
 
-    kp: Vec4 = spec((100.0, 100.0, 100.0, 100.0), lo=0.0, hi=1e7)
-    ki: Vec4 = spec((5.0, 5.0, 5.0, 5.0), lo=0.0, hi=1e7)
-    kd: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e7)
+    kp: Vec4 = spec((100.0, 100.0, 100.0, 100.0), lo=0.0, hi=1e7, log=True)
+    ki: Vec4 = spec((5.0, 5.0, 5.0, 5.0), lo=0.0, hi=1e7, log=True)
+    kd: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e7, log=True)
 
 
 @dataclass(frozen=True)
@@ -605,9 +613,12 @@ def get_path(cfg: Any, dotted: str) -> Any:
 def path_meta(dotted: str, cfg: Any = None) -> dict[str, Any]:
     """The field metadata of a dotted path (lo, hi, open_lo, choices, length, unit, help and
     any key a ``spec`` adds), plus its Python type under ``"type"`` (``float`` for an element
-    ``[i]`` of a float vector, the tuple type for the whole vector). A field of the reference
-    union resolves in ``cfg``'s reference kind when ``cfg`` is given, else in the first kind
-    that has it."""
+    ``[i]`` of a float vector, the tuple type for the whole vector), ``vector`` (a whole vector
+    field), ``item`` (the name of one value's type: "float", "int", "bool", "str", "list"),
+    ``length`` (a whole vector's, None for variable length or a scalar) and ``default`` (the
+    schema's value; None for an element beyond a variable-length default). A field of the
+    reference union resolves in ``cfg``'s reference kind when ``cfg`` is given, else in the
+    first kind that has it."""
     parts, index = split_path(dotted)
     cls: Any = RunConfig
     node: Any = cfg
@@ -623,24 +634,37 @@ def path_meta(dotted: str, cfg: Any = None) -> dict[str, Any]:
             raise ConfigError(".".join(parts[: depth + 1]), "unknown key")
         tp = _hints(owner)[part]
         meta = field_meta(owner, part)
+        default = getattr(owner(), part)
         node = getattr(node, part) if node is not None else None
         cls = tp
+    args = typing.get_args(tp)
+    vector = typing.get_origin(tp) is tuple
+    length = (meta.get("length") or (None if args[-1] is Ellipsis else len(args))) if vector \
+        else None
     if index is not None:
-        args = typing.get_args(tp)
-        if typing.get_origin(tp) is not tuple:
+        if not vector:
             raise ConfigError(dotted, "not a vector field")
-        n = meta.get("length") or (None if args[-1] is Ellipsis else len(args))
-        if n is not None and index >= n:
+        if length is not None and index >= length:
             raise ConfigError(dotted, "index out of range")
-        tp = args[0]
+        tp, vector, length = args[0], False, None
+        default = default[index] if index < len(default) else None
     meta = {**_NO_META, **meta}  # a field without spec() has the defaults
     if meta["choices"] is not None:  # a snapshot of a live view (the controller names)
         meta["choices"] = tuple(meta["choices"])
-    return {**meta, "type": tp}
+    return {**meta, "type": tp, "vector": vector, "length": length, "default": default,
+            "item": _type_name(args[0] if vector else tp)}
+
+
+def _type_name(tp: Any) -> str:
+    if tp in (float, int, bool, str):
+        return tp.__name__
+    if typing.get_origin(tp) is Literal:
+        return "str"
+    return "list"
 
 
 _NO_META: dict[str, Any] = {"lo": None, "hi": None, "open_lo": False, "choices": None,
-                            "length": None, "unit": "", "help": ""}
+                            "length": None, "unit": "", "help": "", "log": False}
 
 
 def leaf_paths(cfg: Any, prefix: str = "") -> list[str]:
@@ -699,3 +723,5 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     except (ValueError, RecursionError):  # not JSON: a bare word
         value = raw
     return path.strip(), value
+
+
