@@ -30,10 +30,10 @@ from typing import Any
 from uuv_dash import config as cfgmod
 from uuv_dash.batch import ENGINES, Engine, Job, make_engine
 from uuv_dash.files import write_atomic
+from uuv_dash.presets import preset_names, preset_path
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
-PRESETS_DIR = Path(__file__).resolve().parents[1] / "presets"
 META_COLUMNS = ("run", "status", "error", "wall_s")
 
 
@@ -45,13 +45,14 @@ class BadInputError(ValueError):
 
 
 def resolve_preset(name_or_path: str) -> tuple[str, Path]:
-    """``(name, path)`` of a config file given by path, or by name from ``presets/``."""
-    path = Path(name_or_path)
-    if not path.is_file() and "/" not in name_or_path and not name_or_path.endswith(".json"):
-        path = PRESETS_DIR / f"{name_or_path}.json"
+    """``(name, path)`` of a config file given by path, or by name from the shipped presets."""
+    try:
+        path = preset_path(name_or_path)
+    except cfgmod.ConfigError as err:
+        raise BadInputError(str(err)) from None
     if not path.is_file():
-        known = ", ".join(sorted(p.stem for p in PRESETS_DIR.glob("*.json")))
-        raise BadInputError(f"{name_or_path}: no such file or preset (presets: {known})")
+        raise BadInputError(f"{name_or_path}: no such file or preset (presets: "
+                            f"{', '.join(preset_names())})")
     return path.stem, path
 
 
