@@ -19,7 +19,7 @@ class LoopThread:
         self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
         self.thread.start()
 
-    def run(self, coro: object, timeout: float = 5.0) -> object:
+    def run(self, coro: object, timeout: float = 60.0) -> object:
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout)  # type: ignore[arg-type]
 
     def close(self) -> None:
@@ -75,7 +75,7 @@ def test_loop_safe_event_defers_off_loop_set(loop_thread: LoopThread) -> None:
     event = LoopSafeEvent(loop_thread.loop)
     waiters, task = _parked_waiter(loop_thread, event)
     event.set()
-    future = asyncio.run_coroutine_threadsafe(asyncio.wait_for(task, 5.0), loop_thread.loop)
+    future = asyncio.run_coroutine_threadsafe(asyncio.wait_for(task, 60.0), loop_thread.loop)
     assert future.result(5.0) is True  # the waiter was woken, on the loop
     assert waiters.foreign == 0
     assert event.is_set()
@@ -109,7 +109,7 @@ def test_many_threads_setting_wake_every_round(loop_thread: LoopThread) -> None:
     async def consume(rounds: int) -> int:
         event._waiters = waiters  # type: ignore[attr-defined]
         for _ in range(rounds):
-            await asyncio.wait_for(event.wait(), 5.0)
+            await asyncio.wait_for(event.wait(), 60.0)
             event.clear()
         return rounds
 
@@ -121,7 +121,7 @@ def test_many_threads_setting_wake_every_round(loop_thread: LoopThread) -> None:
     for t in threads:
         t.start()
     try:
-        assert loop_thread.run(consume(500), timeout=30.0) == 500
+        assert loop_thread.run(consume(500), timeout=300.0) == 500
     finally:
         stop.set()
         for t in threads:

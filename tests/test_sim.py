@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from oracles import allocate, pid_step, smc_control
 from support import PlantFault
 
 from uuv_dash import config
@@ -197,15 +198,18 @@ def test_set_config_keeps_the_pid_integral(spiral_cfg: RunConfig) -> None:
     np.testing.assert_array_equal(sim.pid.kp, 50.0)
 
 
-def test_set_config_duration_matters_for_done_only(spiral_cfg: RunConfig) -> None:
+def test_set_config_duration_is_hot_the_initial_state_restarts(spiral_cfg: RunConfig) -> None:
     sim = Simulation(spiral_cfg, "backstepping")
     sim.run(1.0)
-    sim.set_config(config.with_values(spiral_cfg, {"sim.duration": 0.5,
-                                              "initial_state.eta": [5.0, 5.0, 5.0, 0.0]}))
+    eta = sim.eta.copy()
+    assert sim.set_config(config.with_values(spiral_cfg, {"sim.duration": 0.5})) == "hot"
     assert sim.done and sim.t == pytest.approx(1.0)
-    assert sim.eta[0] != 5.0  # the initial state is used only at reset...
-    sim.reset()
-    np.testing.assert_array_equal(sim.eta, [5.0, 5.0, 5.0, 0.0])  # ...here
+    np.testing.assert_array_equal(sim.eta, eta)
+    shorter = sim.cfg
+    assert sim.set_config(config.with_values(shorter, {
+        "initial_state.eta": [5.0, 5.0, 5.0, 0.0]})) == "restart"
+    assert sim.t == 0.0 and not sim.done and sim.controller == "backstepping"
+    np.testing.assert_array_equal(sim.eta, [5.0, 5.0, 5.0, 0.0])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -281,13 +285,13 @@ def stepwise_period(sim: Simulation, before: dict, cmd: np.ndarray) -> dict:
         if i > 0:
             eta_m, nu_m = measure(eta, nu)
         if pid is not None:
-            tau = pid.force(ref.eta[i], ref.eta_dot[i], eta_m, nu_m, dt)
+            tau = pid_step(pid, ref.eta[i], ref.eta_dot[i], eta_m, nu_m, dt)
         else:
             nu_c = prev + (i + 1) / n * dnu if ramp else cmd
             rate = dnu / (n * dt) if ramp else np.zeros(4)
-            out = sim.smc.control(state, nu_c, rate, nu_m, dt, saturated)
+            out = smc_control(sim.smc, state, nu_c, rate, nu_m, dt, saturated)
             tau, s, state = out.tau, out.s, out.state
-        alloc = sim.thrusters.allocate(tau)
+        alloc = allocate(sim.thrusters, tau)
         taus.append(tau)
         demands.append(alloc.norm_demand)
         saturated = cfg.thrusters.saturate and bool(np.any(np.abs(alloc.norm_demand) > 1.0))
@@ -409,3 +413,28 @@ def test_limits_active_flags_the_bounds_that_hold_the_command(spiral_cfg: RunCon
     np.testing.assert_array_equal(flags[:, 1], at_rate)
     np.testing.assert_array_equal(flags[:, 0], at_abs)
     assert at_rate[:, 0].sum() >= 3 and at_abs[:, 0].sum() >= 3  # both really happen
+
+
+def test_the_period_kernel_takes_its_bundles_fields_by_name() -> None:
+    """The compiled kernel's positional parameters are the bundles' fields, in their order and
+    under their names; its results, PeriodState's and then the rest of PeriodOutput's."""
+    import inspect
+
+    from uuv_dash import sim as sim_module
+
+    params = list(inspect.signature(sim_module._period_steps.py_func).parameters)
+    assert params == [*sim_module.PeriodState._fields, *sim_module.PeriodInput._fields,
+                      *sim_module.PeriodParams._fields]
+    sim = Simulation(config.with_values(RunConfig(), {"sim.duration": 0.1}), "backstepping")
+    st = sim.smc_state
+    state = sim_module.PeriodState(sim.eta, sim.nu, st.sigma1, st.sigma2, st.tau_est,
+                                   np.zeros(4), False)
+    cmd = np.array([0.5, 0.0, 0.1, 0.0])
+    rows = np.zeros((0, 4))
+    inputs = sim_module.PeriodInput(sim.eta, sim.nu, rows, rows, rows, rows, np.zeros(4), cmd,
+                                    cmd)
+    out = sim_module.period_kernel(state, inputs, sim._params)
+    assert isinstance(out.state, sim_module.PeriodState) and out.state.saturated in (True, False)
+    np.testing.assert_array_equal(state.eta, sim.eta)  # the inputs are not changed
+    assert out.state.nu[0] > 0.0 and out.s.shape == (4,) and out.sat_steps.shape == (5,)
+    assert np.all(np.isfinite(out.tau_sum)) and out.peak.shape == (5,)

@@ -9,7 +9,8 @@ thrust to the paper's tables, under the constraint that every claim of ``reprodu
 holds. ``f_max`` stays the brochure's 127.5 N: it is a normalisation, not an unknown.
 
 One trial is a handful of closed-loop runs, each ``evaluate(config_json, controller)``: a JSON
-config in, its metrics out, on a pool of worker processes (:func:`evaluate_all`). The fitted
+config in, its metrics out (``batch.evaluate``), on the batch engine's worker processes
+(:func:`evaluate_all`). The fitted
 values are stored as presets (``presets/calibrated/``) with ``meta.calibration`` saying how.
 docs/paper.md, "Calibration", has the ranges, the residuals and the caveats.
 """
@@ -21,17 +22,16 @@ import json
 import math
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
+from uuv_dash.batch import Engine, Job, LocalEngine, evaluate
 from uuv_dash.files import write_atomic
-from uuv_dash.metrics import metrics
-from uuv_dash.reproduce import PAPER_TABLES, PRESET_DIR, SCENARIOS, TABLE_METRIC, Claim, Run, claims
-from uuv_dash.sim import Simulation
+from uuv_dash.presets import PRESET_DIR, load_preset
+from uuv_dash.reproduce import PAPER_TABLES, SCENARIOS, TABLE_METRIC, Claim, Run, claims
 
 if TYPE_CHECKING:
     import optuna
@@ -184,18 +184,26 @@ def calibrated(base: cfgmod.RunConfig, values: Values) -> cfgmod.RunConfig:
 # ---------------------------------------------------------------------------------------------
 
 
-def evaluate(config_json: str, controller: str | None = None) -> dict[str, Any]:
-    """Metrics of one closed-loop run of a JSON config (``controller`` overrides its own)."""
-    cfg = cfgmod.for_controller(cfgmod.loads(config_json), controller)
-    return metrics(Simulation(cfg).run(), cfg)
+def evaluate_all(jobs: Sequence[tuple[str, str]], engine: Engine | None
+                 ) -> list[dict[str, Any] | None]:
+    """The metrics of every (config_json, controller) job, in order (None for a run that
+    failed): ``batch.evaluate`` on ``engine``'s workers, or here if there is none."""
+    if engine is None or not jobs:
+        results = [evaluate(c, k) for c, k in jobs]
+    else:
+        results = [{}] * len(jobs)
+        for i, r in engine.imap([Job(c, k) for c, k in jobs]):
+            results[i] = r
+    return [_plain_floats(r["metrics"]) for r in results]
 
 
-def evaluate_all(jobs: Sequence[tuple[str, str]], pool: Executor | None
-                 ) -> list[dict[str, Any]]:
-    """``evaluate`` of every (config_json, controller) job, in order; on ``pool`` if given."""
-    if pool is None or not jobs:
-        return [evaluate(c, k) for c, k in jobs]
-    return list(pool.map(evaluate, *zip(*jobs, strict=True)))
+def _plain_floats(m: dict[str, Any] | None) -> dict[str, Any] | None:
+    """``batch.evaluate``'s metrics with its JSON nulls (non-finite values) back as NaN, which
+    the objective and the claims take as failures."""
+    if m is None:
+        return None
+    return {k: math.nan if v is None else [math.nan if x is None else x for x in v]
+            if isinstance(v, list) else v for k, v in m.items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,7 +294,7 @@ class Problem:
 
     def base(self, scenario: str) -> cfgmod.RunConfig:
         if scenario not in self._bases:
-            self._bases[scenario] = cfgmod.load(str(PRESET_DIR / f"{scenario}.json"))
+            self._bases[scenario] = load_preset(scenario)
         return self._bases[scenario]
 
     def _table_duration(self, scenario: str) -> float | None:
@@ -303,7 +311,7 @@ class Problem:
                 if (s, c) not in done or self._table_duration(s) is not None]
 
     def run(self, batch: Sequence[tuple[Values, Sequence[tuple[str, str, float | None]]]],
-            pool: Executor | None) -> list[Metrics]:
+            pool: Engine | None) -> list[Metrics]:
         """The metrics of each (values, jobs) of ``batch``, every run on the pool at once."""
         flat = []
         for values, jobs in batch:
@@ -343,7 +351,7 @@ def _violation(claim: Claim) -> float:
     return 0.0 if claim.passed else max(-claim.margin, 0.01)
 
 
-def evaluate_values(problem: Problem, batch: Sequence[Values], pool: Executor | None,
+def evaluate_values(problem: Problem, batch: Sequence[Values], pool: Engine | None,
                     check: Callable[[Outcome], bool] = lambda o: True) -> list[Outcome]:
     """The outcomes of several sets of values. Claims (if the problem checks them) only for
     the outcomes that ``check`` selects on their objective: the full runs cost several times
@@ -388,7 +396,7 @@ class _Search:
     Only a trial that would become the best has its claims checked (``CHECK_MARGIN``); TPE
     gets the failed claims as constraints, CMA-ES as a penalty."""
 
-    def __init__(self, problem: Problem, pool: Executor | None, batch: int,
+    def __init__(self, problem: Problem, pool: Engine | None, batch: int,
                  progress: Callable[[int, Outcome], None] | None) -> None:
         self.problem, self.pool, self.batch, self.progress = problem, pool, batch, progress
         self.best: Outcome | None = None
@@ -424,7 +432,7 @@ class _Search:
 
 
 def polish(problem: Problem, best: Outcome, names: Sequence[str], rounds: int,
-           pool: Executor | None, n: int = 9, tries: int = 3) -> tuple[Outcome, int]:
+           pool: Engine | None, n: int = 9, tries: int = 3) -> tuple[Outcome, int]:
     """Coordinate search on the grid: one unknown at a time, move to the point of its
     ``n``-point grid (or choice) with the lowest objective on which every claim holds (the
     ``tries`` lowest are checked). Samplers seldom put an unknown exactly on a bound, where
@@ -477,7 +485,7 @@ def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
         constant_liar=True)
     tpe = optuna.create_study(direction="minimize", sampler=sampler)
     tpe.enqueue_trial(start)
-    pool = ProcessPoolExecutor(max_workers=workers) if workers > 0 else None
+    pool = LocalEngine(workers) if workers > 0 else None
     search = _Search(problem, pool, batch, progress)
     try:
         with warnings.catch_warnings():
@@ -503,7 +511,7 @@ def fit(problem: Problem, unknowns: Sequence[str], trials: int, seed: int = 0,
                 progress(search.done + extra, best)
     finally:
         if pool is not None:
-            pool.shutdown()
+            pool.close()
     assert search.first is not None and best is not None
     return FitResult(best, search.first, search.done + extra, seed, tuple(unknowns),
                      problem.fit_scenarios)
@@ -564,12 +572,12 @@ def profiles(problem: Problem, values: Values, names: Sequence[str], n: int = 7,
     claims are not checked along a profile)."""
     plain = Problem(problem.fit_scenarios, problem.targets, check_claims=False)
     sets = [(name, x) for name in names for x in grid(BY_NAME[name], n)]
-    pool = ProcessPoolExecutor(max_workers=workers) if workers > 0 else None
+    pool = LocalEngine(workers) if workers > 0 else None
     try:
         outs = evaluate_values(plain, [values | {name: x} for name, x in sets] + [values], pool)
     finally:
         if pool is not None:
-            pool.shutdown()
+            pool.close()
     best = outs[-1].objective
     return [Profile(name, grid(BY_NAME[name], n),
                     tuple(o.objective for (nm, _), o in zip(sets, outs, strict=False)

@@ -44,12 +44,13 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import piqp
 
-from uuv_dash.config import LimitsConfig, MpcConfig
+from uuv_dash.config import LimitsConfig, MpcConfig, RunConfig
+from uuv_dash.controllers import OuterResult
 from uuv_dash.jit import kernel
 from uuv_dash.reference import Reference
 from uuv_dash.vehicle import wrap_angle
@@ -59,11 +60,8 @@ ACTIVE_TOL = 1e-7
 """A bound counts as active within this distance (m/s, rad/s)."""
 DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
                                     "eps_abs": 1e-8, "eps_rel": 1e-9,
-                                    # No Ruiz scaling: in SI units these QPs are well scaled, and
-                                    # without it PIQP needs 6 iterations instead of 7 on the paper's
-                                    # presets (fewer on average for every weight tried; the worst
-                                    # case grows only at Q/R ratios of 1e7 and more). See
-                                    # docs/performance.md.
+                                    # no Ruiz scaling: in SI units these QPs are well scaled
+                                    # (the measurements: docs/performance.md)
                                     "preconditioner_iter": 0}
 _CH = 10
 """Cumulative-sum channels, sums over j < m of: 0 cos psi_d, 1 sin psi_d, 2 -y_d_dot, 3 x_d_dot,
@@ -98,8 +96,8 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
 
     ``work`` (written by ``_condense``): [Theta | Psi, offset] (4 N (n + 9)), z (9), y (4 N),
     P (n n), c, h_l, h_u (n each). Returns the offsets of z, y, P, c, h_l, h_u and the end.
-    One flat array each (this and ``_consts_layout``), because every array a kernel takes or
-    returns costs ~0.1-0.4 us.
+    One flat buffer each (this and ``_consts_layout``) rather than many arrays: every array a
+    kernel takes or returns has a dispatch cost (docs/performance.md).
     """
     o_z = 4 * N * (n + 9)
     o_y = o_z + 9
@@ -108,12 +106,17 @@ def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
     return o_z, o_y, o_P, o_c, o_c + n, o_c + 2 * n, o_c + 3 * n
 
 
+_CONSTS_FIXED = 17
+"""Entries of ``consts`` that do not grow with the horizons: nu_max, nu_min, dnu_min, dnu_max
+(4 each) and T."""
+
+
 @kernel
 def _consts_layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int, int, int]:
     """Offsets in ``consts`` (set by ``configure``, in this order): 2 Qbar's diagonal (4 N),
     2 Rbar's (n), nu_max, nu_min (4 each), the ramp terms (k + 1) dnu_min and (k + 1) dnu_max
     (n each), dnu_min, dnu_max (4 each), T (1). Returns the offsets of Rbar, nu_max, nu_min,
-    the two ramp terms, dnu_min, dnu_max, T and the end (4 N + 3 n + 17)."""
+    the two ramp terms, dnu_min, dnu_max, T and the end (4 N + 3 n + _CONSTS_FIXED)."""
     o_r = 4 * N
     o_max = o_r + n
     o_rdn = o_max + 8
@@ -148,7 +151,7 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, consts: Arr
     """
     N = eta_d.shape[0] - 1
     rows = 4 * N
-    n = (consts.shape[0] - rows - 17) // 3  # the length _consts_layout gives
+    n = (consts.shape[0] - rows - _CONSTS_FIXED) // 3  # the length _consts_layout gives
     o_z, o_y, o_P, o_c, o_hl, o_hu, _ = _layout(N, n)
     o_r, o_max, o_min, o_rdn, o_rup, o_dmin, _, o_T, _ = _consts_layout(N, n)
     qbar2, r2 = consts[:o_r], consts[o_r:o_max]
@@ -192,10 +195,8 @@ def _condense(eta_d: Array, rate: Array, eta: Array, nu_prev: Array, consts: Arr
         for m in range(9):
             acc += rest[r, m] * z[m]
         y[r] = acc
-    # P = Theta' 2 Qbar Theta + 2 Rbar and c = Theta' 2 Qbar y: one BLAS product is faster
-    # here than loops that skip Theta's structural zeros (3.9 against 4.8 us per condensing at
-    # (10, 5)); at the paper's sizes it is below OpenBLAS's threading threshold, and the CLI,
-    # the app and the benchmarks run BLAS single-threaded anyway.
+    # P = Theta' 2 Qbar Theta + 2 Rbar and c = Theta' 2 Qbar y: one BLAS product rather than
+    # loops that skip Theta's structural zeros (the faster of the two, docs/performance.md).
     W = np.empty((rows, n))
     for r in range(rows):
         for i in range(n):
@@ -283,34 +284,11 @@ class QpData:
     eta_d: Array
 
 
-class MpcResult(NamedTuple):
-    """One MPC step. Velocities in m/s and rad/s, order (u, v, w, r).
-
-    A named tuple rather than a frozen dataclass: just as immutable, and built in a quarter of
-    the time, which is a measurable share of a step at the solver's own speed."""
-
-    nu_cmd: Array
-    """(4,) absolute command for this period, nu_prev + dnu."""
-    dnu: Array
-    """(4,) increment applied."""
-    plan_dnu: Array
-    """(Nc, 4) planned increments (row 0 = dnu)."""
-    predicted_eta: Array
-    """(Np + 1, 4) predicted earth-frame pose eta_d(k) + eta_err(k); row 0 is the current pose."""
-    active_nu: Array
-    """(Nc, 4) bool: the absolute (ramp) bound of horizon step k is active."""
-    active_dnu: Array
-    """(Nc, 4) bool: the increment bound is active."""
-    status: str
-    """"solved", "fallback-shift" or "fallback-hold"."""
-    solver_status: str
-    """PIQP's status name, or "non-finite-data", "non-finite-solution", "exception:..."
-    when the failure happened around it."""
-    iterations: int
-    solve_time_s: float
-    """PIQP's own solve time (info.solve_time), 0 if it was not called."""
-    step_time_s: float
-    """Wall time of the whole step (reference, condensing, update, solve, result)."""
+MpcResult = OuterResult
+"""One MPC step: every field of :class:`~uuv_dash.controllers.OuterResult` is set; ``status``
+is "solved", "fallback-shift" or "fallback-hold", ``solver_status`` PIQP's status name, or
+"non-finite-data", "non-finite-solution", "exception:..." when the failure happened around it,
+``solve_time_s`` PIQP's own (info.solve_time, 0 if it was not called)."""
 
 
 class KinematicMpc:
@@ -331,12 +309,21 @@ class KinematicMpc:
         self._plan: Array | None = None
         self._shape: tuple[int, int] = (-1, -1)
         self._T = -1.0
-        self.configure(mpc, limits)
+        self.reconfigure(mpc, limits)
         self.rebuilds = 0  # the first build is not a rebuild
+
+    @classmethod
+    def from_config(cls, cfg: RunConfig) -> KinematicMpc:
+        """The registry's factory (``uuv_dash.controllers``)."""
+        return cls(cfg.mpc, cfg.limits)
 
     # -- configuration -----------------------------------------------------------------------
 
-    def configure(self, mpc: MpcConfig, limits: LimitsConfig) -> bool:
+    def configure(self, cfg: RunConfig) -> None:
+        """:class:`~uuv_dash.controllers.OuterController`'s hook: :meth:`reconfigure`."""
+        self.reconfigure(cfg.mpc, cfg.limits)
+
+    def reconfigure(self, mpc: MpcConfig, limits: LimitsConfig) -> bool:
         """Adopt new settings. Returns True if Np or Nc changed, so the solver is rebuilt (set up
         afresh at the next step); weights, limits and T are updates of the same solver."""
         N, nc = mpc.np, mpc.nc

@@ -11,18 +11,25 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from uuv_dash import config as cfgmod
+from uuv_dash.controllers import CONTROLLERS
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
-from uuv_dash.sim import Simulation, StepRecord
+from uuv_dash.presets import load_preset
+from uuv_dash.records import records_csv
+from uuv_dash.runs import Claim, Run
+from uuv_dash.sim import Simulation
 
-PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
+__all__ = ["PAPER_CONTROLLERS", "PAPER_TABLES", "SCENARIOS", "Claim", "Run", "claims",
+           "reproduce", "run_all", "table_text"]
 SCENARIOS = ("spiral", "polyline")
-CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+PAPER_CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+"""The paper's comparison (a statement about the paper; any registered controller can run)."""
 
 # The paper's Table 2 (spiral, first 5 s) and Table 3 (polyline): signed normalised thrust at
 # the peak |f_i| of T1..T5 (Table 3's lost decimal points restored: "1 774" = 1.774).
@@ -36,38 +43,21 @@ TABLE_METRIC = {"spiral": "peak_thrust_norm_first_5s", "polyline": "peak_thrust_
 CONVERGED_M = 0.05
 
 
-@dataclass(frozen=True)
-class Run:
-    """One scenario under one controller."""
-
-    scenario: str
-    controller: str
-    cfg: cfgmod.RunConfig
-    records: list[StepRecord]
-    metrics: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class Claim:
-    """One qualitative statement of the paper, checked against a measured number."""
-
-    text: str
-    passed: bool
-    measured: str
-    margin: float = 0.0
-    """How far inside the claim the number is, relative to its threshold: > 0 where it holds,
-    < 0 by how much it fails (a graded constraint for the calibration)."""
-
-
-def run_all(preset_dir: Path = PRESET_DIR, duration: float | None = None) -> list[Run]:
-    """Every scenario under every controller, from the presets' own configs."""
+def run_all(duration: float | None = None, controllers: Sequence[str] = PAPER_CONTROLLERS,
+            scenarios: Sequence[str] = SCENARIOS, folder: Path | None = None) -> list[Run]:
+    """Every scenario (a preset name or path; with ``folder``, the name's file in that folder,
+    e.g. the calibrated presets) under every controller (any registered one), from the
+    presets' own configs with a calibration's per-controller overrides applied."""
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown:
+        raise ValueError(f"unknown controller {unknown[0]!r} (known: {', '.join(CONTROLLERS)})")
     runs = []
-    for scenario in SCENARIOS:
-        cfg = cfgmod.load(str(preset_dir / f"{scenario}.json"))
+    for scenario in scenarios:
+        cfg = load_preset(scenario if folder is None else str(folder / f"{scenario}.json"))
         if duration is not None:
             cfg = cfgmod.with_values(cfg, {"sim.duration": duration})
-        for controller in CONTROLLERS:
-            run_cfg = cfgmod.for_controller(cfg, controller)  # with a calibration's overrides
+        for controller in controllers:
+            run_cfg = cfgmod.for_controller(cfg, controller)
             records = Simulation(run_cfg).run()
             runs.append(Run(scenario, controller, run_cfg, records, metrics(records, run_cfg)))
     return runs
@@ -148,14 +138,15 @@ def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None) 
     runs from those presets too: the tables show paper / assumed / calibrated, the claims are
     checked for both sets, and the report holds both. The exit code then needs both sets'
     claims to hold."""
-    from uuv_dash.cli import records_csv
+    # Here, not at the top: the report is the one module besides the dashboard that imports
+    # plotly, and the core (this module included) must load without it.
     from uuv_dash.report import build_report
 
     duration = 8.0 if quick else None
     fitted: list[Run] = []
     if calibrated is not None:  # first, so that a bad folder fails before the long runs
         try:
-            fitted = run_all(Path(calibrated), duration=duration)
+            fitted = run_all(duration=duration, folder=Path(calibrated))
         except cfgmod.ConfigError as err:
             print(f"error: calibrated presets in {calibrated}: {err}", file=sys.stderr)
             return 2

@@ -20,29 +20,103 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import NamedTuple
 
 import numpy as np
 
 from uuv_dash.allocation import Thrusters, allocate_thrust
-from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
-from uuv_dash.config import CONTROLLERS, RunConfig
+from uuv_dash.baselines import Pid, pid_force, pose_error
+from uuv_dash.changes import Change, classify
+from uuv_dash.config import RunConfig
+from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
 from uuv_dash.jit import floats, kernel, prune_stale_caches
-from uuv_dash.reference import Reference, make_reference
+from uuv_dash.reference import make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
 
 Array = np.ndarray
 
 
-class OuterController(Protocol):
-    """A velocity planner: MPC or backstepping."""
-
-    def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> Any: ...
-
-
 class DivergedError(RuntimeError):
     """The plant state became non-finite; the run cannot go on (reset recovers)."""
+
+
+class PeriodState(NamedTuple):
+    """The state :func:`period_kernel` advances over one control period; vectors (4,)."""
+
+    eta: Array
+    """True pose (m, rad), earth frame."""
+    nu: Array
+    """True velocity (m/s, rad/s), body frame."""
+    sigma1: Array
+    """SMC integrators and adaptive estimate (``smc.SmcState``), kept as given under the PID."""
+    sigma2: Array
+    tau_est: Array
+    integral: Array
+    """The PID's integral of the pose error, kept as given under the SMC."""
+    saturated: bool
+    """Anti-windup flag of the last inner step: a demanded thrust was past f_max."""
+
+
+class PeriodInput(NamedTuple):
+    """What one period's inner steps see besides the state; vectors (4,)."""
+
+    eta_m: Array
+    """Pose and velocity the controllers measure at the first inner step."""
+    nu_m: Array
+    eta_noise: Array
+    """(n_inner, 4) measurement noise of the inner steps (row i for step i; row 0 is already in
+    eta_m), or (0, 4) for none; likewise ``nu_noise``."""
+    nu_noise: Array
+    ref_eta: Array
+    """(n_inner, 4) reference pose and its rate at each inner step (PID), else (0, 4)."""
+    ref_eta_dot: Array
+    prev_cmd: Array
+    """The previous period's velocity command, the increment to this one and this one."""
+    dnu: Array
+    cmd: Array
+
+
+class PeriodParams(NamedTuple):
+    """The constants of the inner loop, built once per config (``Simulation._build``)."""
+
+    n_inner: int
+    dt: float
+    """Inner step (s)."""
+    pid: bool
+    """True: the force-level PID runs the inner steps, else the adaptive SMC."""
+    ramp: bool
+    """SMC command ramped across the period (True) or held."""
+    feedforward: bool
+    smc_gains: Array
+    """(7, 4) ``AdaptiveSmc.gains``."""
+    pid_gains: Array
+    """(3, 4) kp, ki, kd (zeros under the SMC)."""
+    plant: Array
+    """(3, 4) ``VehicleModel.coefficients`` of the true plant."""
+    current: Array
+    """(3,) earth-frame current (m/s)."""
+    tau_d: Array
+    """(4,) body-frame force disturbance."""
+    B: Array
+    """(4, 5) allocation matrix, B^+ (5, 4) its pseudo-inverse, f_max (N) the thrust limit."""
+    B_pinv: Array
+    f_max: float
+    saturate: bool
+
+
+class PeriodOutput(NamedTuple):
+    """What :func:`period_kernel` returns: fresh arrays, the inputs are not changed."""
+
+    state: PeriodState
+    s: Array
+    """(4,) the SMC's surface after the last inner step (zeros under the PID)."""
+    tau_sum: Array
+    """(4,) sum of the demanded tau over the inner steps."""
+    peak: Array
+    """(5,) signed peak of the normalised thrust demand."""
+    sat_steps: Array
+    """(5,) inner steps with |demand| > 1."""
 
 
 @dataclass(frozen=True)
@@ -84,30 +158,32 @@ class StepRecord:
     bounds of its first step; all False for the baselines, which have no limits."""
 
 
-def make_outer(cfg: RunConfig, controller: str) -> OuterController | None:
-    """The outer controller of ``controller`` (None for the force-level PID)."""
-    if controller == "mpc-smc":
-        from uuv_dash.mpc import KinematicMpc
-
-        return KinematicMpc(cfg.mpc, cfg.limits)
-    if controller == "backstepping":
-        return Backstepping(cfg.backstepping)
-    return None
-
-
 class Simulation:
-    """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons)."""
+    """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons).
+    The controller is any entry of :data:`~uuv_dash.controllers.CONTROLLERS`."""
 
     def __init__(self, cfg: RunConfig, controller: str | None = None) -> None:
-        self.controller = controller or cfg.controller
+        self._override = controller
+        self._start(cfg)
+
+    def _start(self, cfg: RunConfig) -> None:
+        """A new controller and the rest of ``cfg``'s components, at t = 0."""
+        self.controller = self._override or cfg.controller
+        self.spec = CONTROLLERS[self.controller]
         self.cfg = cfg
-        self.outer: OuterController | None = None
-        self._build(cfg, new_outer=True)
+        self.outer: OuterController | None = self.spec.make(cfg)
+        self._build(cfg)
         self.reset()
 
     # -- configuration -----------------------------------------------------------------------
 
-    def _build(self, cfg: RunConfig, new_outer: bool) -> None:
+    def _build(self, cfg: RunConfig) -> None:
+        """The plant, the model, the allocation, the reference, the SMC or the PID of ``cfg``
+        and the inner loop's constants; the PID's integral is kept."""
+        integral = getattr(getattr(self, "pid", None), "integral", None)
+        self.pid = Pid(cfg.pid) if self.spec.inner == "pid" else None
+        if self.pid is not None and integral is not None:
+            self.pid.integral = integral
         d = cfg.disturbance
         self.plant = VehicleModel.from_config(cfg.vehicle)
         self.model = VehicleModel.from_config(cfg.vehicle, 1.0 + d.mass_mismatch,
@@ -115,35 +191,46 @@ class Simulation:
         self.thrusters = Thrusters(cfg.thrusters)
         self.reference = make_reference(cfg.reference)
         self.smc = AdaptiveSmc(cfg.smc, self.model)
-        self.pid = Pid(cfg.pid) if self.controller == "pid" else None
         self.current = np.asarray(d.current, dtype=float)
         self.tau_d = np.asarray(d.tau, dtype=float)
         # measurement noise std (4,) of eta and of nu, None for a channel without noise
         self._noise_std = tuple(np.asarray(std, dtype=float) if any(std) else None
                                 for std in (d.noise_eta_std, d.noise_nu_std))
-        if new_outer:
-            self.outer = make_outer(cfg, self.controller)
-        elif self.controller == "mpc-smc":
-            self.outer.configure(cfg.mpc, cfg.limits)  # type: ignore[union-attr]
-        elif self.controller == "backstepping":
-            self.outer = Backstepping(cfg.backstepping)
+        th = self.thrusters
+        self._params = PeriodParams(
+            cfg.inner_steps, cfg.sim.inner_dt, self.pid is not None,
+            cfg.smc.command_hold == "ramp", cfg.smc.feedforward, self.smc.gains,
+            _PID_OFF if self.pid is None else self.pid.gains, self.plant.coefficients,
+            self.current, self.tau_d, th.B, th.B_pinv, float(th.f_max), cfg.thrusters.saturate)
 
-    def set_config(self, cfg: RunConfig) -> None:
-        """Apply a new config at a step boundary, keeping the state (t, eta, nu, integrators).
+    def set_config(self, cfg: RunConfig) -> Change:
+        """Apply a new config at a step boundary as :func:`~uuv_dash.changes.classify` says,
+        and return its class: ``hot`` and ``rebuild`` keep the state (t, eta, nu, the SMC and
+        PID integrators, the controller's plan; a rebuild restarts the time grid at the
+        current t), ``restart`` goes back to t = 0 with a new controller.
 
-        Weights, gains, limits and plant settings change in place; the MPC rebuilds its QP only
-        if Np or Nc changed. The initial state and duration matter only at the next reset.
+        A comparison run (``controller`` given) keeps its own controller whatever
+        ``cfg.controller`` says.
         """
-        old_integral = self.pid.integral if self.pid is not None else None
+        change = classify(self.cfg, cfg)
+        if change is Change.NONE:
+            return change
+        if change is Change.RESTART:
+            self._start(cfg)
+            return change
+        if change is Change.REBUILD:  # the period changed: count steps from here
+            self._t0, self.k = self.t, 0
         self.cfg = cfg
-        self._build(cfg, new_outer=False)
-        if self.pid is not None and old_integral is not None:
-            self.pid.integral = old_integral
+        self._build(cfg)
+        if self.outer is not None:
+            self.outer.configure(cfg)
+        return change
 
     def reset(self) -> None:
         """Back to the initial state at t = 0, with the noise generator re-seeded."""
         ic = self.cfg.initial_state
         self.t = 0.0
+        self._t0 = 0.0  # t = _t0 + k T: exact multiples of T, rebased when T changes
         self.k = 0
         self.eta = np.array(ic.eta, dtype=float)
         self.nu = np.array(ic.nu, dtype=float)
@@ -154,8 +241,8 @@ class Simulation:
         self.diverged = False
         if self.pid is not None:
             self.pid.reset()
-        if hasattr(self.outer, "reset"):
-            self.outer.reset()  # type: ignore[union-attr]
+        if self.outer is not None:
+            self.outer.reset()
 
     @property
     def done(self) -> bool:
@@ -165,7 +252,7 @@ class Simulation:
     @property
     def failures(self) -> int:
         """Outer-controller solver failures so far (MPC only)."""
-        return int(getattr(self.outer, "failures", 0))
+        return int(getattr(self.outer, "failures", 0))  # not part of the controller Protocol
 
     # -- stepping ----------------------------------------------------------------------------
 
@@ -200,7 +287,7 @@ class Simulation:
         eta_m = self.eta + eta_noise[0] if len(eta_noise) else self.eta
         nu_m = self.nu + nu_noise[0] if len(nu_noise) else self.nu
         prev_cmd = self.nu_cmd
-        plan = None
+        plan: OuterResult | None = None
         if self.outer is not None:
             plan = self.outer.step(self.t, eta_m, prev_cmd, self.reference)
             cmd = floats(plan.nu_cmd)
@@ -213,20 +300,18 @@ class Simulation:
             ref_eta, ref_eta_dot, integral = floats(ref.eta), floats(ref.eta_dot), pid.integral
         else:
             ref_eta, ref_eta_dot, integral = _NO_ROWS, _NO_ROWS, _ZEROS
-        # The inner steps run as one compiled call: on 4- and 5-vectors the interpreter's (or
-        # numpy's) cost per operation is many times the arithmetic (docs/performance.md).
-        st, plant, thrusters = self.smc_state, self.plant, self.thrusters
-        vectors, peak, sat, saturated = period_kernel(
-            self.eta, self.nu, eta_m, nu_m, eta_noise, nu_noise,
-            st.sigma1, st.sigma2, st.tau_est, self._saturated, pid is not None, integral,
-            ref_eta, ref_eta_dot, prev_cmd, dnu, cmd, cfg.smc.command_hold == "ramp", n_inner,
-            dt, self.smc.gains, cfg.smc.feedforward, _PID_OFF if pid is None else pid.gains,
-            plant.coefficients, self.current, self.tau_d, thrusters.B, thrusters.B_pinv,
-            thrusters.f_max, cfg.thrusters.saturate)
-        eta, nu, sigma1, sigma2, tau_est, s, integral, tau_sum = vectors  # rows ETA ... TAU_SUM
+        st = self.smc_state
+        out = period_kernel(
+            PeriodState(self.eta, self.nu, st.sigma1, st.sigma2, st.tau_est, integral,
+                        self._saturated),
+            PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd, dnu,
+                        cmd),
+            self._params)
+        new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps
+        eta, nu = new.eta, new.nu
 
         self.k += 1
-        self.t = self.k * (n_inner * dt)
+        self.t = self._t0 + self.k * (n_inner * dt)
         if not all(map(math.isfinite, eta.tolist() + nu.tolist())):
             self.diverged = True
             status = "diverged"
@@ -234,21 +319,25 @@ class Simulation:
             status = plan.status if plan is not None else "ok"
         self.eta, self.nu = eta, nu
         if pid is None:
-            self.smc_state = SmcState(sigma1, sigma2, tau_est)
+            self.smc_state = SmcState(new.sigma1, new.sigma2, new.tau_est)
         else:
-            pid.integral = integral
-        self._saturated = saturated
+            pid.integral = new.integral
+        self._saturated = new.saturated
         if self.outer is not None:
             self.nu_cmd = cmd
         eta_d, _, nu_d = self.reference.at(self.t)
+        if plan is None:
+            return StepRecord(
+                t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
+                tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
+                solve_time_s=0.0, step_time_s=0.0, status=status, iterations=0, s=s,
+                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS)
         return StepRecord(
             t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-            tau=tau_sum / n_inner, thrust=peak, sat_steps=sat,
-            predicted=getattr(plan, "predicted_eta", None),
-            solve_time_s=float(getattr(plan, "solve_time_s", 0.0)),
-            step_time_s=float(getattr(plan, "step_time_s", 0.0)),
-            status=status, iterations=int(getattr(plan, "iterations", 0)),
-            s=s, tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
+            tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
+            solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
+            status=status, iterations=int(plan.iterations), s=s,
+            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
         )
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
@@ -269,6 +358,8 @@ _NO_ROWS = np.zeros((0, 4))
 """No noise or no reference rows: the (0, 4) stand-in the period kernel takes."""
 _ZEROS = np.zeros(4)
 _PID_OFF = np.zeros((3, 4))
+_NO_LIMITS = np.zeros((2, 4), dtype=bool)
+_NO_LIMITS.setflags(write=False)  # shared by every record without an outer controller
 
 
 def signed_peak(values: Array) -> Array:
@@ -293,49 +384,47 @@ def thrust_summary(values: Array) -> tuple[Array, Array]:
     return peak, count
 
 
-ETA, NU, SIGMA1, SIGMA2, TAU_EST, S, INTEGRAL, TAU_SUM = range(8)
-"""Rows of the (8, 4) vectors :func:`period_kernel` returns."""
+def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
+                  ) -> PeriodOutput:
+    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
+    allocation -> RK4 plant at each, in that order, from ``state`` (the true plant state and
+    the controllers' integrators before the period) to the returned one; the inputs are not
+    changed.
+
+    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26) tracking nu_c
+    ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the ramp's rate as
+    nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
+    (:func:`~uuv_dash.baselines.pid_force`) on the reference rows. The controllers see the
+    measured eta_m, nu_m at the first inner step and the true state plus that step's noise row
+    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_thrust`,
+    clipped at f_max if ``saturate``) and the plant (:func:`~uuv_dash.vehicle.rk4_step`, eqs.
+    3-4, with the current and the force disturbance). While a demanded thrust is past f_max
+    (saturation on), the next step's SMC integrators hold (anti-windup).
+
+    The one place where the bundles meet the compiled code's positional parameters: numba's
+    dispatcher types a named tuple in Python, at ~13 us a call against ~4 us for the same
+    arrays as separate arguments (docs/performance.md), so the kernel takes the fields in the
+    bundles' order under the fields' names (tests/test_sim.py checks both).
+    """
+    out = _period_steps(*state, *inputs, *params)
+    return PeriodOutput(PeriodState(*out[:7]), *out[7:])
 
 
 @kernel
-def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise: Array,
-                  nu_noise: Array, sigma1_0: Array, sigma2_0: Array, tau_est0: Array,
-                  saturated: bool, pid: bool, integral0: Array, ref_eta: Array,
-                  ref_eta_dot: Array, prev_cmd: Array, dnu: Array, cmd: Array, ramp: bool,
-                  n_inner: int, dt: float, smc_gains: Array, feedforward: bool,
-                  pid_gains: Array, plant: Array, current: Array, tau_d: Array, B: Array,
-                  B_pinv: Array, f_max: float, saturate: bool,
-                  ) -> tuple[Array, Array, Array, bool]:
-    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
-    allocation -> RK4 plant at each, in that order. The inputs are not changed.
-
-    State in: the true eta0, nu0 (4,); what the controllers see at the first inner step,
-    eta_m, nu_m (4,); the noise of the later ones, rows 1.. of eta_noise, nu_noise (n_inner, 4),
-    or (0, 4) for none (``Simulation._noise``); the SMC state sigma1_0, sigma2_0, tau_est0 (4,)
-    and the anti-windup flag ``saturated`` of the step before.
-
-    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26, gains (7, 4))
-    tracking nu_c ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the
-    ramp's rate as nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
-    (:func:`~uuv_dash.baselines.pid_force`, gains (3, 4), its integral0 (4,)) on the reference
-    rows ref_eta, ref_eta_dot (n_inner, 4). Then the allocation
-    (:func:`~uuv_dash.allocation.allocate_thrust`, B (4, 5), B^+ (5, 4), f_max in N, clipped if
-    ``saturate``) and the plant (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, coefficients
-    (3, 4), earth-frame current (3,), force disturbance tau_d (4,)). While a demanded thrust is
-    past f_max (saturation on), the next step's SMC integrators hold (anti-windup).
-
-    Returns (vectors, peak, sat_steps, saturated): ``vectors`` (8, 4) with rows (ETA ...
-    TAU_SUM) eta, nu, sigma1, sigma2, tau_est after the period (the SMC's as given under the
-    PID), the SMC's last surface s (zeros under the PID), the PID's integral (as given under
-    the SMC) and the sum of the demanded tau over the inner steps; per thruster (5,) the
-    signed peak of the normalised demand and the number of inner steps with |demand| > 1; and
-    the last step's anti-windup flag.
-    """
-    vectors = np.zeros((8, 4))  # the state is advanced in these rows, the inputs are kept
-    eta, nu, integral, tau_sum = vectors[ETA], vectors[NU], vectors[INTEGRAL], vectors[TAU_SUM]
-    sigma1, sigma2, tau_est, s = vectors[SIGMA1], vectors[SIGMA2], vectors[TAU_EST], vectors[S]
-    eta[:], nu[:], integral[:] = eta0, nu0, integral0
-    sigma1[:], sigma2[:], tau_est[:] = sigma1_0, sigma2_0, tau_est0
+def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
+                  integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
+                  eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
+                  prev_cmd: Array, dnu: Array, cmd: Array, n_inner: int, dt: float, pid: bool,
+                  ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
+                  plant: Array, current: Array, tau_d: Array, B: Array, B_pinv: Array,
+                  f_max: float, saturate: bool,
+                  ) -> tuple[Array, Array, Array, Array, Array, Array, bool, Array, Array,
+                             Array, Array]:
+    """:func:`period_kernel` on the fields of its bundles; returns those of PeriodState, then
+    the rest of PeriodOutput's."""
+    eta, nu, integral = eta.copy(), nu.copy(), integral.copy()  # the state is advanced in these
+    sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
+    s, tau_sum = np.zeros(4), np.zeros(4)
     nu_c = cmd.copy()  # the held command, or the ramp's value at each step
     rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
     tau, tau_applied = np.empty(4), np.empty(4)
@@ -370,15 +459,14 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
         saturated = saturate and over
         rk4_step(eta, nu, tau_applied, dt, plant, current, True, tau_d)
     peak, sat_steps = thrust_summary(demands)
-    return vectors, peak, sat_steps, saturated
+    return eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps
 
 
-def _limits_active(plan: Any) -> Array:
-    """StepRecord.limits_active of an outer controller's result (the MPC's, or none)."""
-    active_nu = getattr(plan, "active_nu", None)
-    if active_nu is None:
+def _limits_active(plan: OuterResult) -> Array:
+    """StepRecord.limits_active of an outer controller's result (all False without limits)."""
+    if plan.active_nu is None or plan.active_dnu is None:
         return np.zeros((2, 4), dtype=bool)
-    return np.stack((active_nu[0], plan.active_dnu[0]))
+    return np.stack((plan.active_nu[0], plan.active_dnu[0]))
 
 
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:
@@ -393,7 +481,7 @@ def compile_kernels() -> float:
     fraction of one. Callers that must not stall later (the dashboard) call it up front."""
     start = time.perf_counter()
     cfg = RunConfig()
-    for controller in CONTROLLERS:
+    for controller in ("mpc-smc", "backstepping", "pid"):  # the built-ins cover every kernel
         Simulation(cfg, controller).step()
     prune_stale_caches()  # the folders earlier edits of the kernels' files left behind
     return time.perf_counter() - start
