@@ -28,7 +28,7 @@ def results(root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, A
     committed = root / "benchmarks" / "results.json"
     before = committed.read_bytes() if committed.exists() else None
     proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--out", str(out)],
-                          cwd=root, capture_output=True, text=True, timeout=1200)
+                          cwd=root, capture_output=True, text=True, timeout=3600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     # --out is honoured: the committed results are left alone
     assert (committed.read_bytes() if committed.exists() else None) == before

@@ -31,7 +31,7 @@ PROBE = ("import caller; print(caller.g(1.0), caller.g.stats.cache_hits.total(),
          "caller.g.stats.cache_misses.total())")
 
 
-def _run(cwd: Path, code: str, env: dict[str, str], timeout: float = 600.0) -> str:
+def _run(cwd: Path, code: str, env: dict[str, str], timeout: float = 1200.0) -> str:
     proc = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=timeout)
     assert proc.returncode == 0, proc.stderr
@@ -104,7 +104,7 @@ def test_kernels_compile_from_a_background_thread(tmp_path: Path) -> None:
             t.join()
         print(sorted((c, s[-1], len(s)) for c, s in out.items()))
         """)
-    out = _run(ROOT, code, _env(NUMBA_CACHE_DIR=str(tmp_path)), timeout=1200.0)
+    out = _run(ROOT, code, _env(NUMBA_CACHE_DIR=str(tmp_path)), timeout=3600.0)
     assert out == str([("backstepping", "ok", 3), ("mpc-smc", "solved", 3), ("pid", "ok", 3)])
 
 

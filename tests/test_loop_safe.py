@@ -121,7 +121,10 @@ def test_many_threads_setting_wake_every_round(loop_thread: LoopThread) -> None:
     for t in threads:
         t.start()
     try:
-        assert loop_thread.run(consume(500), timeout=300.0) == 500
+        # Each round's own 60 s wait is the liveness check (a lost wake-up fails the first round
+        # it happens in); the whole may take long when the machine is starved: 2.6 s on a quiet
+        # machine, 322 s in one CI rehearsal beside busy loops at a load average near 40.
+        assert loop_thread.run(consume(500), timeout=3600.0) == 500
     finally:
         stop.set()
         for t in threads:

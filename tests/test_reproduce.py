@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_reproduce_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "rep"
     proc = subprocess.run([sys.executable, "-m", "uuv_dash", "reproduce", "--out", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=1200)
+                          cwd=ROOT, capture_output=True, text=True, timeout=3600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     text = proc.stdout
     assert "Table 2" in text and "Table 3" in text
