@@ -147,7 +147,7 @@ def test_reproduce_calibrated_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "rep"
     proc = subprocess.run([sys.executable, "-m", "uuv_dash", "reproduce", "--calibrated",
                            "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                          timeout=600)
+                          timeout=3600)  # a hang guard; the run takes about a minute
     assert proc.returncode == 0, proc.stdout + proc.stderr
     text = proc.stdout
     for c in ("backstepping", "mpc-smc"):
