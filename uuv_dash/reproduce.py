@@ -10,7 +10,9 @@ claims must hold (docs/paper.md, "Reproduction").
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -42,19 +44,20 @@ CONVERGED_M = 0.05
 
 
 def run_all(duration: float | None = None, controllers: Sequence[str] = PAPER_CONTROLLERS,
-            scenarios: Sequence[str] = SCENARIOS) -> list[Run]:
-    """Every scenario (a preset name or path) under every controller (any registered one),
-    from the presets' own configs."""
+            scenarios: Sequence[str] = SCENARIOS, folder: Path | None = None) -> list[Run]:
+    """Every scenario (a preset name or path; with ``folder``, the name's file in that folder,
+    e.g. the calibrated presets) under every controller (any registered one), from the
+    presets' own configs with a calibration's per-controller overrides applied."""
     unknown = [c for c in controllers if c not in CONTROLLERS]
     if unknown:
         raise ValueError(f"unknown controller {unknown[0]!r} (known: {', '.join(CONTROLLERS)})")
     runs = []
     for scenario in scenarios:
-        cfg = load_preset(scenario)
+        cfg = load_preset(scenario if folder is None else str(folder / f"{scenario}.json"))
         if duration is not None:
             cfg = cfgmod.with_values(cfg, {"sim.duration": duration})
         for controller in controllers:
-            run_cfg = cfgmod.with_values(cfg, {"controller": controller})
+            run_cfg = cfgmod.for_controller(cfg, controller)
             records = Simulation(run_cfg).run()
             runs.append(Run(scenario, controller, run_cfg, records, metrics(records, run_cfg)))
     return runs
@@ -73,60 +76,93 @@ def claims(runs: list[Run]) -> list[Claim]:
     out = []
     pid = m("spiral", "pid")["final_position_error_m"]
     out.append(Claim("PID still has tracking error on the spiral at the end (> 0.05 m)",
-                     pid > CONVERGED_M, f"final error {pid:.3f} m"))
+                     pid > CONVERGED_M, f"final error {pid:.3f} m", pid / CONVERGED_M - 1))
     for s in SCENARIOS:
         for c in ("backstepping", "mpc-smc"):
             e = m(s, c)["rms_position_error_after_5s_m"]
             out.append(Claim(f"{c} converges on the {s} (RMS error after 5 s < {CONVERGED_M} m)",
-                             e < CONVERGED_M, f"{e:.4f} m"))
+                             e < CONVERGED_M, f"{e:.4f} m", 1 - e / CONVERGED_M))
     lim = find(runs, "spiral", "backstepping").cfg.limits
     u = m("spiral", "backstepping")["max_abs_nu_cmd"][0]
     out.append(Claim("backstepping's surge command on the spiral exceeds the vehicle's limit",
-                     u > lim.nu_max[0], f"max |u_c| {u:.2f} m/s vs {lim.nu_max[0]:g} m/s"))
+                     u > lim.nu_max[0], f"max |u_c| {u:.2f} m/s vs {lim.nu_max[0]:g} m/s",
+                     u / lim.nu_max[0] - 1))
     r = m("polyline", "backstepping")["max_abs_nu_cmd"][3]
     out.append(Claim("backstepping's yaw-rate command jumps past the limit at the polyline's "
-                     "heading steps", r > lim.nu_max[3], f"max |r_c| {r:.2f} rad/s"))
+                     "heading steps", r > lim.nu_max[3], f"max |r_c| {r:.2f} rad/s",
+                     r / lim.nu_max[3] - 1))
     for s in SCENARIOS:
         v = m(s, "mpc-smc")["cmd_limit_violations"]
         out.append(Claim(f"every MPC-SMC velocity and increment stays inside Table 1 ({s})",
-                         v == 0, f"{v} samples outside"))
+                         v == 0, f"{v} samples outside", 0.5 - v))
         peak = max(abs(x) for x in m(s, "mpc-smc")["peak_thrust_norm"])
         out.append(Claim(f"every MPC-SMC normalised thrust stays below 1 ({s})", peak < 1.0,
-                         f"max |T| {peak:.3f}"))
+                         f"max |T| {peak:.3f}", 1 - peak))
         over = sum(abs(x) > 1.0 for x in m(s, "backstepping")[TABLE_METRIC[s]])
         out.append(Claim(f"several backstepping thrusts exceed 1 ({s})", over >= 2,
-                         f"{over} of 5 thrusters above 1"))
+                         f"{over} of 5 thrusters above 1", over - 1.5))
     return out
 
 
-def table_text(runs: list[Run], scenario: str) -> str:
-    """Table 2 (spiral) or 3 (polyline): the paper's values beside ours."""
+def table_text(runs: list[Run], scenario: str, calibrated: list[Run] | None = None) -> str:
+    """Table 2 (spiral) or 3 (polyline): the paper's values beside ours, and with
+    ``calibrated`` runs also theirs and their difference to the paper's."""
     number = 2 if scenario == "spiral" else 3
     span = " (first 5 s)" if scenario == "spiral" else ""
+    width = 34 if calibrated else 22
     lines = [f"Table {number}: peak normalised thrust, {scenario}{span}",
-             f"  {'method':<22}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
+             f"  {'method':<{width}}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
+
+    def row(label: str, values: tuple[float, ...] | list[float], fmt: str = ">9.3f") -> None:
+        lines.append(f"  {label:<{width}}" + "".join(f"{v:{fmt}}" for v in values))
+
     for c in ("backstepping", "mpc-smc"):
+        paper = PAPER_TABLES[scenario][c]
         ours = find(runs, scenario, c).metrics[TABLE_METRIC[scenario]]
-        lines.append(f"  {c + ' (paper)':<22}" + "".join(f"{v:>9.3f}" for v in
-                                                          PAPER_TABLES[scenario][c]))
-        lines.append(f"  {c + ' (ours)':<22}" + "".join(f"{v:>9.3f}" for v in ours))
+        row(f"{c} (paper)", paper)
+        if calibrated is None:
+            row(f"{c} (ours)", ours)
+            continue
+        fitted = find(calibrated, scenario, c).metrics[TABLE_METRIC[scenario]]
+        row(f"{c} (assumed)", ours)
+        row(f"{c} (calibrated)", fitted)
+        row(f"{c} (calibrated - paper)", [f - p for f, p in zip(fitted, paper, strict=True)],
+            ">+9.3f")
     return "\n".join(lines)
 
 
-def reproduce(out_dir: str, quick: bool = False) -> int:
-    """Run everything, print the tables and claims, write the report; 0 if every claim holds."""
+def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None) -> int:
+    """Run everything, print the tables and claims, write the report; 0 if every claim holds.
+
+    With ``calibrated`` (a folder of calibrated presets, e.g. ``presets/calibrated``) the same
+    runs from those presets too: the tables show paper / assumed / calibrated, the claims are
+    checked for both sets, and the report holds both. The exit code then needs both sets'
+    claims to hold."""
     # Here, not at the top: the report is the one module besides the dashboard that imports
     # plotly, and the core (this module included) must load without it.
     from uuv_dash.report import build_report
 
-    runs = run_all(duration=8.0 if quick else None)
+    duration = 8.0 if quick else None
+    fitted: list[Run] = []
+    if calibrated is not None:  # first, so that a bad folder fails before the long runs
+        try:
+            fitted = run_all(duration=duration, folder=Path(calibrated))
+        except cfgmod.ConfigError as err:
+            print(f"error: calibrated presets in {calibrated}: {err}", file=sys.stderr)
+            return 2
+    runs = run_all(duration=duration)
     checked = claims(runs)
+    checked_fit = claims(fitted) if fitted else []
     out = Path(out_dir)
+    tables = {s: table_text(runs, s, fitted or None) for s in SCENARIOS}
     for s in SCENARIOS:
-        print(table_text(runs, s), end="\n\n")
-    print("Claims of the paper:")
-    for c in checked:
-        print(f"  {'PASS' if c.passed else 'FAIL'}  {c.text}: {c.measured}")
+        print(tables[s], end="\n\n")
+    for label, group in (("", checked), (" (calibrated presets)", checked_fit)):
+        if not group:
+            continue
+        print(f"Claims of the paper{label}:")
+        for c in group:
+            print(f"  {'PASS' if c.passed else 'FAIL'}  {c.text}: {c.measured}")
     doc = {
         "metrics": {f"{r.scenario}/{r.controller}": r.metrics for r in runs},
         "paper_tables": PAPER_TABLES,
@@ -134,10 +170,26 @@ def reproduce(out_dir: str, quick: bool = False) -> int:
                    for c in checked],
         "configs": {s: cfgmod.to_dict(find(runs, s, "mpc-smc").cfg) for s in SCENARIOS},
     }
+    if fitted:
+        doc["calibrated"] = {
+            "metrics": {f"{r.scenario}/{r.controller}": r.metrics for r in fitted},
+            "claims": [{"text": c.text, "passed": c.passed, "measured": c.measured}
+                       for c in checked_fit],
+            "configs": {f"{r.scenario}/{r.controller}": cfgmod.to_dict(r.cfg) for r in fitted},
+        }
     write_atomic(out / "metrics.json", json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
     for r in runs:
         write_atomic(out / f"{r.scenario}-{r.controller}.csv", records_csv(r.records))
-    write_atomic(out / "report.html", build_report(runs, checked,
-                                                   {s: table_text(runs, s) for s in SCENARIOS}))
-    print(f"\nwrote {out / 'report.html'}, metrics.json and {len(runs)} CSV files")
-    return 0 if all(c.passed for c in checked) else 1
+    for r in fitted:
+        write_atomic(out / f"{r.scenario}-{r.controller}-calibrated.csv", records_csv(r.records))
+    # The calibrated runs enter the report as scenarios of their own ("spiral-calibrated").
+    shown = runs + [replace(r, scenario=f"{r.scenario}{CALIBRATED}") for r in fitted]
+    claim_list = checked + [replace(c, text=f"[calibrated] {c.text}") for c in checked_fit]
+    tables |= {f"{s}{CALIBRATED}": tables[s] for s in SCENARIOS if fitted}
+    write_atomic(out / "report.html", build_report(shown, claim_list, tables))
+    print(f"\nwrote {out / 'report.html'}, metrics.json and {len(shown)} CSV files")
+    return 0 if all(c.passed for c in checked + checked_fit) else 1
+
+
+CALIBRATED = "-calibrated"
+"""Suffix of the calibrated runs' scenario names in the report."""
