@@ -56,17 +56,34 @@ SIMS = settings(deadline=None, derandomize=True, max_examples=60,
 # ---------------------------------------------------------------------------------------------
 
 
+Key = str | int
+"""A key of a document path: a field name, or the index of an entry of a list of sections."""
+
+
+def dotted(keys: tuple[Key, ...]) -> str:
+    """The path of ``keys`` as errors name it: ``faults.events[0].thruster``."""
+    out = ""
+    for k in keys:
+        out += f"[{k}]" if isinstance(k, int) else (f".{k}" if out else k)
+    return out
+
+
 @dataclasses.dataclass(frozen=True)
 class Leaf:
     """One scalar or vector field of a document: its key path, dotted path, type and limits."""
 
-    keys: tuple[str, ...]
+    keys: tuple[Key, ...]
     tp: Any
     meta: dict[str, Any]
 
     @property
     def path(self) -> str:
-        return ".".join(self.keys)
+        return dotted(self.keys)
+
+    @property
+    def in_list(self) -> bool:
+        """A field of an entry of a list of sections (``faults.events[0].at``)."""
+        return any(isinstance(k, int) for k in self.keys)
 
 
 def _section_type(cls: type, name: str, value: Any) -> type | None:
@@ -76,26 +93,40 @@ def _section_type(cls: type, name: str, value: Any) -> type | None:
     return tp if dataclasses.is_dataclass(tp) else None
 
 
+def _entry_type(cls: type, name: str) -> type | None:
+    """The section type of the entries of a list-of-sections field, else None."""
+    tp = typing.get_type_hints(cls)[name]
+    item = typing.get_args(tp)[0] if typing.get_origin(tp) is tuple else None
+    return item if dataclasses.is_dataclass(item) else None
+
+
 def leaves(doc: dict[str, Any], cls: type = conf.RunConfig,
-           prefix: tuple[str, ...] = ()) -> list[Leaf]:
+           prefix: tuple[Key, ...] = ()) -> list[Leaf]:
     out: list[Leaf] = []
     for name, value in doc.items():
         sub = _section_type(cls, name, value)
         if sub is not None:
             out += leaves(value, sub, (*prefix, name))
-        else:
-            out.append(Leaf((*prefix, name), typing.get_type_hints(cls)[name],
-                            conf.field_meta(cls, name)))
+            continue
+        out.append(Leaf((*prefix, name), typing.get_type_hints(cls)[name],
+                        conf.field_meta(cls, name)))
+        entry = _entry_type(cls, name)
+        if entry is not None:  # the list itself is a leaf, and so is every entry's field
+            for i, item in enumerate(value):
+                out += leaves(item, entry, (*prefix, name, i))
     return out
 
 
 def sections(doc: dict[str, Any], cls: type = conf.RunConfig,
-             prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], type]]:
+             prefix: tuple[Key, ...] = ()) -> list[tuple[tuple[Key, ...], type]]:
     out = [(prefix, cls)]
     for name, value in doc.items():
         sub = _section_type(cls, name, value)
         if sub is not None:
             out += sections(value, sub, (*prefix, name))
+        elif (entry := _entry_type(cls, name)) is not None:
+            for i, item in enumerate(value):
+                out += sections(item, entry, (*prefix, name, i))
     return out
 
 
@@ -112,7 +143,7 @@ def _bounded_number(leaf: Leaf) -> bool:
 NUMERIC = [(i, leaf) for i, leaf in CATALOGUE if _bounded_number(leaf)]
 
 
-def put(doc: dict[str, Any], keys: tuple[str, ...], value: Any) -> dict[str, Any]:
+def put(doc: dict[str, Any], keys: tuple[Key, ...], value: Any) -> dict[str, Any]:
     """A deep copy of ``doc`` with ``keys`` set to ``value``."""
     out = copy.deepcopy(doc)
     node = out
@@ -122,7 +153,7 @@ def put(doc: dict[str, Any], keys: tuple[str, ...], value: Any) -> dict[str, Any
     return out
 
 
-def get(doc: dict[str, Any], keys: tuple[str, ...]) -> Any:
+def get(doc: dict[str, Any], keys: tuple[Key, ...]) -> Any:
     for k in keys:
         doc = doc[k]
     return doc
@@ -182,6 +213,9 @@ def wrong_for(tp: Any, meta: dict[str, Any]) -> st.SearchStrategy[Any]:
     if origin is Literal:
         return st.one_of(st.text(max_size=10).filter(lambda s: s not in conf.REFERENCE_KINDS),
                          not_a_number)
+    if dataclasses.is_dataclass(tp):  # an entry of a list of sections must be an object
+        return st.one_of(st.none(), st.booleans(), st.integers(), st.text(max_size=5),
+                         st.lists(scalars, max_size=3))
     if origin is tuple:
         args = typing.get_args(tp)
         item = args[0]
@@ -289,7 +323,7 @@ def test_nan_and_infinity_name_the_field(item: tuple[int, Leaf], literal: str,
 
 @FUZZ
 @given(st.sampled_from(SECTIONS), st.text(min_size=1, max_size=20), json_junk)
-def test_unknown_key_names_itself(section: tuple[int, tuple[str, ...], type], key: str,
+def test_unknown_key_names_itself(section: tuple[int, tuple[Key, ...], type], key: str,
                                   value: Any) -> None:
     i, keys, cls = section
     if key in {f.name for f in dataclasses.fields(cls)}:
@@ -298,7 +332,7 @@ def test_unknown_key_names_itself(section: tuple[int, tuple[str, ...], type], ke
     get(doc, keys)[key] = value
     err = load_error(json.dumps(doc))
     shown = key if key.isprintable() and len(key) <= 60 else repr(key[:60])  # quoted if odd
-    assert err.path == ".".join((*keys, shown))
+    assert err.path == dotted((*keys, shown))
     assert err.message.startswith("unknown key")
 
 
@@ -310,9 +344,17 @@ def inconsistent_case(draw: st.DrawFn) -> tuple[dict[str, Any], str]:
     """Values each in range that contradict another field."""
     doc = copy.deepcopy(draw(st.sampled_from(BASE_DOCS)))
     kind = draw(st.sampled_from(["nc>np", "nu_min>=nu_max", "dnu_min>=0", "dnu_max<=0",
-                                 "inner_dt", "omega", "repeat", "speeds", "points"]))
+                                 "inner_dt", "omega", "repeat", "speeds", "points",
+                                 "schedule order"]))
     i = draw(LIMIT_PAIRS)
     lim, ref = doc["limits"], doc["reference"]
+    if kind == "schedule order":  # steps must come in increasing time
+        times = sorted(draw(st.lists(st.floats(0.0, 100.0), min_size=2, max_size=5,
+                                     unique=True)))
+        j = draw(st.integers(1, len(times) - 1))
+        times[j] = draw(st.floats(0.0, times[j - 1]))  # the first out of order
+        doc["disturbance"]["schedule"] = [{"at": t} for t in times]
+        return doc, f"disturbance.schedule[{j}].at"
     if kind == "nc>np":
         doc["mpc"]["np"] = draw(st.integers(1, 99))
         doc["mpc"]["nc"] = draw(st.integers(doc["mpc"]["np"] + 1, 100))
@@ -460,8 +502,8 @@ def test_document_size_limit_is_exact() -> None:
 def test_with_values_errors_name_the_field(item: tuple[int, Leaf], data: st.DataObject) -> None:
     """The dashboard and ``--set`` go through ``with_values``: same promise, dotted paths."""
     i, leaf = item
-    if leaf.keys[-1] in ("kind", "versions"):
-        return
+    if leaf.keys[-1] in ("kind", "versions") or leaf.in_list:
+        return  # with_values sets a list of sections as a whole (tested in test_plant_events)
     cfg = conf.from_dict(conf.RunConfig, BASE_DOCS[i])
     value = data.draw(wrong_for(leaf.tp, leaf.meta))
     with pytest.raises(ConfigError) as info:
@@ -601,6 +643,21 @@ REFERENCES = st.one_of(
 )
 
 
+# Faults within the first seconds (the runs are 2-5 s), any thruster, dead to healthy.
+FAULTS = st.builds(
+    lambda health, events, aware: {"efficiency": health, "events": events, "aware": aware},
+    vec(st.one_of(st.just(1.0), st.floats(0.0, 1.0)), 5),
+    st.lists(st.builds(lambda n, t, e: {"thruster": n, "at": t, "efficiency": e},
+                       st.integers(1, 5), st.floats(0.0, 4.0), st.floats(0.0, 1.0)),
+             max_size=3),
+    st.booleans())
+SCHEDULES = st.lists(st.builds(
+    lambda t, c, tau, ramp: {"at": t, "current": c, "tau": tau, "ramp_s": ramp},
+    st.floats(0.0, 4.0), vec(st.floats(-1.0, 1.0), 3), vec(st.floats(-50.0, 50.0)),
+    st.one_of(st.just(0.0), st.floats(0.0, 3.0))),
+    max_size=3, unique_by=lambda s: s["at"]).map(lambda xs: sorted(xs, key=lambda s: s["at"]))
+
+
 @st.composite
 def legal_config(draw: st.DrawFn, wild: bool = False) -> conf.RunConfig:
     """A legal config; ``wild`` spans the whole legal range of the plant and gains too."""
@@ -634,15 +691,19 @@ def legal_config(draw: st.DrawFn, wild: bool = False) -> conf.RunConfig:
                 "feedforward": draw(st.booleans())},
         "sim": {"duration": draw(st.floats(2.0, 5.0)), "inner_dt": inner,
                 "seed": draw(st.integers(0, 2**32 - 1))},
+        "thrusters": {"allocation": draw(st.sampled_from(conf.ALLOCATIONS)),
+                      "allocation_weights": draw(vec(logu(0.01, 100.0)))},
+        "faults": draw(FAULTS),
     }
+    v["disturbance"]["schedule"] = draw(SCHEDULES)
     if wild:
         v["vehicle"] = {"mass": draw(logu(1.0, 1e5)), "iz": draw(logu(0.01, 1e5)),
                         "added_mass": draw(vec(st.floats(-1e5, 0.0))),
                         "linear_damping": draw(vec(st.one_of(st.just(0.0), logu(1e-3, 1e5)))),
                         "quadratic_damping": draw(vec(st.one_of(st.just(0.0),
                                                                 logu(1e-3, 1e5))))}
-        v["thrusters"] = {"f_max": draw(logu(0.1, 1e5)), "saturate": draw(st.booleans()),
-                          "alpha_deg": draw(st.floats(5.0, 85.0))}
+        v["thrusters"].update({"f_max": draw(logu(0.1, 1e5)), "saturate": draw(st.booleans()),
+                               "alpha_deg": draw(st.floats(5.0, 85.0))})
         v["smc"]["k"] = draw(vec(st.one_of(st.just(0.0), logu(1e-3, 1e7))))
         v["smc"]["gamma"] = draw(vec(st.one_of(st.just(0.0), logu(1e-3, 1e7))))
         v["disturbance"]["tau"] = draw(vec(st.floats(-1e4, 1e4)))

@@ -4,13 +4,26 @@ Layout (docs/paper.md; inferred from the signs of the paper's Tables 2 and 3):
 T1 front-port (+lx, -ly), T2 front-starboard (+lx, +ly), T3 rear-starboard (-lx, +ly),
 T4 rear-port (-lx, -ly), each at +-alpha from the surge axis; T5 central and vertical.
 x forward, y starboard, z down (NED body axes); N positive turns the bow to starboard.
+
+Three methods (``thrusters.allocation``, docs/plant.md):
+
+* ``pinv``: the paper's f = B^+ tau, each thruster clipped at +-f_max on its own (the direction
+  of the delivered force changes under saturation);
+* ``scaled``: B^+ tau shrunk as one vector until the largest |f_i| is f_max (direction kept);
+* ``qp``: :class:`QpAllocator`, the least W-weighted force error within the limits, on PIQP.
+
+Thruster health e (5,) in [0, 1] (``faults``): a thruster commanded u_i gives e_i u_i. The
+allocation works with the efficiencies it knows, B_k = B diag(e_known) (all ones when the
+allocation is unaware of a fault); the plant always applies the true ones.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import piqp
 
 from uuv_dash.config import ThrusterConfig
 from uuv_dash.jit import floats, kernel
@@ -92,3 +105,191 @@ def allocate_thrust(tau: Array, B: Array, B_pinv: Array, f_max: float, saturate:
         tau_applied[j] = (B[j, 0] * f_applied[0] + B[j, 1] * f_applied[1]
                           + B[j, 2] * f_applied[2] + B[j, 3] * f_applied[3]
                           + B[j, 4] * f_applied[4])
+
+
+# ---------------------------------------------------------------------------------------------
+# Allocation methods with thruster efficiencies (faults)
+# ---------------------------------------------------------------------------------------------
+
+
+def known_pinv(B: Array, efficiency: Array) -> Array:
+    """(B diag(e))^+, shape (5, 4): the pseudo-inverse the pinv and scaled methods allocate with
+    when they know the efficiencies e (5,). A dead thruster's column is zero, so its row of the
+    pseudo-inverse is zero: it is never asked for thrust."""
+    e = np.asarray(efficiency, dtype=float)
+    pinv = np.linalg.pinv(B * e[None, :])
+    pinv[e == 0.0] = 0.0  # exactly: the SVD leaves round-off of 1e-17 there
+    return floats(pinv)
+
+
+@kernel
+def allocate_with_faults(tau: Array, B: Array, B_pinv: Array, efficiency: Array, f_max: float,
+                         saturate: bool, scaled: bool, f: Array, f_cmd: Array,
+                         tau_delivered: Array, norm: Array) -> None:
+    """The pinv and scaled allocations of tau (4,) with the plant's thruster efficiencies.
+
+    f = B_pinv tau (5,) is the demand (N) and norm = f / f_max its normalised value (what the
+    paper's tables report, > 1 in magnitude when saturated). If ``saturate``, the command f_cmd
+    (5,) is f clipped at +-f_max per thruster, or with ``scaled`` f / max(1, max|f_i| / f_max),
+    which keeps the direction of B_pinv tau; otherwise f_cmd = f. The plant's thrusters give
+    efficiency (5,) times their command: tau_delivered = B (efficiency * f_cmd) (4,).
+    ``B_pinv`` is B^+ or :func:`known_pinv`; sums in index order as in :func:`allocate_thrust`.
+    """
+    peak = 0.0
+    for i in range(5):
+        f[i] = (B_pinv[i, 0] * tau[0] + B_pinv[i, 1] * tau[1] + B_pinv[i, 2] * tau[2]
+                + B_pinv[i, 3] * tau[3])
+        norm[i] = f[i] / f_max
+        peak = max(peak, abs(norm[i]))
+    shrink = peak if saturate and scaled and peak > 1.0 else 1.0
+    for i in range(5):
+        x = f[i] / shrink if shrink != 1.0 else f[i]
+        if saturate and not scaled:  # a NaN demand stays NaN, as np.clip leaves it
+            x = f_max if x > f_max else -f_max if x < -f_max else x
+        f_cmd[i] = x
+    for j in range(4):
+        acc = 0.0
+        for i in range(5):
+            acc += B[j, i] * (efficiency[i] * f_cmd[i])
+        tau_delivered[j] = acc
+
+
+QP_EPS = 1e-10
+"""epsilon of the qp allocation, in thrusts normalised by f_max and weights by max(W): a
+tie-break between the thrusts that deliver the same force (B has a null space), small enough
+that the QP's solution without active bound is the pseudo-inverse's to about 1e-10 relative."""
+BOUND_TOL = 1e-11
+"""How far past its bound (normalised) a free thrust of the exact polish may end up."""
+GRADIENT_TOL = 1e-14
+"""Wrong-sign gradient a held bound may show: far below eps, the slope along B's null space
+(a looser tolerance would accept a bound that the tie-break says to leave)."""
+POLISH_ROUNDS = 8
+
+
+class QpAllocator:
+    """Constrained allocation: minimise ||W (B_k u - tau)||^2 + eps ||u||^2 s.t. |u_i| <= f_max.
+
+    u (5,) is the command in N; B_k = B diag(e_known) (4, 5); W = diag(weights) per DOF. Solved
+    in normalised units x = u / f_max with W / max(W), where eps = :data:`QP_EPS`.
+
+    Per call, cheapest first, each exact:
+
+    1. the weighted pseudo-inverse (B_k^+ when B_k has full row rank) if it is within the limits:
+       then no bound is active and it is the QP's solution (the eps -> 0 limit, see QP_EPS);
+    2. the previous call's active set (the warm start: consecutive inner steps saturate the same
+       thrusters), polished exactly and kept if it passes the optimality (KKT) check;
+    3. PIQP's DenseSolver (set up once, updated each call): its active set, polished and checked;
+       if the check fails, PIQP's own solution clipped to the box.
+
+    ``counts`` says how often each path ran (``pinv``, ``warm``, ``piqp``, ``unpolished``).
+    """
+
+    def __init__(self, B: Array, f_max: float, weights: Array, eps: float = QP_EPS) -> None:
+        self.B = np.asarray(B, dtype=float)
+        self.f_max = float(f_max)
+        w = np.asarray(weights, dtype=float)
+        self.w = w / w.max()
+        self.eps = float(eps)
+        self.counts = {"pinv": 0, "warm": 0, "piqp": 0, "unpolished": 0}
+        self._active = np.zeros(5, dtype=np.int64)
+        self._solver: Any = None
+        self._lo, self._hi = -np.ones(5), np.ones(5)
+        self.set_efficiency(np.ones(5))
+
+    def set_efficiency(self, efficiency: Array) -> None:
+        """Adopt the efficiencies (5,) the allocation knows (all ones when unaware)."""
+        e = np.asarray(efficiency, dtype=float)
+        self.efficiency = e.copy()
+        self.Bk = self.B * e[None, :]
+        self.WB = self.w[:, None] * self.Bk
+        if np.linalg.matrix_rank(self.Bk) == 4:  # then the weighted one is the same matrix
+            self.M = known_pinv(self.B, e)
+        else:  # min-norm W-weighted least squares: the limit of the QP as eps -> 0
+            self.M = np.linalg.pinv(self.WB) * self.w[None, :]
+            self.M[e == 0.0] = 0.0
+        self.P = self.WB.T @ self.WB + self.eps * np.eye(5)
+        self._operators: dict[bytes, Array] = {}
+        if self._solver is not None:
+            self._solver.update(P=np.asfortranarray(self.P))
+
+    def solve(self, tau: Array) -> Array:
+        """The command u (5,), N, for the generalised force tau (4,)."""
+        tau = np.asarray(tau, dtype=float)
+        u = self.M @ tau
+        if np.all(np.abs(u) <= self.f_max):
+            self.counts["pinv"] += 1
+            self._active[:] = 0
+            return u
+        t = tau / self.f_max
+        wt = self.w * t
+        c = -(self.WB.T @ wt)
+        got = self._polish(wt, c, self._active) if self._active.any() else None
+        if got is not None:
+            self.counts["warm"] += 1
+            return got * self.f_max
+        x = self._piqp(c)
+        self.counts["piqp"] += 1
+        active = np.where(x >= 1.0 - 1e-6, 1, np.where(x <= -1.0 + 1e-6, -1, 0))
+        got = self._polish(wt, c, active.astype(np.int64))
+        if got is None:
+            self.counts["unpolished"] += 1
+            self._active[:] = active
+            return np.clip(x, -1.0, 1.0) * self.f_max
+        return got * self.f_max
+
+    def _piqp(self, c: Array) -> Array:
+        if self._solver is None:
+            solver = piqp.DenseSolver()
+            solver.settings.eps_abs = 1e-10
+            solver.settings.eps_rel = 1e-12
+            solver.setup(P=np.asfortranarray(self.P), c=c, x_l=self._lo, x_u=self._hi)
+            self._solver = solver
+        else:
+            self._solver.update(c=c)
+        self._solver.solve()  # a failed solve still leaves its last iterate, checked below
+        x = np.asarray(self._solver.result.x, dtype=float)
+        return x if np.all(np.isfinite(x)) else np.zeros(5)
+
+    def _reduced(self, active: Array, free: Array, n_free: int) -> Array:
+        """K (n_free, 4) with x_F = K r minimising ||W(B_F x_F) - r||^2 + eps ||x_F||^2 for the
+        free thrusts of ``active``: the pseudo-inverse of the stacked least-squares matrix
+        (better conditioned than the normal equations, whose P_FF may be near singular),
+        cached per active set until the efficiencies change."""
+        key = active.tobytes()
+        K = self._operators.get(key)
+        if K is None:
+            A = np.vstack((self.WB[:, free], np.sqrt(self.eps) * np.eye(n_free)))
+            K = self._operators[key] = np.linalg.pinv(A)[:, :4]
+        return K
+
+    def _polish(self, wt: Array, c: Array, active: Array) -> Array | None:
+        """The exact solution from the active set guess ``active`` (5,) int (-1 at the lower
+        bound, +1 at the upper, 0 free), or None. ``wt`` is the weighted normalised target
+        W tau / f_max (4,), ``c`` the QP's linear term (5,).
+
+        Solve with the guessed bounds held, then check optimality (KKT): a free thrust past its
+        bound is fixed there, a held one whose gradient pulls it inwards is freed, one change
+        at a time. From a near-optimal guess (the previous step's, or PIQP's, which is accurate
+        in cost but not along B's null space, where the cost is flat up to eps) this takes one
+        or two rounds; it gives up after :data:`POLISH_ROUNDS`.
+        """
+        active = active.copy()
+        for _ in range(POLISH_ROUNDS):
+            x = active.astype(float)
+            free = active == 0
+            n_free = int(free.sum())
+            if n_free:
+                x[free] = self._reduced(active, free, n_free) @ (wt - self.WB[:, ~free] @ x[~free])
+            over = np.where(free, np.abs(x) - 1.0, 0.0)
+            if over.max() > BOUND_TOL:
+                i = int(over.argmax())
+                active[i] = 1 if x[i] > 0 else -1
+                continue
+            g = self.P @ x + c  # at an upper bound it must push outwards (g <= 0)
+            inward = np.where(active > 0, g, 0.0) - np.where(active < 0, g, 0.0)
+            if inward.max() > GRADIENT_TOL:
+                active[int(inward.argmax())] = 0
+                continue
+            self._active[:] = active
+            return x
+        return None

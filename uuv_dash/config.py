@@ -31,8 +31,11 @@ MAX_LIST_LENGTH = 2000
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
+Vec5 = tuple[float, float, float, float, float]
 DOF_NAMES = ("u", "v", "w", "r")
 CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+ALLOCATIONS = ("pinv", "scaled", "qp")
+N_THRUSTERS = 5
 
 
 class ConfigError(ValueError):
@@ -217,6 +220,12 @@ class ThrusterConfig(Section):
     ly: float = spec(0.22, lo=0.01, hi=10.0, unit="m", help="lateral arm")
     f_max: float = spec(127.5, lo=0.1, hi=1e5, unit="N", help="max thrust per thruster")
     saturate: bool = spec(True, help="clip the applied thrust at +-f_max (demand is always logged)")
+    allocation: str = spec("pinv", choices=ALLOCATIONS,
+                           help="pinv: B^+ tau, each thruster clipped; scaled: B^+ tau shrunk "
+                                "as one vector; qp: least weighted tau error within the limits")
+    allocation_weights: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=100.0,
+                                    help="W per DOF (X, Y, Z, N) of the qp allocation: a larger "
+                                         "weight gives way last")
 
 
 @dataclass(frozen=True)
@@ -351,6 +360,19 @@ class PidConfig(Section):
 
 
 @dataclass(frozen=True)
+class DisturbanceStep(Section):
+    """One step of ``disturbance.schedule``: from ``at`` on, this current and force replace the
+    ones in force before, reached linearly over ``ramp_s`` (0: at once)."""
+
+    at: float = spec(0.0, lo=0.0, hi=1e5, unit="s", help="time the step starts")
+    current: Vec3 = spec((0.0, 0.0, 0.0), lo=-5.0, hi=5.0, unit="m/s",
+                         help="ocean current, earth frame")
+    tau: Vec4 = spec((0.0, 0.0, 0.0, 0.0), lo=-1e4, hi=1e4, unit="N, Nm",
+                     help="body-frame force disturbance")
+    ramp_s: float = spec(0.0, lo=0.0, hi=1e4, unit="s", help="ramp time from the values before")
+
+
+@dataclass(frozen=True)
 class DisturbanceConfig(Section):
     """Plant-side effects, applied identically to every compared controller."""
 
@@ -364,6 +386,39 @@ class DisturbanceConfig(Section):
                                    help="controller's D = plant's D x (1 + this)")
     noise_eta_std: Vec4 = spec((0.0, 0.0, 0.0, 0.0), lo=0.0, hi=10.0, unit="m, rad")
     noise_nu_std: Vec4 = spec((0.0, 0.0, 0.0, 0.0), lo=0.0, hi=10.0, unit="m/s, rad/s")
+    schedule: tuple[DisturbanceStep, ...] = spec(
+        (), help="steps replacing current and tau from their time on (times increasing)")
+
+    def _consistency(self) -> None:
+        for i in range(1, len(self.schedule)):
+            if not self.schedule[i].at > self.schedule[i - 1].at:
+                raise ConfigError(f"schedule[{i}].at", f"must be > schedule[{i - 1}].at "
+                                  f"({self.schedule[i - 1].at:g}), got {self.schedule[i].at:g}")
+
+
+@dataclass(frozen=True)
+class FaultEvent(Section):
+    """From ``at`` on, thruster ``thruster`` (1..5) gives ``efficiency`` of its commanded thrust
+    (0: dead, 0.5: half)."""
+
+    thruster: int = spec(1, lo=1, hi=N_THRUSTERS, help="T1..T5 (docs/paper.md's layout)")
+    at: float = spec(0.0, lo=0.0, hi=1e5, unit="s")
+    efficiency: float = spec(0.0, lo=0.0, hi=1.0)
+
+
+@dataclass(frozen=True)
+class FaultsConfig(Section):
+    """Thruster health, applied by the plant whatever the allocation knows.
+
+    The efficiency of thruster i at time t is ``efficiency[i]`` (the dashboard's sliders) times
+    that of its latest event with ``at <= t`` (1 before any; of equal times, the later entry).
+    """
+
+    efficiency: Vec5 = spec((1.0,) * N_THRUSTERS, lo=0.0, hi=1.0,
+                            help="health of T1..T5 from t = 0 (1: healthy, 0: dead)")
+    events: tuple[FaultEvent, ...] = spec((), help="scripted faults {thruster, at, efficiency}")
+    aware: bool = spec(True, help="the allocation knows the efficiencies (false: allocates as "
+                                  "if every thruster were healthy)")
 
 
 @dataclass(frozen=True)
@@ -402,6 +457,7 @@ class RunConfig(Section):
     backstepping: BacksteppingConfig = spec(BacksteppingConfig())
     pid: PidConfig = spec(PidConfig())
     disturbance: DisturbanceConfig = spec(DisturbanceConfig())
+    faults: FaultsConfig = spec(FaultsConfig())
     sim: SimConfig = spec(SimConfig())
     meta: MetaConfig = spec(MetaConfig())
 
@@ -439,7 +495,27 @@ def to_dict(section: Any) -> dict[str, Any]:
 
 
 def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):  # an entry of a list of sections (faults.events)
+        return to_dict(value)
     return [_plain(v) for v in value] if isinstance(value, tuple) else value
+
+
+def _section_list_item(tp: Any) -> type | None:
+    """The section type of a ``tuple[Section, ...]`` field (a list of objects), else None."""
+    if typing.get_origin(tp) is tuple:
+        item = typing.get_args(tp)[0]
+        if dataclasses.is_dataclass(item):
+            return item  # type: ignore[return-value]
+    return None
+
+
+def _sections_from_list(item_tp: type, value: Any, path: str) -> Any:
+    """Build every entry of a list of sections, each error naming ``path[i].field``."""
+    if not isinstance(value, list):
+        return value  # the field check names the wrong type
+    if len(value) > MAX_LIST_LENGTH:
+        raise ConfigError(path, f"list is too long ({len(value)} > {MAX_LIST_LENGTH})")
+    return tuple(from_dict(item_tp, v, f"{path}[{i}]") for i, v in enumerate(value))
 
 
 def from_dict(cls: type, data: Any, path: str = "") -> Any:
@@ -465,6 +541,8 @@ def from_dict(cls: type, data: Any, path: str = "") -> Any:
             kwargs[name] = _reference_from_dict(value, sub)
         elif dataclasses.is_dataclass(tp):
             kwargs[name] = from_dict(tp, value, sub)
+        elif (item_tp := _section_list_item(tp)) is not None:
+            kwargs[name] = _sections_from_list(item_tp, value, sub)
         elif name == "versions":
             if not isinstance(value, dict) or not all(
                     isinstance(k, str) and isinstance(v, str) for k, v in value.items()):
