@@ -29,13 +29,14 @@ from typing import Any
 
 import viser
 
-from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig
+from uuv_dash.config import CONTROLLERS, N_THRUSTERS, ConfigError, RunConfig
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
 from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, pair, slider
 
 DOF_LABELS = ("u", "v", "w", "r")
 POSE_LABELS = ("x", "y", "z", "psi")
+THRUSTER_LABELS = tuple(f"T{i + 1}" for i in range(N_THRUSTERS))
 SPEED_LABELS = {f"x{s:g}": s for s in SPEEDS} | {"max": None}
 NO_COMPARISON = "none"
 UPLOADED = "(uploaded)"
@@ -88,6 +89,8 @@ class Panels:
             self._build_limits(gui, cfg)
         with gui.add_folder("Plant", expand_by_default=False):
             self._build_plant(gui, cfg)
+        with gui.add_folder("Faults", expand_by_default=False):
+            self._build_faults(gui, cfg)
         with gui.add_folder("Config"):
             self._build_config(gui)
         self._shown_cfg = cfg
@@ -171,6 +174,22 @@ class Panels:
                           step=0.01))
         self._bind(checkbox(gui, "Thrust saturation", "thrusters.saturate", cfg))
 
+    def _build_faults(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
+        """Thruster health (live: applied at the next control step, like every edit), a quick
+        fault, whether the allocation knows, and the allocation method (a rebuild)."""
+        for i in range(N_THRUSTERS):
+            self._bind(slider(gui, f"T{i + 1} efficiency", f"faults.efficiency[{i}]", cfg,
+                              step=0.05))
+        self.fail_choice = gui.add_dropdown("Fail thruster", THRUSTER_LABELS,
+                                            initial_value=THRUSTER_LABELS[0],
+                                            hint="The thruster the button below kills")
+        self.fail = gui.add_button("Fail it now", icon=viser.Icon.BOLT_OFF,
+                                   hint="Set the chosen thruster's efficiency to 0 from the next "
+                                        "control step on (its slider above brings it back)")
+        self._on_click(self.fail, self._fail_thruster)
+        self._bind(checkbox(gui, "Allocation knows faults", "faults.aware", cfg))
+        self._bind(dropdown(gui, "Allocation", "thrusters.allocation", cfg))
+
     def _build_config(self, gui: viser.GuiApi) -> None:
         self.export = gui.add_button("Export config", icon=viser.Icon.DOWNLOAD,
                                      hint="Download the running config as JSON (re-runnable "
@@ -201,6 +220,15 @@ class Panels:
         if event.client is not None:
             value = self.comparison.value
             self.runner.set_comparison(None if value == NO_COMPARISON else value)
+
+    def _fail_thruster(self, client: viser.ClientHandle | None) -> None:
+        if client is None:
+            return
+        i = THRUSTER_LABELS.index(self.fail_choice.value)
+        try:  # through the runner like any edit: the simulation thread applies it
+            self.runner.propose({f"faults.efficiency[{i}]": 0.0})
+        except ConfigError as err:
+            notify(client, "Fault not applied", str(err), "error")
 
     def _load_preset(self, client: viser.ClientHandle | None) -> None:
         if client is None:

@@ -8,7 +8,8 @@ coordinates.
 
 Drawn: the FALCON hull (1.0 x 0.6 x 0.5 m, translucent so the thrusters show) with a heading
 arrow; the five thrusters as arrows along their force, scaled by the demanded normalised thrust
-and coloured green -> amber -> red as |T| approaches and passes 1; the full reference path
+and coloured green -> amber -> red as |T| approaches and passes 1 (a dead thruster dark grey, a
+weakened one faded towards grey by the thrust it has lost); the full reference path
 (grey), the travelled trail (blue), the MPC predicted path (orange, dashed, with sample dots),
 the current reference point (red); optionally a comparison ghost (purple) with its trail.
 """
@@ -22,6 +23,7 @@ import viser.transforms as vtf
 from uuv_dash.config import RunConfig, ThrusterConfig
 from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.runner import Snapshot
+from uuv_dash.events import efficiency_at
 
 Array = np.ndarray
 HULL = (1.0, 0.6, 0.5)
@@ -35,6 +37,7 @@ PREDICTION_POINTS = 101  # Np <= 100
 REFERENCE_POINTS = 4000  # see runner.reference_points
 
 GREEN, AMBER, RED = np.array([40, 180, 70]), np.array([255, 170, 0]), np.array([220, 30, 30])
+DEAD_GREY = np.array([70, 70, 70])
 REF_GREY, TRAIL_BLUE = (150, 150, 150), (30, 110, 220)
 PRED_ORANGE, GHOST_PURPLE, REF_RED = (255, 120, 0), (150, 80, 200), (230, 20, 20)
 
@@ -58,6 +61,15 @@ def thrust_colors(thrust: Array) -> Array:
     a_to_r = np.clip((a - 0.85) / 0.15, 0.0, 1.0)[:, None]
     rgb = GREEN + g_to_a * (AMBER - GREEN)
     rgb = rgb + a_to_r * (RED - rgb)
+    return np.round(rgb).astype(np.uint8)
+
+
+def fault_colors(colors: Array, efficiency: Array) -> Array:
+    """Thruster colours (5, 3) uint8 with the faults shown: a dead thruster (efficiency 0)
+    dark grey whatever it is asked for, a weakened one faded towards that grey in proportion to
+    the thrust it has lost, a healthy one unchanged."""
+    e = np.clip(np.nan_to_num(np.asarray(efficiency, dtype=float), nan=1.0), 0.0, 1.0)[:, None]
+    rgb = DEAD_GREY + e * (np.asarray(colors, dtype=float) - DEAD_GREY)
     return np.round(rgb).astype(np.uint8)
 
 
@@ -280,7 +292,8 @@ class SceneView:
         thrust = main.thrust_now
         assert self.vehicle.thrusters is not None
         self.vehicle.thrusters.points = thruster_arrows(self._thrusters_cfg, thrust)
-        self.vehicle.thrusters.colors = thrust_colors(thrust)
+        health = efficiency_at(snap.cfg.faults, snap.t)
+        self.vehicle.thrusters.colors = fault_colors(thrust_colors(thrust), health)
         target = main.eta_d[-1, :3] if main.steps else snap.reference_path[0]
         self.target.position = to_display(target)
 

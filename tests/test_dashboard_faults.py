@@ -1,0 +1,87 @@
+"""The dashboard's Faults folder and the scene's fault colours, without a browser.
+
+The folder is built on a real (local, unconnected) viser server; its callbacks are driven the
+way viser would call them, and the effect is read where the promise lives: in the runner's
+pending config, then in the simulation once the runner's thread has applied it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viser
+from support import poll
+
+from uuv_dash import config as conf
+from uuv_dash.dashboard.panels import THRUSTER_LABELS, Panels
+from uuv_dash.dashboard.runner import SimRunner
+from uuv_dash.dashboard.scene import DEAD_GREY, fault_colors, thrust_colors
+
+ROOT = Path(__file__).resolve().parents[1]
+CLIENT = object()  # stands for the browser that clicked (None means our own write)
+
+
+def test_fault_colours_grey_out_dead_and_fade_weak_thrusters() -> None:
+    thrust = np.array([0.2, 0.9, 1.2, 0.5, 0.0])
+    base = thrust_colors(thrust)
+    e = np.array([1.0, 0.0, 0.5, 1.0, 0.0])
+    got = fault_colors(base, e)
+    np.testing.assert_array_equal(got[[0, 3]], base[[0, 3]])  # healthy: unchanged
+    np.testing.assert_array_equal(got[[1, 4]], [DEAD_GREY, DEAD_GREY])  # dead: grey always
+    np.testing.assert_array_equal(got[2], np.round((base[2] + DEAD_GREY) / 2.0))  # half way
+    assert got.dtype == np.uint8
+
+
+@pytest.fixture
+def panel() -> Iterator[tuple[Panels, SimRunner]]:
+    cfg = conf.with_values(conf.load(str(ROOT / "presets" / "spiral.json")),
+                           {"sim.duration": 1e4})
+    runner = SimRunner(cfg, preset="spiral", speed=None, playing=False)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        yield Panels(server, runner, ROOT / "presets"), runner
+    finally:
+        if runner.alive:
+            runner.stop(2.0)
+        server.stop()
+
+
+def test_fail_button_kills_the_chosen_thruster_through_the_runner(
+        panel: tuple[Panels, SimRunner]) -> None:
+    panels, runner = panel
+    panels.fail_choice.value = "T3"
+    panels._fail_thruster(None)  # a programmatic event changes nothing
+    assert runner.latest_config().faults.efficiency == (1.0,) * 5
+    panels._fail_thruster(CLIENT)  # type: ignore[arg-type]
+    assert runner.latest_config().faults.efficiency == (1.0, 1.0, 0.0, 1.0, 1.0)
+    # applied by the simulation thread at its next step, not by the callback
+    assert runner.snapshot().cfg.faults.efficiency == (1.0,) * 5
+    runner.start()
+    runner.step()
+    snap = poll("the fault to reach the simulation",
+                lambda: (s := runner.snapshot()).cfg.faults.efficiency[2] == 0.0 and s)
+    assert snap.main.steps == 1
+
+
+def test_efficiency_slider_commits_like_every_edit(panel: tuple[Panels, SimRunner]) -> None:
+    panels, runner = panel
+    binding = next(b for b in panels.bindings if b.key == "faults.efficiency[1]")
+    assert binding.handle.label == "T2 efficiency"
+    binding.handle.value = 0.4
+    panels._record(binding, CLIENT)  # type: ignore[arg-type]
+    panels.tick(runner.snapshot(), now=1e12)  # long settled
+    assert runner.latest_config().faults.efficiency[1] == pytest.approx(0.4)
+
+
+def test_folder_has_every_thruster_and_the_allocation_choices(
+        panel: tuple[Panels, SimRunner]) -> None:
+    panels, _ = panel
+    keys = {b.key for b in panels.bindings}
+    assert {f"faults.efficiency[{i}]" for i in range(5)} <= keys
+    assert {"faults.aware", "thrusters.allocation"} <= keys
+    allocation = next(b for b in panels.bindings if b.key == "thrusters.allocation")
+    assert tuple(allocation.handle.options) == conf.ALLOCATIONS
+    assert tuple(panels.fail_choice.options) == THRUSTER_LABELS
