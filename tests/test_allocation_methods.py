@@ -181,10 +181,7 @@ def test_healthy_kernel_is_the_papers_allocation(saturate: bool) -> None:
         allocate_with_faults(tau, th.B, th.B_pinv, np.ones(5), F_MAX, saturate, False, *b)
         for x, y in zip(a[:2] + a[3:], b[:2] + b[3:], strict=True):
             np.testing.assert_array_equal(x, y)
-        if saturate:
-            np.testing.assert_array_equal(a[2], b[2])
-        else:
-            np.testing.assert_allclose(b[2], tau, atol=1e-10)
+        np.testing.assert_array_equal(a[2], b[2])
 
 
 def test_efficiency_reaches_the_delivered_force_aware_or_not() -> None:

@@ -132,7 +132,8 @@ def allocate_with_faults(tau: Array, B: Array, B_pinv: Array, efficiency: Array,
     paper's tables report, > 1 in magnitude when saturated). If ``saturate``, the command f_cmd
     (5,) is f clipped at +-f_max per thruster, or with ``scaled`` f / max(1, max|f_i| / f_max),
     which keeps the direction of B_pinv tau; otherwise f_cmd = f. The plant's thrusters give
-    efficiency (5,) times their command: tau_delivered = B (efficiency * f_cmd) (4,).
+    efficiency (5,) times their command: tau_delivered = B (efficiency * f_cmd) (4,) (tau
+    itself when all are healthy and nothing saturates, as :func:`allocate_thrust` gives).
     ``B_pinv`` is B^+ or :func:`known_pinv`; sums in index order as in :func:`allocate_thrust`.
     """
     peak = 0.0
@@ -147,6 +148,12 @@ def allocate_with_faults(tau: Array, B: Array, B_pinv: Array, efficiency: Array,
         if saturate and not scaled:  # a NaN demand stays NaN, as np.clip leaves it
             x = f_max if x > f_max else -f_max if x < -f_max else x
         f_cmd[i] = x
+    healthy = True
+    for i in range(5):
+        healthy = healthy and efficiency[i] == 1.0
+    if healthy and not saturate:  # B B^+ = I: the paper's allocation passes tau through
+        tau_delivered[:] = tau
+        return
     for j in range(4):
         acc = 0.0
         for i in range(5):

@@ -98,6 +98,9 @@ def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | Non
                           "p95": float(np.percentile(solve_ms, 95)),
                           "max": float(solve_ms.max())},
         "solver_failures": int(sum(r.status.startswith("fallback") for r in records)),
+        "delivered_tau_error_rms": _round(np.sqrt(stack(records, "tau_error_sq").sum(axis=0)
+                                                  / (len(records) * cfg.inner_steps))),
+        "peak_delivered_thrust_norm": _round(signed_peak(stack(records, "thrust_delivered"))),
         "diverged": records[-1].status == "diverged",
     }
     if has_cmd:

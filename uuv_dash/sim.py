@@ -24,9 +24,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from uuv_dash.allocation import Thrusters, allocate_thrust
+from uuv_dash.allocation import QpAllocator, Thrusters, allocate_with_faults, known_pinv
 from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
-from uuv_dash.config import CONTROLLERS, RunConfig
+from uuv_dash.config import CONTROLLERS, N_THRUSTERS, RunConfig
+from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, kernel, prune_stale_caches
 from uuv_dash.reference import Reference, make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
@@ -82,6 +83,14 @@ class StepRecord:
     """(2, 4) bool per DOF: row 0, the command is at its absolute limit (eq. 12, or at the bound
     it ramps back along); row 1, its change is at the rate limit (eq. 13). The MPC's active
     bounds of its first step; all False for the baselines, which have no limits."""
+    tau_delivered: Array = field(default_factory=lambda: np.zeros(4))
+    """Mean generalised force the thrusters delivered over the period, B (e * f), (4,)."""
+    tau_error_sq: Array = field(default_factory=lambda: np.zeros(4))
+    """Sum over the period's inner steps of (delivered - demanded tau)^2 per DOF (4,)."""
+    thrust_delivered: Array = field(default_factory=lambda: np.zeros(5))
+    """(5,) delivered normalised thrust e_i f_i / f_max, the signed value at its peak |.|."""
+    efficiency: Array = field(default_factory=lambda: np.ones(5))
+    """(5,) the thrusters' efficiencies in the period's last inner step (docs/plant.md)."""
 
 
 def make_outer(cfg: RunConfig, controller: str) -> OuterController | None:
@@ -113,6 +122,12 @@ class Simulation:
         self.model = VehicleModel.from_config(cfg.vehicle, 1.0 + d.mass_mismatch,
                                               1.0 + d.damping_mismatch)
         self.thrusters = Thrusters(cfg.thrusters)
+        th = cfg.thrusters
+        # the QP runs in Python at every inner step (slower path); without saturation there are
+        # no bounds, and its solution is its pseudo-inverse, which the compiled path applies
+        self.qp = QpAllocator(self.thrusters.B, th.f_max, np.asarray(th.allocation_weights)) \
+            if th.allocation == "qp" else None
+        self._pinvs: dict[bytes, Array] = {}  # the allocation's pseudo-inverse per known health
         self.reference = make_reference(cfg.reference)
         self.smc = AdaptiveSmc(cfg.smc, self.model)
         self.pid = Pid(cfg.pid) if self.controller == "pid" else None
@@ -216,14 +231,17 @@ class Simulation:
         # The inner steps run as one compiled call: on 4- and 5-vectors the interpreter's (or
         # numpy's) cost per operation is many times the arithmetic (docs/performance.md).
         st, plant, thrusters = self.smc_state, self.plant, self.thrusters
-        vectors, peak, sat, saturated = period_kernel(
+        health, pinvs, currents, taus_d = self._plant_rows(n_inner, dt)
+        run_period = period_kernel if self.qp is None or not cfg.thrusters.saturate \
+            else self._period_qp
+        vectors, peak, sat, saturated, delivered_peak = run_period(
             self.eta, self.nu, eta_m, nu_m, eta_noise, nu_noise,
             st.sigma1, st.sigma2, st.tau_est, self._saturated, pid is not None, integral,
             ref_eta, ref_eta_dot, prev_cmd, dnu, cmd, cfg.smc.command_hold == "ramp", n_inner,
             dt, self.smc.gains, cfg.smc.feedforward, _PID_OFF if pid is None else pid.gains,
-            plant.coefficients, self.current, self.tau_d, thrusters.B, thrusters.B_pinv,
-            thrusters.f_max, cfg.thrusters.saturate)
-        eta, nu, sigma1, sigma2, tau_est, s, integral, tau_sum = vectors  # rows ETA ... TAU_SUM
+            plant.coefficients, currents, taus_d, thrusters.B, pinvs, health,
+            thrusters.f_max, cfg.thrusters.saturate, cfg.thrusters.allocation == "scaled")
+        eta, nu, sigma1, sigma2, tau_est, s, integral, tau_sum = vectors[:TAU_DELIVERED]
 
         self.k += 1
         self.t = self.k * (n_inner * dt)
@@ -249,7 +267,102 @@ class Simulation:
             step_time_s=float(getattr(plan, "step_time_s", 0.0)),
             status=status, iterations=int(getattr(plan, "iterations", 0)),
             s=s, tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
+            tau_delivered=vectors[TAU_DELIVERED] / n_inner, tau_error_sq=vectors[TAU_ERROR_SQ],
+            thrust_delivered=delivered_peak, efficiency=health[-1].copy(),
         )
+
+    def _plant_rows(self, n: int, dt: float) -> tuple[Array, Array, Array, Array]:
+        """What the plant and the allocation see at each of the period's ``n`` inner steps
+        (each at its start time): the thrusters' efficiencies (n, 5), the pseudo-inverse the
+        allocation uses (n, 5, 4) (of the efficiencies it knows, docs/plant.md), the
+        earth-frame current (n, 3) and the force disturbance (n, 4)."""
+        cfg = self.cfg
+        faults, d = cfg.faults, cfg.disturbance
+        times = self.t + dt * np.arange(n)
+        if faults.events or any(e != 1.0 for e in faults.efficiency):
+            health = efficiencies(faults, times)
+        else:
+            health = np.ones((n, N_THRUSTERS))
+        known = health if faults.aware else np.ones_like(health)
+        if (known == known[0]).all():  # constant across the period: one matrix
+            pinvs = np.broadcast_to(self._pinv(known[0]), (n, N_THRUSTERS, 4))
+        else:
+            pinvs = np.stack([self._pinv(row) for row in known])
+        if d.schedule:
+            currents, taus_d = disturbance(d, times)
+        else:
+            currents = np.broadcast_to(self.current, (n, 3))
+            taus_d = np.broadcast_to(self.tau_d, (n, 4))
+        return health, floats(pinvs), floats(currents), floats(taus_d)
+
+    def _pinv(self, known: Array) -> Array:
+        """The allocation's pseudo-inverse (5, 4) for the known efficiencies ``known`` (5,):
+        B^+ when healthy, (B diag(e))^+ (:func:`~uuv_dash.allocation.known_pinv`), or for the
+        qp method its own unconstrained solution (the same unless B diag(e) lost rank)."""
+        key = known.tobytes()
+        pinv = self._pinvs.get(key)
+        if pinv is None:
+            if self.qp is not None:
+                self.qp.set_efficiency(known)
+                pinv = floats(self.qp.M)
+            elif (known == 1.0).all():
+                pinv = self.thrusters.B_pinv
+            else:
+                pinv = known_pinv(self.thrusters.B, known)
+            pinv = self._pinvs[key] = pinv
+        return pinv
+
+    def _period_qp(self, eta0: Array, nu0: Array, eta_m: Array, nu_m: Array,
+                   eta_noise: Array, nu_noise: Array, sigma1_0: Array, sigma2_0: Array,
+                   tau_est0: Array, saturated: bool, pid: bool, integral0: Array,
+                   ref_eta: Array, ref_eta_dot: Array, prev_cmd: Array, dnu: Array,
+                   cmd: Array, ramp: bool, n_inner: int, dt: float, smc_gains: Array,
+                   feedforward: bool, pid_gains: Array, plant: Array, current: Array,
+                   tau_d: Array, B: Array, pinvs: Array, efficiency: Array, f_max: float,
+                   saturate: bool, scaled: bool) -> tuple[Array, Array, Array, bool, Array]:
+        """:func:`period_kernel` with the qp allocation: the same inner steps, run from Python
+        because PIQP is called from Python, one small QP per inner step. Each piece is the
+        compiled kernel the period kernel calls (the loop around them is the one thing written
+        twice; ``tests/test_allocation_sim.py`` runs it with the pinv allocation and checks it
+        gives the period kernel's numbers exactly)."""
+        qp = self.qp
+        known = efficiency if self.cfg.faults.aware else np.ones_like(efficiency)
+        vectors = np.zeros((N_VECTORS, 4))
+        eta, nu, integral = vectors[ETA], vectors[NU], vectors[INTEGRAL]
+        sigma1, sigma2, tau_est, s = vectors[SIGMA1], vectors[SIGMA2], vectors[TAU_EST], vectors[S]
+        eta[:], nu[:], integral[:] = eta0, nu0, integral0
+        sigma1[:], sigma2[:], tau_est[:] = sigma1_0, sigma2_0, tau_est0
+        nu_c = cmd.copy()
+        rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
+        tau, tau_applied, f, f_cmd = np.empty(4), np.empty(4), np.empty(5), np.empty(5)
+        demands, delivered = np.empty((n_inner, 5)), np.empty((n_inner, 5))
+        for i in range(n_inner):
+            if i > 0:
+                eta_m = eta + eta_noise[i] if eta_noise.shape[0] else eta
+                nu_m = nu + nu_noise[i] if nu_noise.shape[0] else nu
+            if pid:
+                pid_force(pid_gains, integral, ref_eta[i], ref_eta_dot[i], floats(eta_m),
+                          floats(nu_m), dt, tau)
+            else:
+                if ramp:
+                    nu_c = prev_cmd + (i + 1) / n_inner * dnu
+                smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, floats(nu_c), rate,
+                        floats(nu_m), dt, saturated, tau, s)
+            allocate_with_faults(tau, B, pinvs[i], efficiency[i], f_max, saturate, scaled, f,
+                                 f_cmd, tau_applied, demands[i])
+            if qp is not None:
+                if not np.array_equal(qp.efficiency, known[i]):
+                    qp.set_efficiency(known[i])
+                f_cmd = qp.solve(tau)
+                tau_applied = floats(B @ (efficiency[i] * f_cmd))
+            delivered[i] = efficiency[i] * f_cmd / f_max
+            vectors[TAU_SUM] += tau
+            vectors[TAU_DELIVERED] += tau_applied
+            vectors[TAU_ERROR_SQ] += (tau_applied - tau) ** 2
+            saturated = saturate and bool(np.any(np.abs(demands[i]) > 1.0))
+            rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
+        peak, sat_steps = thrust_summary(demands)
+        return vectors, peak, sat_steps, saturated, thrust_summary(delivered)[0]
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
         """Step until ``duration`` (default: the config's) or divergence; returns the records."""
@@ -293,8 +406,9 @@ def thrust_summary(values: Array) -> tuple[Array, Array]:
     return peak, count
 
 
-ETA, NU, SIGMA1, SIGMA2, TAU_EST, S, INTEGRAL, TAU_SUM = range(8)
-"""Rows of the (8, 4) vectors :func:`period_kernel` returns."""
+ETA, NU, SIGMA1, SIGMA2, TAU_EST, S, INTEGRAL, TAU_SUM, TAU_DELIVERED, TAU_ERROR_SQ = range(10)
+N_VECTORS = 10
+"""Rows of the (N_VECTORS, 4) vectors :func:`period_kernel` returns."""
 
 
 @kernel
@@ -304,8 +418,8 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
                   ref_eta_dot: Array, prev_cmd: Array, dnu: Array, cmd: Array, ramp: bool,
                   n_inner: int, dt: float, smc_gains: Array, feedforward: bool,
                   pid_gains: Array, plant: Array, current: Array, tau_d: Array, B: Array,
-                  B_pinv: Array, f_max: float, saturate: bool,
-                  ) -> tuple[Array, Array, Array, bool]:
+                  pinvs: Array, efficiency: Array, f_max: float, saturate: bool, scaled: bool,
+                  ) -> tuple[Array, Array, Array, bool, Array]:
     """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
     allocation -> RK4 plant at each, in that order. The inputs are not changed.
 
@@ -319,20 +433,24 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
     ramp's rate as nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
     (:func:`~uuv_dash.baselines.pid_force`, gains (3, 4), its integral0 (4,)) on the reference
     rows ref_eta, ref_eta_dot (n_inner, 4). Then the allocation
-    (:func:`~uuv_dash.allocation.allocate_thrust`, B (4, 5), B^+ (5, 4), f_max in N, clipped if
-    ``saturate``) and the plant (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, coefficients
-    (3, 4), earth-frame current (3,), force disturbance tau_d (4,)). While a demanded thrust is
-    past f_max (saturation on), the next step's SMC integrators hold (anti-windup).
+    (:func:`~uuv_dash.allocation.allocate_with_faults`, B (4, 5), the allocation's
+    pseudo-inverse pinvs[i] (5, 4) and the thrusters' efficiencies efficiency[i] (5,) of step i,
+    f_max in N; clipped if ``saturate``, or shrunk as one vector if also ``scaled``) and the plant
+    (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, coefficients (3, 4), earth-frame current[i]
+    (3,) and force disturbance tau_d[i] (4,) of step i). While a demanded thrust is past f_max
+    (saturation on), the next step's SMC integrators hold (anti-windup).
 
-    Returns (vectors, peak, sat_steps, saturated): ``vectors`` (8, 4) with rows (ETA ...
-    TAU_SUM) eta, nu, sigma1, sigma2, tau_est after the period (the SMC's as given under the
-    PID), the SMC's last surface s (zeros under the PID), the PID's integral (as given under
-    the SMC) and the sum of the demanded tau over the inner steps; per thruster (5,) the
-    signed peak of the normalised demand and the number of inner steps with |demand| > 1; and
-    the last step's anti-windup flag.
+    Returns (vectors, peak, sat_steps, saturated, delivered_peak): ``vectors`` (N_VECTORS, 4)
+    with rows (ETA ... TAU_ERROR_SQ) eta, nu, sigma1, sigma2, tau_est after the period (the
+    SMC's as given under the PID), the SMC's last surface s (zeros under the PID), the PID's
+    integral (as given under the SMC), the sums over the inner steps of the demanded tau, of
+    the delivered tau and of their squared difference; per thruster (5,) the signed peak of the
+    normalised demand and the number of inner steps with |demand| > 1; the last step's
+    anti-windup flag; and per thruster the signed peak of the delivered normalised thrust.
     """
-    vectors = np.zeros((8, 4))  # the state is advanced in these rows, the inputs are kept
+    vectors = np.zeros((N_VECTORS, 4))  # the state is advanced in these rows, inputs kept
     eta, nu, integral, tau_sum = vectors[ETA], vectors[NU], vectors[INTEGRAL], vectors[TAU_SUM]
+    tau_delivered, tau_error_sq = vectors[TAU_DELIVERED], vectors[TAU_ERROR_SQ]
     sigma1, sigma2, tau_est, s = vectors[SIGMA1], vectors[SIGMA2], vectors[TAU_EST], vectors[S]
     eta[:], nu[:], integral[:] = eta0, nu0, integral0
     sigma1[:], sigma2[:], tau_est[:] = sigma1_0, sigma2_0, tau_est0
@@ -341,6 +459,7 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
     tau, tau_applied = np.empty(4), np.empty(4)
     measured_eta, measured_nu = np.empty(4), np.empty(4)  # the later steps' noisy measurements
     f, f_applied, demands = np.empty(5), np.empty(5), np.empty((n_inner, 5))
+    delivered = np.empty((n_inner, 5))
     for i in range(n_inner):
         if i > 0:  # measured from the state the step before left
             eta_m, nu_m = eta, nu
@@ -360,17 +479,22 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
                     nu_c[j] = prev_cmd[j] + (i + 1) / n_inner * dnu[j]
             smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, nu_c, rate, nu_m, dt,
                     saturated, tau, s)
-        allocate_thrust(tau, B, B_pinv, f_max, saturate, f, f_applied, tau_applied,
-                        demands[i])
+        allocate_with_faults(tau, B, pinvs[i], efficiency[i], f_max, saturate, scaled, f,
+                             f_applied, tau_applied, demands[i])
         tau_sum += tau
+        for j in range(4):
+            tau_delivered[j] += tau_applied[j]
+            tau_error_sq[j] += (tau_applied[j] - tau[j]) ** 2
+        for k in range(5):
+            delivered[i, k] = efficiency[i, k] * f_applied[k] / f_max
         over = False
         for k in range(5):
             if abs(demands[i, k]) > 1.0:
                 over = True
         saturated = saturate and over
-        rk4_step(eta, nu, tau_applied, dt, plant, current, True, tau_d)
+        rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
     peak, sat_steps = thrust_summary(demands)
-    return vectors, peak, sat_steps, saturated
+    return vectors, peak, sat_steps, saturated, thrust_summary(delivered)[0]
 
 
 def _limits_active(plan: Any) -> Array:
