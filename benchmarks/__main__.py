@@ -18,10 +18,10 @@ CALLER_BLAS_THREADS = os.environ.get("OPENBLAS_NUM_THREADS")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 # (after the environment is set: these import numpy)
-from benchmarks import closed_loop, mpc_step, peers, runner_cpu, step_split  # noqa: E402
+from benchmarks import allocation, closed_loop, mpc_step, peers, runner_cpu, step_split  # noqa: E402
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
-TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner")
+TABLES = ("mpc_step", "peers", "closed_loop", "allocation", "dashboard_runner")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
 DEFAULT_OUT = ROOT / "benchmarks" / "results.json"
 
@@ -102,6 +102,7 @@ def report(results: dict[str, Any]) -> str:
                 ("closed_loop", "Closed loop, headless", closed_loop.COLUMNS),
                 ("closed_loop_split", "Where a closed-loop run's time goes (spiral, mpc-smc)",
                  closed_loop.SPLIT_COLUMNS),
+                ("allocation", "Allocation methods, backstepping runs", allocation.COLUMNS),
                 ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
                 ("targets", "Targets", TARGET_COLUMNS)]
     for key, title, columns in sections:
@@ -146,6 +147,9 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
         _log(f"closed_loop: {settings['closed_loop_reps']} runs per preset and controller")
         results["closed_loop"] = closed_loop.run(settings["closed_loop_reps"])
         results["closed_loop_split"] = closed_loop.split(settings["closed_loop_reps"])
+    if "allocation" in chosen:
+        _log(f"allocation: {settings['closed_loop_reps']} runs per preset and method")
+        results["allocation"] = allocation.run(settings["closed_loop_reps"])
     if "dashboard_runner" in chosen:
         _log(f"dashboard_runner: {settings['runner_window_s']:g} s windows at speed x1")
         results["dashboard_runner"] = runner_cpu.run(
