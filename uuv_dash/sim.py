@@ -17,6 +17,7 @@ Measurement noise (seeded) corrupts what the controllers see, never the plant's 
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from dataclasses import dataclass, field
@@ -128,6 +129,8 @@ class Simulation:
         self.qp = QpAllocator(self.thrusters.B, th.f_max, np.asarray(th.allocation_weights)) \
             if th.allocation == "qp" else None
         self._pinvs: dict[bytes, Array] = {}  # the allocation's pseudo-inverse per known health
+        self._static_rows: dict[tuple[int, int], tuple[Array, Array, Array, Array]] = {}
+        self._event_times = sorted(ev.at for ev in cfg.faults.events)
         self.reference = make_reference(cfg.reference)
         self.smc = AdaptiveSmc(cfg.smc, self.model)
         self.pid = Pid(cfg.pid) if self.controller == "pid" else None
@@ -275,14 +278,24 @@ class Simulation:
         """What the plant and the allocation see at each of the period's ``n`` inner steps
         (each at its start time): the thrusters' efficiencies (n, 5), the pseudo-inverse the
         allocation uses (n, 5, 4) (of the efficiencies it knows, docs/plant.md), the
-        earth-frame current (n, 3) and the force disturbance (n, 4)."""
-        cfg = self.cfg
-        faults, d = cfg.faults, cfg.disturbance
-        times = self.t + dt * np.arange(n)
-        if faults.events or any(e != 1.0 for e in faults.efficiency):
-            health = efficiencies(faults, times)
-        else:
-            health = np.ones((n, N_THRUSTERS))
+        earth-frame current (n, 3) and the force disturbance (n, 4). Without a schedule they
+        stay the same from one fault event to the next: built once each (the kernel only reads
+        them)."""
+        if not self.cfg.disturbance.schedule:
+            # the rows only change when an event falls inside the period: between events they
+            # are those of the number of events already past
+            start, last = self.t, self.t + dt * (n - 1)
+            if not any(start < at <= last for at in self._event_times):
+                key = (n, bisect.bisect_right(self._event_times, start))
+                rows = self._static_rows.get(key)
+                if rows is None:
+                    rows = self._static_rows[key] = self._rows(np.full(n, start), n)
+                return rows
+        return self._rows(self.t + dt * np.arange(n), n)
+
+    def _rows(self, times: Array, n: int) -> tuple[Array, Array, Array, Array]:
+        faults, d = self.cfg.faults, self.cfg.disturbance
+        health = efficiencies(faults, times)
         known = health if faults.aware else np.ones_like(health)
         if (known == known[0]).all():  # constant across the period: one matrix
             pinvs = np.broadcast_to(self._pinv(known[0]), (n, N_THRUSTERS, 4))
@@ -293,7 +306,7 @@ class Simulation:
         else:
             currents = np.broadcast_to(self.current, (n, 3))
             taus_d = np.broadcast_to(self.tau_d, (n, 4))
-        return health, floats(pinvs), floats(currents), floats(taus_d)
+        return floats(health), floats(pinvs), floats(currents), floats(taus_d)
 
     def _pinv(self, known: Array) -> Array:
         """The allocation's pseudo-inverse (5, 4) for the known efficiencies ``known`` (5,):
