@@ -61,9 +61,10 @@ def test_fail_button_kills_the_chosen_thruster_through_the_runner(
     assert runner.snapshot().cfg.faults.efficiency == (1.0,) * 5
     runner.start()
     runner.step()
-    snap = poll("the fault to reach the simulation",
-                lambda: (s := runner.snapshot()).cfg.faults.efficiency[2] == 0.0 and s)
-    assert snap.main.steps == 1
+    snap = poll("the fault to reach the simulation and a step to run with it",
+                lambda: (s := runner.snapshot()).cfg.faults.efficiency[2] == 0.0
+                and s.main.steps == 1 and s)
+    assert snap.t > 0.0
 
 
 def test_efficiency_slider_commits_like_every_edit(panel: tuple[Panels, SimRunner]) -> None:
