@@ -89,10 +89,10 @@ class Panels:
             self._build_limits(gui, cfg)
         with gui.add_folder("Plant", expand_by_default=False):
             self._build_plant(gui, cfg)
-        with gui.add_folder("Faults", expand_by_default=False):
-            self._build_faults(gui, cfg)
         with gui.add_folder("Config"):
             self._build_config(gui)
+        with gui.add_folder("Faults", expand_by_default=False):
+            self._build_faults(gui, cfg)
         self._shown_cfg = cfg
 
     # --- building ------------------------------------------------------------------------------
