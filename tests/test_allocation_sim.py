@@ -18,15 +18,15 @@ from typing import Any
 
 import numpy as np
 import pytest
+from oracles import current_body
 from support import run_cli
 
 from uuv_dash import cli
 from uuv_dash import config as conf
-from uuv_dash import sim as sim_module
 from uuv_dash.allocation import QpAllocator, allocate_with_faults
 from uuv_dash.metrics import metrics, position_errors, stack
 from uuv_dash.sim import Simulation
-from uuv_dash.vehicle import VehicleModel, current_body
+from uuv_dash.vehicle import VehicleModel
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,12 +69,8 @@ def test_python_inner_loop_equals_the_period_kernel(controller: str, values: dic
     compiled = Simulation(cfg, controller)
     python = Simulation(cfg, controller)
     python.qp = None
-    real = sim_module.period_kernel
-    try:
-        sim_module.period_kernel = python._period_qp  # type: ignore[assignment]
-        slow = python.run()
-    finally:
-        sim_module.period_kernel = real
+    python._steps = python._period_qp  # the compiled steps' stand-in, without its QP call
+    slow = python.run()
     fast = compiled.run()
     assert len(fast) == len(slow) == 20
     for a, b in zip(fast, slow, strict=True):

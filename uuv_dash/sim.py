@@ -9,8 +9,10 @@ measured and recorded). ``Simulation.step`` advances one control period T = ``mp
 * ``pid``: a force-level PID at every inner step (it has no velocity command: nu_cmd is NaN).
 
 The inner steps of a period run as one compiled kernel, ``period_kernel``, which calls the
-pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_thrust``, ``rk4_step``: the same
-code their array APIs wrap). The outer controller, the noise draw and the record stay in Python.
+pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_with_faults``, ``rk4_step``: the
+same code their array APIs wrap); with the ``qp`` allocation the same steps run from Python
+(PIQP is called from Python; docs/plant.md). The outer controller, the noise draw and the
+record stay in Python.
 
 Measurement noise (seeded) corrupts what the controllers see, never the plant's own state.
 """
@@ -20,31 +22,119 @@ from __future__ import annotations
 import bisect
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from uuv_dash.allocation import QpAllocator, Thrusters, allocate_with_faults, known_pinv
-from uuv_dash.baselines import Backstepping, Pid, pid_force, pose_error
-from uuv_dash.config import CONTROLLERS, N_THRUSTERS, RunConfig
+from uuv_dash.baselines import Pid, pid_force, pose_error
+from uuv_dash.changes import Change, classify
+from uuv_dash.config import N_THRUSTERS, RunConfig
+from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
 from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, kernel, prune_stale_caches
-from uuv_dash.reference import Reference, make_reference
+from uuv_dash.reference import make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
 
 Array = np.ndarray
 
 
-class OuterController(Protocol):
-    """A velocity planner: MPC or backstepping."""
-
-    def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> Any: ...
-
-
 class DivergedError(RuntimeError):
     """The plant state became non-finite; the run cannot go on (reset recovers)."""
+
+
+class PeriodState(NamedTuple):
+    """The state :func:`period_kernel` advances over one control period; vectors (4,)."""
+
+    eta: Array
+    """True pose (m, rad), earth frame."""
+    nu: Array
+    """True velocity (m/s, rad/s), body frame."""
+    sigma1: Array
+    """SMC integrators and adaptive estimate (``smc.SmcState``), kept as given under the PID."""
+    sigma2: Array
+    tau_est: Array
+    integral: Array
+    """The PID's integral of the pose error, kept as given under the SMC."""
+    saturated: bool
+    """Anti-windup flag of the last inner step: a demanded thrust was past f_max."""
+
+
+class PeriodInput(NamedTuple):
+    """What one period's inner steps see besides the state; vectors (4,)."""
+
+    eta_m: Array
+    """Pose and velocity the controllers measure at the first inner step."""
+    nu_m: Array
+    eta_noise: Array
+    """(n_inner, 4) measurement noise of the inner steps (row i for step i; row 0 is already in
+    eta_m), or (0, 4) for none; likewise ``nu_noise``."""
+    nu_noise: Array
+    ref_eta: Array
+    """(n_inner, 4) reference pose and its rate at each inner step (PID), else (0, 4)."""
+    ref_eta_dot: Array
+    prev_cmd: Array
+    """The previous period's velocity command, the increment to this one and this one."""
+    dnu: Array
+    cmd: Array
+    current: Array
+    """(n_inner, 3) earth-frame current (m/s) at each inner step (``Simulation._plant_rows``)."""
+    tau_d: Array
+    """(n_inner, 4) body-frame force disturbance at each inner step."""
+    B_pinv: Array
+    """(n_inner, 5, 4) the allocation's pseudo-inverse at each inner step: of the thruster
+    efficiencies it knows (docs/plant.md)."""
+    efficiency: Array
+    """(n_inner, 5) the thrusters' efficiencies (0 dead .. 1 healthy) the plant applies."""
+
+
+class PeriodParams(NamedTuple):
+    """The constants of the inner loop, built once per config (``Simulation._build``)."""
+
+    n_inner: int
+    dt: float
+    """Inner step (s)."""
+    pid: bool
+    """True: the force-level PID runs the inner steps, else the adaptive SMC."""
+    ramp: bool
+    """SMC command ramped across the period (True) or held."""
+    feedforward: bool
+    smc_gains: Array
+    """(7, 4) ``AdaptiveSmc.gains``."""
+    pid_gains: Array
+    """(3, 4) kp, ki, kd (zeros under the SMC)."""
+    plant: Array
+    """(3, 4) ``VehicleModel.coefficients`` of the true plant."""
+    B: Array
+    """(4, 5) allocation matrix and f_max (N) the thrust limit."""
+    f_max: float
+    saturate: bool
+    scaled: bool
+    """The ``scaled`` allocation (B^+ tau shrunk as one vector) rather than per-thruster
+    clipping; the ``qp`` one runs the inner steps in Python (``Simulation._period_qp``)."""
+
+
+class PeriodOutput(NamedTuple):
+    """What :func:`period_kernel` returns: fresh arrays, the inputs are not changed."""
+
+    state: PeriodState
+    s: Array
+    """(4,) the SMC's surface after the last inner step (zeros under the PID)."""
+    tau_sum: Array
+    """(4,) sum of the demanded tau over the inner steps."""
+    peak: Array
+    """(5,) signed peak of the normalised thrust demand."""
+    sat_steps: Array
+    """(5,) inner steps with |demand| > 1."""
+    tau_delivered_sum: Array
+    """(4,) sum of the delivered force B (e * f) over the inner steps."""
+    tau_error_sq: Array
+    """(4,) sum over the inner steps of (delivered - demanded tau)^2."""
+    delivered_peak: Array
+    """(5,) signed peak of the delivered normalised thrust e_i f_i / f_max."""
 
 
 @dataclass(frozen=True)
@@ -94,74 +184,88 @@ class StepRecord:
     """(5,) the thrusters' efficiencies in the period's last inner step (docs/plant.md)."""
 
 
-def make_outer(cfg: RunConfig, controller: str) -> OuterController | None:
-    """The outer controller of ``controller`` (None for the force-level PID)."""
-    if controller == "mpc-smc":
-        from uuv_dash.mpc import KinematicMpc
-
-        return KinematicMpc(cfg.mpc, cfg.limits)
-    if controller == "backstepping":
-        return Backstepping(cfg.backstepping)
-    return None
-
-
 class Simulation:
-    """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons)."""
+    """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons).
+    The controller is any entry of :data:`~uuv_dash.controllers.CONTROLLERS`."""
 
     def __init__(self, cfg: RunConfig, controller: str | None = None) -> None:
-        self.controller = controller or cfg.controller
+        self._override = controller
+        self._start(cfg)
+
+    def _start(self, cfg: RunConfig) -> None:
+        """A new controller and the rest of ``cfg``'s components, at t = 0."""
+        self.controller = self._override or cfg.controller
+        self.spec = CONTROLLERS[self.controller]
         self.cfg = cfg
-        self.outer: OuterController | None = None
-        self._build(cfg, new_outer=True)
+        self.outer: OuterController | None = self.spec.make(cfg)
+        self._build(cfg)
         self.reset()
 
     # -- configuration -----------------------------------------------------------------------
 
-    def _build(self, cfg: RunConfig, new_outer: bool) -> None:
+    def _build(self, cfg: RunConfig) -> None:
+        """The plant, the model, the allocation, the reference, the SMC or the PID of ``cfg``
+        and the inner loop's constants; the PID's integral is kept."""
+        integral = getattr(getattr(self, "pid", None), "integral", None)
+        self.pid = Pid(cfg.pid) if self.spec.inner == "pid" else None
+        if self.pid is not None and integral is not None:
+            self.pid.integral = integral
         d = cfg.disturbance
         self.plant = VehicleModel.from_config(cfg.vehicle)
         self.model = VehicleModel.from_config(cfg.vehicle, 1.0 + d.mass_mismatch,
                                               1.0 + d.damping_mismatch)
         self.thrusters = Thrusters(cfg.thrusters)
-        th = cfg.thrusters
-        # the QP runs in Python at every inner step (slower path); without saturation there are
-        # no bounds, and its solution is its pseudo-inverse, which the compiled path applies
-        self.qp = QpAllocator(self.thrusters.B, th.f_max, np.asarray(th.allocation_weights)) \
-            if th.allocation == "qp" else None
-        self._pinvs: dict[bytes, Array] = {}  # the allocation's pseudo-inverse per known health
-        self._static_rows: dict[tuple[int, int], tuple[Array, Array, Array, Array]] = {}
-        self._event_times = sorted(ev.at for ev in cfg.faults.events)
         self.reference = make_reference(cfg.reference)
         self.smc = AdaptiveSmc(cfg.smc, self.model)
-        self.pid = Pid(cfg.pid) if self.controller == "pid" else None
         self.current = np.asarray(d.current, dtype=float)
         self.tau_d = np.asarray(d.tau, dtype=float)
         # measurement noise std (4,) of eta and of nu, None for a channel without noise
         self._noise_std = tuple(np.asarray(std, dtype=float) if any(std) else None
                                 for std in (d.noise_eta_std, d.noise_nu_std))
-        if new_outer:
-            self.outer = make_outer(cfg, self.controller)
-        elif self.controller == "mpc-smc":
-            self.outer.configure(cfg.mpc, cfg.limits)  # type: ignore[union-attr]
-        elif self.controller == "backstepping":
-            self.outer = Backstepping(cfg.backstepping)
+        th, alloc = self.thrusters, cfg.thrusters
+        self._params = PeriodParams(
+            cfg.inner_steps, cfg.sim.inner_dt, self.pid is not None,
+            cfg.smc.command_hold == "ramp", cfg.smc.feedforward, self.smc.gains,
+            _PID_OFF if self.pid is None else self.pid.gains, self.plant.coefficients,
+            th.B, float(th.f_max), alloc.saturate, alloc.allocation == "scaled")
+        # The QP runs in Python at every inner step (the slower path); without saturation there
+        # are no bounds, and its solution is its pseudo-inverse, which the compiled path applies.
+        self.qp = QpAllocator(th.B, th.f_max, np.asarray(alloc.allocation_weights)) \
+            if alloc.allocation == "qp" else None
+        self._steps = self._period_qp if self.qp is not None and alloc.saturate \
+            else _period_steps
+        self._pinvs: dict[bytes, Array] = {}  # the allocation's pseudo-inverse per known health
+        self._static_rows: dict[tuple[int, int], tuple[Array, Array, Array, Array]] = {}
+        self._event_times = sorted(ev.at for ev in cfg.faults.events)
 
-    def set_config(self, cfg: RunConfig) -> None:
-        """Apply a new config at a step boundary, keeping the state (t, eta, nu, integrators).
+    def set_config(self, cfg: RunConfig) -> Change:
+        """Apply a new config at a step boundary as :func:`~uuv_dash.changes.classify` says,
+        and return its class: ``hot`` and ``rebuild`` keep the state (t, eta, nu, the SMC and
+        PID integrators, the controller's plan; a rebuild restarts the time grid at the
+        current t), ``restart`` goes back to t = 0 with a new controller.
 
-        Weights, gains, limits and plant settings change in place; the MPC rebuilds its QP only
-        if Np or Nc changed. The initial state and duration matter only at the next reset.
+        A comparison run (``controller`` given) keeps its own controller whatever
+        ``cfg.controller`` says.
         """
-        old_integral = self.pid.integral if self.pid is not None else None
+        change = classify(self.cfg, cfg)
+        if change is Change.NONE:
+            return change
+        if change is Change.RESTART:
+            self._start(cfg)
+            return change
+        if change is Change.REBUILD:  # the period changed: count steps from here
+            self._t0, self.k = self.t, 0
         self.cfg = cfg
-        self._build(cfg, new_outer=False)
-        if self.pid is not None and old_integral is not None:
-            self.pid.integral = old_integral
+        self._build(cfg)
+        if self.outer is not None:
+            self.outer.configure(cfg)
+        return change
 
     def reset(self) -> None:
         """Back to the initial state at t = 0, with the noise generator re-seeded."""
         ic = self.cfg.initial_state
         self.t = 0.0
+        self._t0 = 0.0  # t = _t0 + k T: exact multiples of T, rebased when T changes
         self.k = 0
         self.eta = np.array(ic.eta, dtype=float)
         self.nu = np.array(ic.nu, dtype=float)
@@ -172,8 +276,8 @@ class Simulation:
         self.diverged = False
         if self.pid is not None:
             self.pid.reset()
-        if hasattr(self.outer, "reset"):
-            self.outer.reset()  # type: ignore[union-attr]
+        if self.outer is not None:
+            self.outer.reset()
 
     @property
     def done(self) -> bool:
@@ -183,7 +287,7 @@ class Simulation:
     @property
     def failures(self) -> int:
         """Outer-controller solver failures so far (MPC only)."""
-        return int(getattr(self.outer, "failures", 0))
+        return int(getattr(self.outer, "failures", 0))  # not part of the controller Protocol
 
     # -- stepping ----------------------------------------------------------------------------
 
@@ -218,7 +322,7 @@ class Simulation:
         eta_m = self.eta + eta_noise[0] if len(eta_noise) else self.eta
         nu_m = self.nu + nu_noise[0] if len(nu_noise) else self.nu
         prev_cmd = self.nu_cmd
-        plan = None
+        plan: OuterResult | None = None
         if self.outer is not None:
             plan = self.outer.step(self.t, eta_m, prev_cmd, self.reference)
             cmd = floats(plan.nu_cmd)
@@ -231,23 +335,19 @@ class Simulation:
             ref_eta, ref_eta_dot, integral = floats(ref.eta), floats(ref.eta_dot), pid.integral
         else:
             ref_eta, ref_eta_dot, integral = _NO_ROWS, _NO_ROWS, _ZEROS
-        # The inner steps run as one compiled call: on 4- and 5-vectors the interpreter's (or
-        # numpy's) cost per operation is many times the arithmetic (docs/performance.md).
-        st, plant, thrusters = self.smc_state, self.plant, self.thrusters
+        st = self.smc_state
         health, pinvs, currents, taus_d = self._plant_rows(n_inner, dt)
-        run_period = period_kernel if self.qp is None or not cfg.thrusters.saturate \
-            else self._period_qp
-        vectors, peak, sat, saturated, delivered_peak = run_period(
-            self.eta, self.nu, eta_m, nu_m, eta_noise, nu_noise,
-            st.sigma1, st.sigma2, st.tau_est, self._saturated, pid is not None, integral,
-            ref_eta, ref_eta_dot, prev_cmd, dnu, cmd, cfg.smc.command_hold == "ramp", n_inner,
-            dt, self.smc.gains, cfg.smc.feedforward, _PID_OFF if pid is None else pid.gains,
-            plant.coefficients, currents, taus_d, thrusters.B, pinvs, health,
-            thrusters.f_max, cfg.thrusters.saturate, cfg.thrusters.allocation == "scaled")
-        eta, nu, sigma1, sigma2, tau_est, s, integral, tau_sum = vectors[:TAU_DELIVERED]
+        out = period_kernel(
+            PeriodState(self.eta, self.nu, st.sigma1, st.sigma2, st.tau_est, integral,
+                        self._saturated),
+            PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd, dnu,
+                        cmd, currents, taus_d, pinvs, health),
+            self._params, self._steps)
+        new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps
+        eta, nu = new.eta, new.nu
 
         self.k += 1
-        self.t = self.k * (n_inner * dt)
+        self.t = self._t0 + self.k * (n_inner * dt)
         if not all(map(math.isfinite, eta.tolist() + nu.tolist())):
             self.diverged = True
             status = "diverged"
@@ -255,23 +355,28 @@ class Simulation:
             status = plan.status if plan is not None else "ok"
         self.eta, self.nu = eta, nu
         if pid is None:
-            self.smc_state = SmcState(sigma1, sigma2, tau_est)
+            self.smc_state = SmcState(new.sigma1, new.sigma2, new.tau_est)
         else:
-            pid.integral = integral
-        self._saturated = saturated
+            pid.integral = new.integral
+        self._saturated = new.saturated
         if self.outer is not None:
             self.nu_cmd = cmd
         eta_d, _, nu_d = self.reference.at(self.t)
+        delivered = {"tau_delivered": out.tau_delivered_sum / n_inner,
+                     "tau_error_sq": out.tau_error_sq, "thrust_delivered": out.delivered_peak,
+                     "efficiency": health[-1].copy()}
+        if plan is None:
+            return StepRecord(
+                t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
+                tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
+                solve_time_s=0.0, step_time_s=0.0, status=status, iterations=0, s=s,
+                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS, **delivered)
         return StepRecord(
             t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-            tau=tau_sum / n_inner, thrust=peak, sat_steps=sat,
-            predicted=getattr(plan, "predicted_eta", None),
-            solve_time_s=float(getattr(plan, "solve_time_s", 0.0)),
-            step_time_s=float(getattr(plan, "step_time_s", 0.0)),
-            status=status, iterations=int(getattr(plan, "iterations", 0)),
-            s=s, tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
-            tau_delivered=vectors[TAU_DELIVERED] / n_inner, tau_error_sq=vectors[TAU_ERROR_SQ],
-            thrust_delivered=delivered_peak, efficiency=health[-1].copy(),
+            tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
+            solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
+            status=status, iterations=int(plan.iterations), s=s,
+            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan), **delivered,
         )
 
     def _plant_rows(self, n: int, dt: float) -> tuple[Array, Array, Array, Array]:
@@ -325,26 +430,24 @@ class Simulation:
             pinv = self._pinvs[key] = pinv
         return pinv
 
-    def _period_qp(self, eta0: Array, nu0: Array, eta_m: Array, nu_m: Array,
-                   eta_noise: Array, nu_noise: Array, sigma1_0: Array, sigma2_0: Array,
-                   tau_est0: Array, saturated: bool, pid: bool, integral0: Array,
-                   ref_eta: Array, ref_eta_dot: Array, prev_cmd: Array, dnu: Array,
-                   cmd: Array, ramp: bool, n_inner: int, dt: float, smc_gains: Array,
-                   feedforward: bool, pid_gains: Array, plant: Array, current: Array,
-                   tau_d: Array, B: Array, pinvs: Array, efficiency: Array, f_max: float,
-                   saturate: bool, scaled: bool) -> tuple[Array, Array, Array, bool, Array]:
-        """:func:`period_kernel` with the qp allocation: the same inner steps, run from Python
+    def _period_qp(self, eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
+                   integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
+                   eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
+                   prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
+                   B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
+                   ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
+                   plant: Array, B: Array, f_max: float, saturate: bool, scaled: bool,
+                   ) -> tuple[Any, ...]:
+        """:func:`_period_steps` with the qp allocation: the same inner steps, run from Python
         because PIQP is called from Python, one small QP per inner step. Each piece is the
         compiled kernel the period kernel calls (the loop around them is the one thing written
         twice; ``tests/test_allocation_sim.py`` runs it with the pinv allocation and checks it
         gives the period kernel's numbers exactly)."""
         qp = self.qp
         known = efficiency if self.cfg.faults.aware else np.ones_like(efficiency)
-        vectors = np.zeros((N_VECTORS, 4))
-        eta, nu, integral = vectors[ETA], vectors[NU], vectors[INTEGRAL]
-        sigma1, sigma2, tau_est, s = vectors[SIGMA1], vectors[SIGMA2], vectors[TAU_EST], vectors[S]
-        eta[:], nu[:], integral[:] = eta0, nu0, integral0
-        sigma1[:], sigma2[:], tau_est[:] = sigma1_0, sigma2_0, tau_est0
+        eta, nu, integral = eta.copy(), nu.copy(), integral.copy()
+        sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
+        s, tau_sum, delivered_sum, error_sq = (np.zeros(4) for _ in range(4))
         nu_c = cmd.copy()
         rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
         tau, tau_applied, f, f_cmd = np.empty(4), np.empty(4), np.empty(5), np.empty(5)
@@ -361,7 +464,7 @@ class Simulation:
                     nu_c = prev_cmd + (i + 1) / n_inner * dnu
                 smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, floats(nu_c), rate,
                         floats(nu_m), dt, saturated, tau, s)
-            allocate_with_faults(tau, B, pinvs[i], efficiency[i], f_max, saturate, scaled, f,
+            allocate_with_faults(tau, B, B_pinv[i], efficiency[i], f_max, saturate, scaled, f,
                                  f_cmd, tau_applied, demands[i])
             if qp is not None:
                 if not np.array_equal(qp.efficiency, known[i]):
@@ -369,13 +472,14 @@ class Simulation:
                 f_cmd = qp.solve(tau)
                 tau_applied = floats(B @ (efficiency[i] * f_cmd))
             delivered[i] = efficiency[i] * f_cmd / f_max
-            vectors[TAU_SUM] += tau
-            vectors[TAU_DELIVERED] += tau_applied
-            vectors[TAU_ERROR_SQ] += (tau_applied - tau) ** 2
+            tau_sum += tau
+            delivered_sum += tau_applied
+            error_sq += (tau_applied - tau) ** 2
             saturated = saturate and bool(np.any(np.abs(demands[i]) > 1.0))
             rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
         peak, sat_steps = thrust_summary(demands)
-        return vectors, peak, sat_steps, saturated, thrust_summary(delivered)[0]
+        return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak,
+                sat_steps, delivered_sum, error_sq, thrust_summary(delivered)[0])
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
         """Step until ``duration`` (default: the config's) or divergence; returns the records."""
@@ -395,6 +499,8 @@ _NO_ROWS = np.zeros((0, 4))
 """No noise or no reference rows: the (0, 4) stand-in the period kernel takes."""
 _ZEROS = np.zeros(4)
 _PID_OFF = np.zeros((3, 4))
+_NO_LIMITS = np.zeros((2, 4), dtype=bool)
+_NO_LIMITS.setflags(write=False)  # shared by every record without an outer controller
 
 
 def signed_peak(values: Array) -> Array:
@@ -419,54 +525,50 @@ def thrust_summary(values: Array) -> tuple[Array, Array]:
     return peak, count
 
 
-ETA, NU, SIGMA1, SIGMA2, TAU_EST, S, INTEGRAL, TAU_SUM, TAU_DELIVERED, TAU_ERROR_SQ = range(10)
-N_VECTORS = 10
-"""Rows of the (N_VECTORS, 4) vectors :func:`period_kernel` returns."""
+def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
+                  steps: Callable[..., tuple[Any, ...]] | None = None) -> PeriodOutput:
+    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
+    allocation -> RK4 plant at each, in that order, from ``state`` (the true plant state and
+    the controllers' integrators before the period) to the returned one; the inputs are not
+    changed.
+
+    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26) tracking nu_c
+    ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the ramp's rate as
+    nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
+    (:func:`~uuv_dash.baselines.pid_force`) on the reference rows. The controllers see the
+    measured eta_m, nu_m at the first inner step and the true state plus that step's noise row
+    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_with_faults`
+    with that step's pseudo-inverse and thruster efficiencies; clipped at f_max if
+    ``saturate``, or shrunk as one vector if also ``scaled``) and the plant
+    (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, with that step's current and force
+    disturbance). While a demanded thrust is past f_max (saturation on), the next step's SMC
+    integrators hold (anti-windup). ``steps`` replaces the compiled steps (the qp allocation's
+    Python loop, :meth:`Simulation._period_qp`, which takes the same fields).
+
+    The one place where the bundles meet the compiled code's positional parameters: numba's
+    dispatcher types a named tuple in Python, at ~13 us a call against ~4 us for the same
+    arrays as separate arguments (docs/performance.md), so the kernel takes the fields in the
+    bundles' order under the fields' names (tests/test_sim.py checks both).
+    """
+    out = (steps or _period_steps)(*state, *inputs, *params)
+    return PeriodOutput(PeriodState(*out[:7]), *out[7:])
 
 
 @kernel
-def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise: Array,
-                  nu_noise: Array, sigma1_0: Array, sigma2_0: Array, tau_est0: Array,
-                  saturated: bool, pid: bool, integral0: Array, ref_eta: Array,
-                  ref_eta_dot: Array, prev_cmd: Array, dnu: Array, cmd: Array, ramp: bool,
-                  n_inner: int, dt: float, smc_gains: Array, feedforward: bool,
-                  pid_gains: Array, plant: Array, current: Array, tau_d: Array, B: Array,
-                  pinvs: Array, efficiency: Array, f_max: float, saturate: bool, scaled: bool,
-                  ) -> tuple[Array, Array, Array, bool, Array]:
-    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
-    allocation -> RK4 plant at each, in that order. The inputs are not changed.
-
-    State in: the true eta0, nu0 (4,); what the controllers see at the first inner step,
-    eta_m, nu_m (4,); the noise of the later ones, rows 1.. of eta_noise, nu_noise (n_inner, 4),
-    or (0, 4) for none (``Simulation._noise``); the SMC state sigma1_0, sigma2_0, tau_est0 (4,)
-    and the anti-windup flag ``saturated`` of the step before.
-
-    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26, gains (7, 4))
-    tracking nu_c ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the
-    ramp's rate as nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
-    (:func:`~uuv_dash.baselines.pid_force`, gains (3, 4), its integral0 (4,)) on the reference
-    rows ref_eta, ref_eta_dot (n_inner, 4). Then the allocation
-    (:func:`~uuv_dash.allocation.allocate_with_faults`, B (4, 5), the allocation's
-    pseudo-inverse pinvs[i] (5, 4) and the thrusters' efficiencies efficiency[i] (5,) of step i,
-    f_max in N; clipped if ``saturate``, or shrunk as one vector if also ``scaled``) and the plant
-    (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, coefficients (3, 4), earth-frame current[i]
-    (3,) and force disturbance tau_d[i] (4,) of step i). While a demanded thrust is past f_max
-    (saturation on), the next step's SMC integrators hold (anti-windup).
-
-    Returns (vectors, peak, sat_steps, saturated, delivered_peak): ``vectors`` (N_VECTORS, 4)
-    with rows (ETA ... TAU_ERROR_SQ) eta, nu, sigma1, sigma2, tau_est after the period (the
-    SMC's as given under the PID), the SMC's last surface s (zeros under the PID), the PID's
-    integral (as given under the SMC), the sums over the inner steps of the demanded tau, of
-    the delivered tau and of their squared difference; per thruster (5,) the signed peak of the
-    normalised demand and the number of inner steps with |demand| > 1; the last step's
-    anti-windup flag; and per thruster the signed peak of the delivered normalised thrust.
-    """
-    vectors = np.zeros((N_VECTORS, 4))  # the state is advanced in these rows, inputs kept
-    eta, nu, integral, tau_sum = vectors[ETA], vectors[NU], vectors[INTEGRAL], vectors[TAU_SUM]
-    tau_delivered, tau_error_sq = vectors[TAU_DELIVERED], vectors[TAU_ERROR_SQ]
-    sigma1, sigma2, tau_est, s = vectors[SIGMA1], vectors[SIGMA2], vectors[TAU_EST], vectors[S]
-    eta[:], nu[:], integral[:] = eta0, nu0, integral0
-    sigma1[:], sigma2[:], tau_est[:] = sigma1_0, sigma2_0, tau_est0
+def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
+                  integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
+                  eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
+                  prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
+                  B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
+                  ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
+                  plant: Array, B: Array, f_max: float, saturate: bool, scaled: bool,
+                  ) -> tuple[Array, Array, Array, Array, Array, Array, bool, Array, Array,
+                             Array, Array, Array, Array, Array]:
+    """:func:`period_kernel` on the fields of its bundles; returns those of PeriodState, then
+    the rest of PeriodOutput's."""
+    eta, nu, integral = eta.copy(), nu.copy(), integral.copy()  # the state is advanced in these
+    sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
+    s, tau_sum, delivered_sum, error_sq = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
     nu_c = cmd.copy()  # the held command, or the ramp's value at each step
     rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
     tau, tau_applied = np.empty(4), np.empty(4)
@@ -492,12 +594,12 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
                     nu_c[j] = prev_cmd[j] + (i + 1) / n_inner * dnu[j]
             smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, nu_c, rate, nu_m, dt,
                     saturated, tau, s)
-        allocate_with_faults(tau, B, pinvs[i], efficiency[i], f_max, saturate, scaled, f,
+        allocate_with_faults(tau, B, B_pinv[i], efficiency[i], f_max, saturate, scaled, f,
                              f_applied, tau_applied, demands[i])
         tau_sum += tau
         for j in range(4):
-            tau_delivered[j] += tau_applied[j]
-            tau_error_sq[j] += (tau_applied[j] - tau[j]) ** 2
+            delivered_sum[j] += tau_applied[j]
+            error_sq[j] += (tau_applied[j] - tau[j]) ** 2
         for k in range(5):
             delivered[i, k] = efficiency[i, k] * f_applied[k] / f_max
         over = False
@@ -507,15 +609,15 @@ def period_kernel(eta0: Array, nu0: Array, eta_m: Array, nu_m: Array, eta_noise:
         saturated = saturate and over
         rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
     peak, sat_steps = thrust_summary(demands)
-    return vectors, peak, sat_steps, saturated, thrust_summary(delivered)[0]
+    return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps,
+            delivered_sum, error_sq, thrust_summary(delivered)[0])
 
 
-def _limits_active(plan: Any) -> Array:
-    """StepRecord.limits_active of an outer controller's result (the MPC's, or none)."""
-    active_nu = getattr(plan, "active_nu", None)
-    if active_nu is None:
+def _limits_active(plan: OuterResult) -> Array:
+    """StepRecord.limits_active of an outer controller's result (all False without limits)."""
+    if plan.active_nu is None or plan.active_dnu is None:
         return np.zeros((2, 4), dtype=bool)
-    return np.stack((active_nu[0], plan.active_dnu[0]))
+    return np.stack((plan.active_nu[0], plan.active_dnu[0]))
 
 
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:
@@ -530,7 +632,7 @@ def compile_kernels() -> float:
     fraction of one. Callers that must not stall later (the dashboard) call it up front."""
     start = time.perf_counter()
     cfg = RunConfig()
-    for controller in CONTROLLERS:
+    for controller in ("mpc-smc", "backstepping", "pid"):  # the built-ins cover every kernel
         Simulation(cfg, controller).step()
     prune_stale_caches()  # the folders earlier edits of the kernels' files left behind
     return time.perf_counter() - start
