@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,9 +17,12 @@ import viser
 from support import poll
 
 from uuv_dash import config as conf
+from uuv_dash.dashboard import plots
+from uuv_dash.dashboard.history import RunHistory
 from uuv_dash.dashboard.panels import THRUSTER_LABELS, Panels
 from uuv_dash.dashboard.runner import SimRunner
 from uuv_dash.dashboard.scene import DEAD_GREY, fault_colors, thrust_colors
+from uuv_dash.sim import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = object()  # stands for the browser that clicked (None means our own write)
@@ -86,3 +90,26 @@ def test_folder_has_every_thruster_and_the_allocation_choices(
     allocation = next(b for b in panels.bindings if b.key == "thrusters.allocation")
     assert tuple(allocation.handle.options) == conf.ALLOCATIONS
     assert tuple(panels.fail_choice.options) == THRUSTER_LABELS
+
+
+def test_force_plot_shows_delivered_against_demanded() -> None:
+    """Unaware of a dead T1, the delivered force falls short of the demand from 10 s on; the
+    plot's traces are the history's columns, which are the records' own values."""
+    cfg = conf.with_values(conf.load(str(ROOT / "presets" / "spiral-thruster-fault.json")),
+                           {"faults.aware": False, "sim.duration": 12.0})
+    history = RunHistory("mpc-smc", window=400)
+    records = Simulation(cfg).run()
+    for rec in records:
+        history.add(rec, cfg, 0)
+    view = history.view()
+    np.testing.assert_array_equal(view.tau, np.array([r.tau for r in records]))
+    np.testing.assert_array_equal(view.tau_delivered,
+                                  np.array([r.tau_delivered for r in records]))
+    frame = plots.force_frame(SimpleNamespace(main=view))  # type: ignore[arg-type]
+    fig = plots.fill(plots.new_force(), frame)
+    assert {tr.uid for tr in fig.data} == set(frame.traces)
+    t = np.asarray(fig.data[0].x)
+    gap = np.abs(np.asarray(frame.traces["X delivered"]["y"])
+                 - np.asarray(frame.traces["X demanded"]["y"]))
+    assert gap[t <= 10.0].max() < 1e-3  # healthy and unsaturated: delivered = demanded
+    assert gap[t > 10.5].max() > 5.0  # T1 dead, still asked: the force falls short

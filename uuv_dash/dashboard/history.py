@@ -26,8 +26,9 @@ Array = np.ndarray
 
 # Column layout of one row of the signal ring (one control period).
 _COLS = {"t": (0, 1), "eta": (1, 5), "eta_d": (5, 9), "nu": (9, 13), "nu_d": (13, 17),
-         "nu_cmd": (17, 21), "dnu_cmd": (21, 25), "thrust": (25, 30)}
-_WIDTH = 30
+         "nu_cmd": (17, 21), "dnu_cmd": (21, 25), "thrust": (25, 30), "tau": (30, 34),
+         "tau_delivered": (34, 38)}
+_WIDTH = 38
 
 
 class Ring:
@@ -115,6 +116,10 @@ class RunView:
     limits_binding: Array = dataclasses.field(default_factory=lambda: np.zeros((2, 4)))
     """(2, 4) share of the recent steps (the timing window) in which the command was at its
     absolute limit (row 0) or its change at the rate limit (row 1), per DOF u, v, w, r."""
+    tau: Array = dataclasses.field(default_factory=lambda: np.zeros((0, 4)))
+    """(n, 4) mean demanded generalised force per period (X, Y, Z in N, N in N m)."""
+    tau_delivered: Array = dataclasses.field(default_factory=lambda: np.zeros((0, 4)))
+    """(n, 4) mean force the thrusters delivered, B (e f) (docs/plant.md)."""
 
     @property
     def eta_now(self) -> Array:
@@ -165,7 +170,7 @@ class RunHistory:
     def add(self, rec: StepRecord, cfg: RunConfig, failures: int) -> None:
         """Append one control period's record; ``cfg`` is the config it ran with."""
         row = np.concatenate([[rec.t], rec.eta, rec.eta_d, rec.nu, rec.nu_d, rec.nu_cmd,
-                              rec.dnu_cmd, rec.thrust])
+                              rec.dnu_cmd, rec.thrust, rec.tau, rec.tau_delivered])
         self.signals.append(row)
         self.trail.append(rec.eta[:3])
         self.predicted = None if rec.predicted is None else np.array(rec.predicted, dtype=float)
@@ -215,4 +220,5 @@ class RunHistory:
             status=self.status, not_solved=self.not_solved, failures=self.failures,
             violations=self.violations, peak_thrust=self.peak_thrust,
             peak_thruster=self.peak_thruster, halted=self.halted, limits_binding=binding,
+            tau=cols["tau"], tau_delivered=cols["tau_delivered"],
         )

@@ -316,6 +316,47 @@ def fill_error(fig: go.Figure, snap: Snapshot) -> go.Figure:
     return fill(fig, error_frame(snap))
 
 
+# --- (5) force: demanded vs delivered ----------------------------------------------------------
+
+FORCE_NAMES = ("X", "Y", "Z", "N")
+FORCE_UNITS = ("N", "N", "N", "N m")
+DEMAND_COLOR, DELIVERED_COLOR = "#1f77b4", "#d62728"
+
+
+def new_force() -> go.Figure:
+    """Demanded (solid) and delivered (dotted) generalised force per DOF over time: they part
+    when thrusters saturate or fail (docs/plant.md)."""
+    fig = make_subplots(rows=4, cols=1, shared_xaxes=True, vertical_spacing=0.04)
+    for row, name in enumerate(FORCE_NAMES, start=1):
+        fig.add_trace(go.Scatter(name=f"{name} demanded", mode="lines", legendgroup="demand",
+                                 showlegend=False, line={"color": DEMAND_COLOR, "width": 1.5}),
+                      row=row, col=1)
+        fig.add_trace(go.Scatter(name=f"{name} delivered", mode="lines",
+                                 legendgroup="delivered", showlegend=False,
+                                 line={"color": DELIVERED_COLOR, "width": 1.5, "dash": "dot"}),
+                      row=row, col=1)
+        fig.update_yaxes(title_text=f"{name} ({FORCE_UNITS[row - 1]})", row=row, col=1)
+    _layout(fig, "Force: demanded (solid) vs delivered by the thrusters (dotted)", 380)
+    fig.update_xaxes(title_text="t (s)", row=4, col=1)
+    return fig
+
+
+def force_frame(snap: Snapshot) -> Frame:
+    """The data of :func:`new_force` for ``snap`` (the main run)."""
+    main = snap.main
+    t = f32(main.t)
+    traces: dict[str, dict[str, Any]] = {}
+    for j, name in enumerate(FORCE_NAMES):
+        traces[f"{name} demanded"] = {"x": t, "y": f32(main.tau[:, j])}
+        traces[f"{name} delivered"] = {"x": t, "y": f32(main.tau_delivered[:, j])}
+    return Frame(traces)
+
+
+def fill_force(fig: go.Figure, snap: Snapshot) -> go.Figure:
+    """Write ``snap`` into a figure from :func:`new_force`."""
+    return fill(fig, force_frame(snap))
+
+
 # --- convenience -------------------------------------------------------------------------------
 
 PLOTS: dict[str, tuple[Callable[[], go.Figure], Callable[[Snapshot], Frame]]] = {
@@ -323,6 +364,7 @@ PLOTS: dict[str, tuple[Callable[[], go.Figure], Callable[[Snapshot], Frame]]] = 
     "velocity": (new_velocity, velocity_frame),
     "jump": (new_jump, jump_frame),
     "error": (new_error, error_frame),
+    "force": (new_force, force_frame),
 }
 """Plot key -> (builder, frame of a snapshot), in display order."""
 

@@ -32,7 +32,7 @@ from uuv_dash.dashboard.stream import LivePlot
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 # viser 1.1's client sizes a plot as height = width * aspect (its docstring says width/height).
-PLOT_ASPECT = {"thrust": 0.55, "velocity": 0.95, "jump": 0.8, "error": 0.6}
+PLOT_ASPECT = {"thrust": 0.55, "velocity": 0.95, "jump": 0.8, "error": 0.6, "force": 0.8}
 PLOT_CONFIG = {"displayModeBar": False}
 PLOT_PATHS = ("stream", "figure")
 """How plots reach the browser: ``stream`` sends each refresh's data into a figure serialised
