@@ -23,6 +23,7 @@ import uuv_dash  # noqa: E402, F401  (first: it sets OPENBLAS_NUM_THREADS before
 import numpy as np  # noqa: E402
 
 from benchmarks import (  # noqa: E402
+    allocation,
     closed_loop,
     mpc_step,
     peers,
@@ -33,7 +34,8 @@ from benchmarks import (  # noqa: E402
 )
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
-TABLES = ("mpc_step", "peers", "closed_loop", "dashboard_runner", "sweep", "plot_stream")
+TABLES = ("mpc_step", "peers", "closed_loop", "allocation", "dashboard_runner", "sweep",
+          "plot_stream")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
 BROWSER_TABLES = ("plot_stream",)
 """Left out of ``--quick`` unless named in --tables: they start Chromium."""
@@ -137,6 +139,7 @@ def report(results: dict[str, Any]) -> str:
                 ("closed_loop", "Closed loop, headless", closed_loop.COLUMNS),
                 ("closed_loop_split", "Where a closed-loop run's time goes (spiral, mpc-smc)",
                  closed_loop.SPLIT_COLUMNS),
+                ("allocation", "Allocation methods, backstepping runs", allocation.COLUMNS),
                 ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
                 ("sweep", "Sweep engines on the spiral (whole runs)", sweep.COLUMNS),
                 ("plot_stream", "Live plots in Chromium, spiral at x1: old path (figure) vs "
@@ -189,6 +192,9 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
         _log(f"closed_loop: {settings['closed_loop_reps']} runs per preset and controller")
         results["closed_loop"] = closed_loop.run(settings["closed_loop_reps"])
         results["closed_loop_split"] = closed_loop.split(settings["closed_loop_reps"])
+    if "allocation" in chosen:
+        _log(f"allocation: {settings['closed_loop_reps']} runs per preset and method")
+        results["allocation"] = allocation.run(settings["closed_loop_reps"])
     if "dashboard_runner" in chosen:
         _log(f"dashboard_runner: {settings['runner_window_s']:g} s windows at speed x1")
         results["dashboard_runner"] = runner_cpu.run(

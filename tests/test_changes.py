@@ -5,11 +5,12 @@ for every field, and the dashboard's runner obeys it."""
 from __future__ import annotations
 
 import dataclasses
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
-from support import poll
 
 from uuv_dash import config
 from uuv_dash.changes import Change, changed_fields, classify, field_change
@@ -23,7 +24,7 @@ from uuv_dash.config import (
     path_meta,
     with_values,
 )
-from uuv_dash.dashboard.runner import SimRunner
+from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.sim import Simulation
 
 H, B, R = Change.HOT, Change.REBUILD, Change.RESTART
@@ -32,7 +33,9 @@ EXPECTED: dict[str, Change] = {
     "schema_version": R, "name": H, "description": H, "controller": R,
     **{f"vehicle.{f}": H for f in (
         "mass", "iz", "added_mass", "linear_damping", "quadratic_damping")},
-    **{f"thrusters.{f}": H for f in ("alpha_deg", "lx", "ly", "f_max", "saturate")},
+    **{f"thrusters.{f}": H for f in ("alpha_deg", "lx", "ly", "f_max", "saturate",
+                                     "allocation_weights")},
+    "thrusters.allocation": B,
     **{f"reference.{f}": H for f in (
         "kind", "center", "radius", "omega", "climb_rate",
         "points", "speeds", "heading_mode", "heading",
@@ -44,13 +47,16 @@ EXPECTED: dict[str, Change] = {
     "backstepping.k": H, "pid.kp": H, "pid.ki": H, "pid.kd": H,
     **{f"disturbance.{f}": H for f in (
         "current", "tau", "mass_mismatch", "damping_mismatch", "noise_eta_std",
-        "noise_nu_std")},
+        "noise_nu_std", "schedule")},
+    "faults.efficiency": H, "faults.events": H, "faults.aware": H,
     "sim.duration": H, "sim.inner_dt": B, "sim.seed": R,
     "meta.preset": H, "meta.exported_at": H, "meta.versions": H,
 }
 SPECIAL: dict[str, Any] = {  # values that keep the config consistent
     "mpc.np": 12, "mpc.nc": 4, "mpc.sample_time": 0.2, "sim.inner_dt": 0.005,
     "controller": "backstepping", "meta.versions": {"numpy": "0"},
+    "faults.events": [{"thruster": 2, "at": 0.2, "efficiency": 0.5}],
+    "disturbance.schedule": [{"at": 0.2, "current": [0.1, 0.0, 0.0]}],
 }
 BASES = {
     "spiral": RunConfig(),
@@ -158,6 +164,17 @@ def test_a_rebuilt_period_keeps_t_on_its_new_grid() -> None:
 # --- the dashboard's runner obeys the class --------------------------------------------------
 
 
+def wait_for(runner: SimRunner, pred: Callable[[Snapshot], bool], timeout: float = 10.0
+             ) -> Snapshot:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        snap = runner.snapshot()
+        if pred(snap):
+            return snap
+        time.sleep(0.005)
+    raise AssertionError(f"condition not met within {timeout} s")
+
+
 @pytest.mark.parametrize(("change", "values"), [
     (Change.HOT, {"mpc.q[0]": 3.0, "smc.k[0]": 50.0}),
     (Change.REBUILD, {"mpc.np": 15, "mpc.nc": 6}),
@@ -171,11 +188,10 @@ def test_the_runner_applies_each_class_as_classified(change: Change,
     runner.start()
     try:
         runner.step(5)
-        before = poll("5 steps", lambda: (s := runner.snapshot()).main.steps == 5 and s)
+        before = wait_for(runner, lambda s: s.main.steps == 5)
         eta = runner._sim.eta.copy()  # read while the thread is paused and idle
         runner.propose(values)
-        after = poll("the change", lambda: (s := runner.snapshot()).cfg_version
-                     > before.cfg_version and s)
+        after = wait_for(runner, lambda s: s.cfg_version > before.cfg_version)
         if change is Change.RESTART:
             assert after.t == 0.0 and after.run_id > before.run_id
             np.testing.assert_array_equal(runner._sim.eta, cfg.initial_state.eta)

@@ -425,14 +425,18 @@ def test_the_period_kernel_takes_its_bundles_fields_by_name() -> None:
     params = list(inspect.signature(sim_module._period_steps.py_func).parameters)
     assert params == [*sim_module.PeriodState._fields, *sim_module.PeriodInput._fields,
                       *sim_module.PeriodParams._fields]
+    # and the qp allocation's Python loop, which stands in for it, takes the same
+    assert list(inspect.signature(Simulation._period_qp).parameters)[1:] == params
     sim = Simulation(config.with_values(RunConfig(), {"sim.duration": 0.1}), "backstepping")
     st = sim.smc_state
     state = sim_module.PeriodState(sim.eta, sim.nu, st.sigma1, st.sigma2, st.tau_est,
                                    np.zeros(4), False)
     cmd = np.array([0.5, 0.0, 0.1, 0.0])
     rows = np.zeros((0, 4))
+    plant_rows = sim._plant_rows(sim.cfg.inner_steps, sim.cfg.sim.inner_dt)
     inputs = sim_module.PeriodInput(sim.eta, sim.nu, rows, rows, rows, rows, np.zeros(4), cmd,
-                                    cmd)
+                                    cmd, plant_rows[2], plant_rows[3], plant_rows[1],
+                                    plant_rows[0])
     out = sim_module.period_kernel(state, inputs, sim._params)
     assert isinstance(out.state, sim_module.PeriodState) and out.state.saturated in (True, False)
     np.testing.assert_array_equal(state.eta, sim.eta)  # the inputs are not changed

@@ -5,8 +5,8 @@ dashboard obey.
   the MPC's last plan) kept: weights, gains, limits, the plant and its disturbances, the
   reference, the duration, names.
 * ``rebuild``: a controller's solver or the time grid is rebuilt, the state and t are kept:
-  the horizons Np, Nc (a new QP) and the periods T and inner dt (the grid restarts at the
-  current t).
+  the horizons Np, Nc (a new QP), the periods T and inner dt (the grid restarts at the
+  current t) and the allocation method (a new allocator).
 * ``restart``: the run starts again at t = 0: the controller, the initial state, the noise
   seed (they define the run rather than adjust it).
 
@@ -43,6 +43,7 @@ RULES: dict[str, Change] = {
     "controller": Change.RESTART,
     "initial_state": Change.RESTART,
     "sim.seed": Change.RESTART,
+    "thrusters.allocation": Change.REBUILD,
     "mpc.np": Change.REBUILD,
     "mpc.nc": Change.REBUILD,
     "mpc.sample_time": Change.REBUILD,

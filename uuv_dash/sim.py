@@ -9,26 +9,31 @@ measured and recorded). ``Simulation.step`` advances one control period T = ``mp
 * ``pid``: a force-level PID at every inner step (it has no velocity command: nu_cmd is NaN).
 
 The inner steps of a period run as one compiled kernel, ``period_kernel``, which calls the
-pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_thrust``, ``rk4_step``: the same
-code their array APIs wrap). The outer controller, the noise draw and the record stay in Python.
+pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_with_faults``, ``rk4_step``: the
+same code their array APIs wrap); with the ``qp`` allocation the same steps run from Python
+(PIQP is called from Python; docs/plant.md). The outer controller, the noise draw and the
+record stay in Python.
 
 Measurement noise (seeded) corrupts what the controllers see, never the plant's own state.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from uuv_dash.allocation import Thrusters, allocate_thrust
+from uuv_dash.allocation import QpAllocator, Thrusters, allocate_with_faults, known_pinv
 from uuv_dash.baselines import Pid, pid_force, pose_error
 from uuv_dash.changes import Change, classify
-from uuv_dash.config import RunConfig
+from uuv_dash.config import N_THRUSTERS, RunConfig
 from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
+from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, kernel, prune_stale_caches
 from uuv_dash.reference import make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
@@ -75,6 +80,15 @@ class PeriodInput(NamedTuple):
     """The previous period's velocity command, the increment to this one and this one."""
     dnu: Array
     cmd: Array
+    current: Array
+    """(n_inner, 3) earth-frame current (m/s) at each inner step (``Simulation._plant_rows``)."""
+    tau_d: Array
+    """(n_inner, 4) body-frame force disturbance at each inner step."""
+    B_pinv: Array
+    """(n_inner, 5, 4) the allocation's pseudo-inverse at each inner step: of the thruster
+    efficiencies it knows (docs/plant.md)."""
+    efficiency: Array
+    """(n_inner, 5) the thrusters' efficiencies (0 dead .. 1 healthy) the plant applies."""
 
 
 class PeriodParams(NamedTuple):
@@ -94,15 +108,13 @@ class PeriodParams(NamedTuple):
     """(3, 4) kp, ki, kd (zeros under the SMC)."""
     plant: Array
     """(3, 4) ``VehicleModel.coefficients`` of the true plant."""
-    current: Array
-    """(3,) earth-frame current (m/s)."""
-    tau_d: Array
-    """(4,) body-frame force disturbance."""
     B: Array
-    """(4, 5) allocation matrix, B^+ (5, 4) its pseudo-inverse, f_max (N) the thrust limit."""
-    B_pinv: Array
+    """(4, 5) allocation matrix and f_max (N) the thrust limit."""
     f_max: float
     saturate: bool
+    scaled: bool
+    """The ``scaled`` allocation (B^+ tau shrunk as one vector) rather than per-thruster
+    clipping; the ``qp`` one runs the inner steps in Python (``Simulation._period_qp``)."""
 
 
 class PeriodOutput(NamedTuple):
@@ -117,6 +129,12 @@ class PeriodOutput(NamedTuple):
     """(5,) signed peak of the normalised thrust demand."""
     sat_steps: Array
     """(5,) inner steps with |demand| > 1."""
+    tau_delivered_sum: Array
+    """(4,) sum of the delivered force B (e * f) over the inner steps."""
+    tau_error_sq: Array
+    """(4,) sum over the inner steps of (delivered - demanded tau)^2."""
+    delivered_peak: Array
+    """(5,) signed peak of the delivered normalised thrust e_i f_i / f_max."""
 
 
 @dataclass(frozen=True)
@@ -156,6 +174,14 @@ class StepRecord:
     """(2, 4) bool per DOF: row 0, the command is at its absolute limit (eq. 12, or at the bound
     it ramps back along); row 1, its change is at the rate limit (eq. 13). The MPC's active
     bounds of its first step; all False for the baselines, which have no limits."""
+    tau_delivered: Array = field(default_factory=lambda: np.zeros(4))
+    """Mean generalised force the thrusters delivered over the period, B (e * f), (4,)."""
+    tau_error_sq: Array = field(default_factory=lambda: np.zeros(4))
+    """Sum over the period's inner steps of (delivered - demanded tau)^2 per DOF (4,)."""
+    thrust_delivered: Array = field(default_factory=lambda: np.zeros(5))
+    """(5,) delivered normalised thrust e_i f_i / f_max, the signed value at its peak |.|."""
+    efficiency: Array = field(default_factory=lambda: np.ones(5))
+    """(5,) the thrusters' efficiencies in the period's last inner step (docs/plant.md)."""
 
 
 class Simulation:
@@ -196,12 +222,21 @@ class Simulation:
         # measurement noise std (4,) of eta and of nu, None for a channel without noise
         self._noise_std = tuple(np.asarray(std, dtype=float) if any(std) else None
                                 for std in (d.noise_eta_std, d.noise_nu_std))
-        th = self.thrusters
+        th, alloc = self.thrusters, cfg.thrusters
         self._params = PeriodParams(
             cfg.inner_steps, cfg.sim.inner_dt, self.pid is not None,
             cfg.smc.command_hold == "ramp", cfg.smc.feedforward, self.smc.gains,
             _PID_OFF if self.pid is None else self.pid.gains, self.plant.coefficients,
-            self.current, self.tau_d, th.B, th.B_pinv, float(th.f_max), cfg.thrusters.saturate)
+            th.B, float(th.f_max), alloc.saturate, alloc.allocation == "scaled")
+        # The QP runs in Python at every inner step (the slower path); without saturation there
+        # are no bounds, and its solution is its pseudo-inverse, which the compiled path applies.
+        self.qp = QpAllocator(th.B, th.f_max, np.asarray(alloc.allocation_weights)) \
+            if alloc.allocation == "qp" else None
+        self._steps = self._period_qp if self.qp is not None and alloc.saturate \
+            else _period_steps
+        self._pinvs: dict[bytes, Array] = {}  # the allocation's pseudo-inverse per known health
+        self._static_rows: dict[tuple[int, int], tuple[Array, Array, Array, Array]] = {}
+        self._event_times = sorted(ev.at for ev in cfg.faults.events)
 
     def set_config(self, cfg: RunConfig) -> Change:
         """Apply a new config at a step boundary as :func:`~uuv_dash.changes.classify` says,
@@ -301,12 +336,13 @@ class Simulation:
         else:
             ref_eta, ref_eta_dot, integral = _NO_ROWS, _NO_ROWS, _ZEROS
         st = self.smc_state
+        health, pinvs, currents, taus_d = self._plant_rows(n_inner, dt)
         out = period_kernel(
             PeriodState(self.eta, self.nu, st.sigma1, st.sigma2, st.tau_est, integral,
                         self._saturated),
             PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd, dnu,
-                        cmd),
-            self._params)
+                        cmd, currents, taus_d, pinvs, health),
+            self._params, self._steps)
         new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps
         eta, nu = new.eta, new.nu
 
@@ -326,19 +362,124 @@ class Simulation:
         if self.outer is not None:
             self.nu_cmd = cmd
         eta_d, _, nu_d = self.reference.at(self.t)
+        delivered = {"tau_delivered": out.tau_delivered_sum / n_inner,
+                     "tau_error_sq": out.tau_error_sq, "thrust_delivered": out.delivered_peak,
+                     "efficiency": health[-1].copy()}
         if plan is None:
             return StepRecord(
                 t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
                 tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
                 solve_time_s=0.0, step_time_s=0.0, status=status, iterations=0, s=s,
-                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS)
+                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS, **delivered)
         return StepRecord(
             t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
             tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
             solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
             status=status, iterations=int(plan.iterations), s=s,
-            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
+            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan), **delivered,
         )
+
+    def _plant_rows(self, n: int, dt: float) -> tuple[Array, Array, Array, Array]:
+        """What the plant and the allocation see at each of the period's ``n`` inner steps
+        (each at its start time): the thrusters' efficiencies (n, 5), the pseudo-inverse the
+        allocation uses (n, 5, 4) (of the efficiencies it knows, docs/plant.md), the
+        earth-frame current (n, 3) and the force disturbance (n, 4). Without a schedule they
+        stay the same from one fault event to the next: built once each (the kernel only reads
+        them)."""
+        if not self.cfg.disturbance.schedule:
+            # the rows only change when an event falls inside the period: between events they
+            # are those of the number of events already past
+            start, last = self.t, self.t + dt * (n - 1)
+            if not any(start < at <= last for at in self._event_times):
+                key = (n, bisect.bisect_right(self._event_times, start))
+                rows = self._static_rows.get(key)
+                if rows is None:
+                    rows = self._static_rows[key] = self._rows(np.full(n, start), n)
+                return rows
+        return self._rows(self.t + dt * np.arange(n), n)
+
+    def _rows(self, times: Array, n: int) -> tuple[Array, Array, Array, Array]:
+        faults, d = self.cfg.faults, self.cfg.disturbance
+        health = efficiencies(faults, times)
+        known = health if faults.aware else np.ones_like(health)
+        if (known == known[0]).all():  # constant across the period: one matrix
+            pinvs = np.broadcast_to(self._pinv(known[0]), (n, N_THRUSTERS, 4))
+        else:
+            pinvs = np.stack([self._pinv(row) for row in known])
+        if d.schedule:
+            currents, taus_d = disturbance(d, times)
+        else:
+            currents = np.broadcast_to(self.current, (n, 3))
+            taus_d = np.broadcast_to(self.tau_d, (n, 4))
+        return floats(health), floats(pinvs), floats(currents), floats(taus_d)
+
+    def _pinv(self, known: Array) -> Array:
+        """The allocation's pseudo-inverse (5, 4) for the known efficiencies ``known`` (5,):
+        B^+ when healthy, (B diag(e))^+ (:func:`~uuv_dash.allocation.known_pinv`), or for the
+        qp method its own unconstrained solution (the same unless B diag(e) lost rank)."""
+        key = known.tobytes()
+        pinv = self._pinvs.get(key)
+        if pinv is None:
+            if self.qp is not None:
+                self.qp.set_efficiency(known)
+                pinv = floats(self.qp.M)
+            elif (known == 1.0).all():
+                pinv = self.thrusters.B_pinv
+            else:
+                pinv = known_pinv(self.thrusters.B, known)
+            pinv = self._pinvs[key] = pinv
+        return pinv
+
+    def _period_qp(self, eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
+                   integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
+                   eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
+                   prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
+                   B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
+                   ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
+                   plant: Array, B: Array, f_max: float, saturate: bool, scaled: bool,
+                   ) -> tuple[Any, ...]:
+        """:func:`_period_steps` with the qp allocation: the same inner steps, run from Python
+        because PIQP is called from Python, one small QP per inner step. Each piece is the
+        compiled kernel the period kernel calls (the loop around them is the one thing written
+        twice; ``tests/test_allocation_sim.py`` runs it with the pinv allocation and checks it
+        gives the period kernel's numbers exactly)."""
+        qp = self.qp
+        known = efficiency if self.cfg.faults.aware else np.ones_like(efficiency)
+        eta, nu, integral = eta.copy(), nu.copy(), integral.copy()
+        sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
+        s, tau_sum, delivered_sum, error_sq = (np.zeros(4) for _ in range(4))
+        nu_c = cmd.copy()
+        rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
+        tau, tau_applied, f, f_cmd = np.empty(4), np.empty(4), np.empty(5), np.empty(5)
+        demands, delivered = np.empty((n_inner, 5)), np.empty((n_inner, 5))
+        for i in range(n_inner):
+            if i > 0:
+                eta_m = eta + eta_noise[i] if eta_noise.shape[0] else eta
+                nu_m = nu + nu_noise[i] if nu_noise.shape[0] else nu
+            if pid:
+                pid_force(pid_gains, integral, ref_eta[i], ref_eta_dot[i], floats(eta_m),
+                          floats(nu_m), dt, tau)
+            else:
+                if ramp:
+                    nu_c = prev_cmd + (i + 1) / n_inner * dnu
+                smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, floats(nu_c), rate,
+                        floats(nu_m), dt, saturated, tau, s)
+            allocate_with_faults(tau, B, B_pinv[i], efficiency[i], f_max, saturate, scaled, f,
+                                 f_cmd, tau_applied, demands[i])
+            if qp is not None:
+                if not np.array_equal(qp.efficiency, known[i]):
+                    qp.set_efficiency(known[i])
+                f_cmd = qp.solve(tau)
+                tau_applied = floats(B @ (efficiency[i] * f_cmd))
+            delivered[i] = efficiency[i] * f_cmd / f_max
+            tau_sum += tau
+            delivered_sum += tau_applied
+            error_sq += (tau_applied - tau) ** 2
+            saturated = saturate and bool(np.any(np.abs(demands[i]) > 1.0))
+            rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
+        peak, sat_steps = thrust_summary(demands)
+        return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak,
+                sat_steps, delivered_sum, error_sq, thrust_summary(delivered)[0])
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
         """Step until ``duration`` (default: the config's) or divergence; returns the records."""
@@ -385,7 +526,7 @@ def thrust_summary(values: Array) -> tuple[Array, Array]:
 
 
 def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
-                  ) -> PeriodOutput:
+                  steps: Callable[..., tuple[Any, ...]] | None = None) -> PeriodOutput:
     """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
     allocation -> RK4 plant at each, in that order, from ``state`` (the true plant state and
     the controllers' integrators before the period) to the returned one; the inputs are not
@@ -396,17 +537,20 @@ def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
     nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
     (:func:`~uuv_dash.baselines.pid_force`) on the reference rows. The controllers see the
     measured eta_m, nu_m at the first inner step and the true state plus that step's noise row
-    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_thrust`,
-    clipped at f_max if ``saturate``) and the plant (:func:`~uuv_dash.vehicle.rk4_step`, eqs.
-    3-4, with the current and the force disturbance). While a demanded thrust is past f_max
-    (saturation on), the next step's SMC integrators hold (anti-windup).
+    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_with_faults`
+    with that step's pseudo-inverse and thruster efficiencies; clipped at f_max if
+    ``saturate``, or shrunk as one vector if also ``scaled``) and the plant
+    (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, with that step's current and force
+    disturbance). While a demanded thrust is past f_max (saturation on), the next step's SMC
+    integrators hold (anti-windup). ``steps`` replaces the compiled steps (the qp allocation's
+    Python loop, :meth:`Simulation._period_qp`, which takes the same fields).
 
     The one place where the bundles meet the compiled code's positional parameters: numba's
     dispatcher types a named tuple in Python, at ~13 us a call against ~4 us for the same
     arrays as separate arguments (docs/performance.md), so the kernel takes the fields in the
     bundles' order under the fields' names (tests/test_sim.py checks both).
     """
-    out = _period_steps(*state, *inputs, *params)
+    out = (steps or _period_steps)(*state, *inputs, *params)
     return PeriodOutput(PeriodState(*out[:7]), *out[7:])
 
 
@@ -414,22 +558,23 @@ def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
 def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
                   integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
                   eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
-                  prev_cmd: Array, dnu: Array, cmd: Array, n_inner: int, dt: float, pid: bool,
+                  prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
+                  B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
                   ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
-                  plant: Array, current: Array, tau_d: Array, B: Array, B_pinv: Array,
-                  f_max: float, saturate: bool,
+                  plant: Array, B: Array, f_max: float, saturate: bool, scaled: bool,
                   ) -> tuple[Array, Array, Array, Array, Array, Array, bool, Array, Array,
-                             Array, Array]:
+                             Array, Array, Array, Array, Array]:
     """:func:`period_kernel` on the fields of its bundles; returns those of PeriodState, then
     the rest of PeriodOutput's."""
     eta, nu, integral = eta.copy(), nu.copy(), integral.copy()  # the state is advanced in these
     sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
-    s, tau_sum = np.zeros(4), np.zeros(4)
+    s, tau_sum, delivered_sum, error_sq = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
     nu_c = cmd.copy()  # the held command, or the ramp's value at each step
     rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
     tau, tau_applied = np.empty(4), np.empty(4)
     measured_eta, measured_nu = np.empty(4), np.empty(4)  # the later steps' noisy measurements
     f, f_applied, demands = np.empty(5), np.empty(5), np.empty((n_inner, 5))
+    delivered = np.empty((n_inner, 5))
     for i in range(n_inner):
         if i > 0:  # measured from the state the step before left
             eta_m, nu_m = eta, nu
@@ -449,17 +594,23 @@ def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: 
                     nu_c[j] = prev_cmd[j] + (i + 1) / n_inner * dnu[j]
             smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, nu_c, rate, nu_m, dt,
                     saturated, tau, s)
-        allocate_thrust(tau, B, B_pinv, f_max, saturate, f, f_applied, tau_applied,
-                        demands[i])
+        allocate_with_faults(tau, B, B_pinv[i], efficiency[i], f_max, saturate, scaled, f,
+                             f_applied, tau_applied, demands[i])
         tau_sum += tau
+        for j in range(4):
+            delivered_sum[j] += tau_applied[j]
+            error_sq[j] += (tau_applied[j] - tau[j]) ** 2
+        for k in range(5):
+            delivered[i, k] = efficiency[i, k] * f_applied[k] / f_max
         over = False
         for k in range(5):
             if abs(demands[i, k]) > 1.0:
                 over = True
         saturated = saturate and over
-        rk4_step(eta, nu, tau_applied, dt, plant, current, True, tau_d)
+        rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
     peak, sat_steps = thrust_summary(demands)
-    return eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps
+    return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps,
+            delivered_sum, error_sq, thrust_summary(delivered)[0])
 
 
 def _limits_active(plan: OuterResult) -> Array:
