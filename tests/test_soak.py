@@ -44,6 +44,8 @@ from typing import Any
 import pytest
 from support import PATIENCE, poll
 
+from uuv_dash.config import get_path
+
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
 CHROMIUM = Path("/usr/bin/chromium")
@@ -187,8 +189,6 @@ class Tuner:
 
         Waits (generously) for the dashboard to settle first, so that no earlier edit or
         preset load can replace the value before it is seen running."""
-        from uuv_dash.dashboard.widgets import get_value
-
         runner = dash.runner
         poll("the dashboard to settle before a checked edit", lambda: settled(dash))
         label, path = self.rng.choice(WEIGHTS)
@@ -196,14 +196,14 @@ class Tuner:
         if not box.is_visible():  # the random tuning may have closed the folder
             self.page.get_by_text("MPC", exact=True).first.click()
             box.wait_for(state="visible")
-        current = get_value(runner.latest_config(), path)
+        current = get_path(runner.latest_config(), path)
         value = current
         while abs(value - current) <= 1e-6 * current:
             value = float(f"{10 ** self.rng.uniform(-1, 3):.4g}")
         box.fill(f"{value:g}")
         box.press("Enter")
         poll(f"{self.name}: {label} = {value:g} running ({path})",
-             lambda: abs(get_value(runner.snapshot().cfg, path) - value) <= 1e-9 * value)
+             lambda: abs(get_path(runner.snapshot().cfg, path) - value) <= 1e-9 * value)
         self.checked.append((path, value))
         self.done["checked edit"] += 1
 
