@@ -51,6 +51,8 @@ EXPECTED: dict[str, Change] = {
     "faults.efficiency": H, "faults.events": H, "faults.aware": H,
     "sim.duration": H, "sim.inner_dt": B, "sim.seed": R,
     "meta.preset": H, "meta.exported_at": H, "meta.versions": H,
+    **{f"meta.calibration.{f}": H for f in (
+        "fit", "objective", "value", "trials", "seed", "date")},
 }
 SPECIAL: dict[str, Any] = {  # values that keep the config consistent
     "mpc.np": 12, "mpc.nc": 4, "mpc.sample_time": 0.2, "sim.inner_dt": 0.005,

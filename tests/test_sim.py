@@ -442,3 +442,20 @@ def test_the_period_kernel_takes_its_bundles_fields_by_name() -> None:
     np.testing.assert_array_equal(state.eta, sim.eta)  # the inputs are not changed
     assert out.state.nu[0] > 0.0 and out.s.shape == (4,) and out.sat_steps.shape == (5,)
     assert np.all(np.isfinite(out.tau_sum)) and out.peak.shape == (5,)
+
+
+def test_simulation_runs_a_controller_with_its_overrides(spiral_cfg: RunConfig) -> None:
+    """A comparison run of backstepping on a config with backstepping overrides is the run of
+    the overridden config (the dashboard's ghost and ``run --controller`` agree), and the
+    MPC-SMC run of the same config ignores them."""
+    short = config.with_values(spiral_cfg, {"sim.duration": 2.0})
+    cfg = config.with_values(short, {"controller_overrides": [
+        "backstepping:backstepping.k=[4, 4, 4]", "backstepping:smc.k=[2, 2, 2, 2]"]})
+    ghost = Simulation(cfg, "backstepping")
+    assert ghost.cfg is cfg and ghost.run_cfg.backstepping.k == (4.0,) * 3
+    got = ghost.run()
+    want = run_config(config.for_controller(cfg, "backstepping"))
+    plain = run_config(short, "backstepping")
+    assert np.array_equal(got[-1].eta, want[-1].eta)
+    assert not np.array_equal(got[-1].eta, plain[-1].eta)
+    assert np.array_equal(run_config(cfg)[-1].eta, run_config(short)[-1].eta)

@@ -43,6 +43,9 @@ RULES: dict[str, Change] = {
     "controller": Change.RESTART,
     "initial_state": Change.RESTART,
     "sim.seed": Change.RESTART,
+    # an override may reach any field of its controller's run (its start, its horizon): the
+    # one class that is right for all of them
+    "controller_overrides": Change.RESTART,
     "thrusters.allocation": Change.REBUILD,
     "mpc.np": Change.REBUILD,
     "mpc.nc": Change.REBUILD,

@@ -31,7 +31,7 @@ import numpy as np
 from uuv_dash.allocation import QpAllocator, Thrusters, allocate_with_faults, known_pinv
 from uuv_dash.baselines import Pid, pid_force, pose_error
 from uuv_dash.changes import Change, classify
-from uuv_dash.config import N_THRUSTERS, RunConfig
+from uuv_dash.config import N_THRUSTERS, RunConfig, for_controller
 from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
 from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, kernel, prune_stale_caches
@@ -186,7 +186,13 @@ class StepRecord:
 
 class Simulation:
     """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons).
-    The controller is any entry of :data:`~uuv_dash.controllers.CONTROLLERS`."""
+    The controller is any entry of :data:`~uuv_dash.controllers.CONTROLLERS`.
+
+    ``cfg`` is kept as given (``self.cfg``: what changes are classified against); the plant,
+    the inner loop and the controller are built from ``self.run_cfg``, ``cfg`` with the
+    running controller's ``controller_overrides`` applied (a calibrated preset's gains for
+    backstepping, say), so every caller, the dashboard's comparison run included, runs a
+    controller with the values its preset declares for it."""
 
     def __init__(self, cfg: RunConfig, controller: str | None = None) -> None:
         self._override = controller
@@ -197,8 +203,9 @@ class Simulation:
         self.controller = self._override or cfg.controller
         self.spec = CONTROLLERS[self.controller]
         self.cfg = cfg
-        self.outer: OuterController | None = self.spec.make(cfg)
-        self._build(cfg)
+        self.run_cfg = for_controller(cfg, self.controller)
+        self.outer: OuterController | None = self.spec.make(self.run_cfg)
+        self._build(self.run_cfg)
         self.reset()
 
     # -- configuration -----------------------------------------------------------------------
@@ -256,9 +263,10 @@ class Simulation:
         if change is Change.REBUILD:  # the period changed: count steps from here
             self._t0, self.k = self.t, 0
         self.cfg = cfg
-        self._build(cfg)
+        self.run_cfg = for_controller(cfg, self.controller)
+        self._build(self.run_cfg)
         if self.outer is not None:
-            self.outer.configure(cfg)
+            self.outer.configure(self.run_cfg)
         return change
 
     def reset(self) -> None:
