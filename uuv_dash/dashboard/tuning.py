@@ -1,0 +1,205 @@
+"""The dashboard's tuning job: one at a time, shared by every browser, run in the background.
+
+:class:`TuningJob` owns the lifecycle (start, progress with an ETA, stop, the refusal of a second
+start while one runs); the search itself is an injected :data:`Tuner` callable, so the job is
+tested with a stand-in and driven by ``uuv_dash.tune`` in the app. The tuner runs in the job's
+own thread and reports each finished trial through a callback; the live simulation thread is
+never involved. Readers (the render loop, any browser) take an immutable :class:`JobState`.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from uuv_dash.config import RunConfig
+
+Array = np.ndarray
+
+IDLE, RUNNING, STOPPING, FINISHED, STOPPED, FAILED = (
+    "idle", "running", "stopping", "finished", "stopped", "failed")
+
+
+@dataclass(frozen=True)
+class TuneRequest:
+    """What the user asked for in the ``Tune`` folder."""
+
+    base: RunConfig
+    """The live config when tuning started: every trial changes only the tuned groups of it."""
+    groups: tuple[str, ...]
+    """Parameter groups to tune (e.g. "MPC weights", "horizons", "SMC gains")."""
+    trials: int
+    workers: int
+    objectives: tuple[str, ...]
+    """Objective names, all minimised, in the order of :attr:`Trial.values`."""
+
+    def __post_init__(self) -> None:
+        if not self.groups:
+            raise ValueError("groups: choose at least one parameter group to tune")
+        if not self.objectives:
+            raise ValueError("objectives: choose at least one objective")
+        if self.trials < 1:
+            raise ValueError(f"trials: must be >= 1, got {self.trials}")
+        if self.workers < 1:
+            raise ValueError(f"workers: must be >= 1, got {self.workers}")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One finished trial."""
+
+    number: int
+    cfg: RunConfig
+    values: tuple[float, ...]
+    """Objective values in :attr:`TuneRequest.objectives` order (minimised)."""
+    feasible: bool
+    """Met every constraint (no limit violation, no divergence, ...); infeasible trials are
+    drawn grey and never on the Pareto front."""
+
+
+Tuner = Callable[[TuneRequest, Callable[[Trial], None], threading.Event], None]
+"""``tuner(request, on_trial, stop)``: run ``request.trials`` trials, call ``on_trial`` as each
+finishes (from any thread) and return early once ``stop`` is set."""
+
+
+@dataclass(frozen=True)
+class JobState:
+    """A tuning job as published to readers; never mutated."""
+
+    job: int
+    """Increases with every accepted start (0: never started)."""
+    state: str
+    """``idle``, ``running``, ``stopping``, ``finished``, ``stopped`` or ``failed``."""
+    request: TuneRequest | None = None
+    trials: tuple[Trial, ...] = ()
+    started: float = 0.0
+    """time.monotonic() of the start."""
+    ended: float = 0.0
+    """time.monotonic() of the end (0 while running)."""
+    message: str = ""
+    """The failure, or how the job ended."""
+    front: tuple[int, ...] = field(default=())
+    """Indices into :attr:`trials` of the Pareto-optimal feasible trials."""
+
+    @property
+    def active(self) -> bool:
+        return self.state in (RUNNING, STOPPING)
+
+    @property
+    def total(self) -> int:
+        return self.request.trials if self.request is not None else 0
+
+    def eta_s(self, now: float | None = None) -> float | None:
+        """Seconds until the last trial, from the mean pace so far (None before the first)."""
+        if not self.active or not self.trials:
+            return None
+        now = time.monotonic() if now is None else now
+        per_trial = (now - self.started) / len(self.trials)
+        return per_trial * max(0, self.total - len(self.trials))
+
+    def progress(self, now: float | None = None) -> str:
+        """One line for the status, e.g. "tuning: 3 / 6 trials, ETA 4 s"."""
+        if self.state == IDLE:
+            return "tuning: not started"
+        done = f"{len(self.trials)} / {self.total} trials"
+        if self.active:
+            eta = self.eta_s(now)
+            return f"tuning: {done}, ETA " + ("–" if eta is None else f"{eta:.0f} s") + (
+                " (stopping)" if self.state == STOPPING else "")
+        return f"tuning {self.state}: {done}" + (f" ({self.message})" if self.message else "")
+
+
+def pareto_front(values: Array, feasible: Sequence[bool] | Array) -> Array:
+    """Mask (n,) of the feasible rows of ``values`` (n, k), all minimised, that no other
+    feasible row dominates (<= in every objective and < in one). Rows with NaN never make it."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 1:
+        values = values.reshape(len(feasible), -1)
+    ok = np.asarray(feasible, dtype=bool) & np.all(np.isfinite(values), axis=1)
+    front = ok.copy()
+    for i in np.flatnonzero(ok):
+        others = values[ok]
+        dominated = np.all(others <= values[i], axis=1) & np.any(others < values[i], axis=1)
+        front[i] = not dominated.any()
+    return front
+
+
+class TuningJob:
+    """At most one tuning job at a time, started and stopped from any thread.
+
+    Args:
+        tuner: The search (see :data:`Tuner`).
+    """
+
+    def __init__(self, tuner: Tuner) -> None:
+        self._tuner = tuner
+        self._lock = threading.Lock()
+        self._state = JobState(0, IDLE)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def state(self) -> JobState:
+        with self._lock:
+            return self._state
+
+    def start(self, request: TuneRequest) -> str:
+        """Start tuning; returns "" if it started, else the reason it was refused."""
+        with self._lock:
+            current = self._state
+            if current.active:
+                return (f"a tuning job is already running ({len(current.trials)} / "
+                        f"{current.total} trials done): stop it first")
+            self._stop = threading.Event()
+            job = current.job + 1
+            self._state = JobState(job, RUNNING, request, started=time.monotonic())
+            self._thread = threading.Thread(target=self._run, args=(job, request, self._stop),
+                                            name="uuv-tune", daemon=True)
+            self._thread.start()
+        return ""
+
+    def stop(self) -> bool:
+        """Ask the running job to stop (it ends after the trials in flight); False if none."""
+        with self._lock:
+            if self._state.state != RUNNING:
+                return False
+            self._stop.set()
+            self._state = replace(self._state, state=STOPPING)
+            return True
+
+    def join(self, timeout: float | None = None) -> None:
+        """Wait for the job's thread (tests, shutdown)."""
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout)
+
+    # --- the job's thread ------------------------------------------------------------------------
+
+    def _on_trial(self, job: int, trial: Trial) -> None:
+        with self._lock:
+            st = self._state
+            if st.job != job or not st.active or len(st.trials) >= st.total:
+                return  # a late report of a job that ended, or more trials than asked
+            trials = (*st.trials, trial)
+            mask = pareto_front(np.array([t.values for t in trials]), [t.feasible for t in trials])
+            self._state = replace(st, trials=trials,
+                                   front=tuple(int(i) for i in np.flatnonzero(mask)))
+
+    def _run(self, job: int, request: TuneRequest, stop: threading.Event) -> None:
+        state, message = FINISHED, ""
+        try:
+            self._tuner(request, lambda trial: self._on_trial(job, trial), stop)
+            if stop.is_set():
+                state = STOPPED
+        except Exception as err:  # the dashboard keeps running; the status says why
+            traceback.print_exc(file=sys.stderr)
+            state, message = FAILED, f"{type(err).__name__}: {err}"
+        with self._lock:
+            if self._state.job == job:
+                self._state = replace(self._state, state=state, message=message,
+                                       ended=time.monotonic())
