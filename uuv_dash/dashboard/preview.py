@@ -14,6 +14,8 @@ replace a newer one, whatever order runs finish in.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 import threading
 import time
@@ -94,10 +96,14 @@ class PreviewWorker:
     Args:
         run: ``run(cfg, cancelled) -> (view, metrics)``; default :func:`whole_run` of the
             config's own controller. Tests inject slow or gated stand-ins.
+        nice: Niceness added to the worker thread (Linux schedules threads one by one), so
+            that on a busy machine the kernel prefers the simulation thread when both are
+            ready (``docs/performance.md``); 0 leaves it alone.
     """
 
-    def __init__(self, run: Runner | None = None) -> None:
+    def __init__(self, run: Runner | None = None, nice: int = 10) -> None:
         self._run: Runner = run or (lambda cfg, cancelled: whole_run(cfg, None, cancelled))
+        self._nice = nice
         self._lock = threading.Lock()  # guards everything below
         self._wake = threading.Condition(self._lock)
         self._generation = 0
@@ -163,6 +169,9 @@ class PreviewWorker:
             return self._stopping or self._generation != generation
 
     def _loop(self) -> None:
+        if self._nice and hasattr(os, "setpriority"):
+            with contextlib.suppress(OSError):  # not permitted: run at the normal priority
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self._nice)
         while True:
             with self._lock:
                 while self._request is None and not self._stopping:

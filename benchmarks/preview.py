@@ -1,0 +1,164 @@
+"""The whole-run preview: its latency, and what it costs the simulation thread's pace.
+
+``python -m benchmarks.preview [--window 8] [--samples 20]``, from the repository root.
+
+* **latency**: a config change submitted to the preview worker until its result is published
+  (the whole 30 s paper preset simulated headless), while a live simulation runs paced at x1.
+* **pace**: a stand-in for the dashboard's simulation thread steps the spiral preset paced at
+  x10 (a 10 ms budget per 100 ms control period) and records how late each step ends against
+  its due time, with no preview running, with previews back to back in a thread of the same
+  process, and with previews back to back in a separate process. The kernels are compiled
+  with ``nogil=True``, but PIQP and the Python around the kernels hold the GIL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import multiprocessing
+import os
+import threading
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+from benchmarks.common import machine_info, preset, table
+from uuv_dash import config
+from uuv_dash.dashboard.preview import PreviewWorker, whole_run
+from uuv_dash.sim import Simulation, compile_kernels
+
+SPEED = 10.0
+
+
+def _paced_lateness(cfg: config.RunConfig, window_s: float, stop: threading.Event) -> list[float]:
+    """Step ``cfg`` paced at x``SPEED`` for ``window_s``; how late (s) each step ended."""
+    sim = Simulation(config.with_values(cfg, {"sim.duration": 1e4}))
+    late: list[float] = []
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < window_s:
+        sim.step()
+        due = t0 + sim.t / SPEED
+        now = time.perf_counter()
+        late.append(max(0.0, now - due))
+        if due > now:
+            time.sleep(due - now)
+    stop.set()
+    return late
+
+
+def _child_preview(text: str) -> float:
+    """A preview in a worker process (the config as JSON); returns its RMS error."""
+    _, values = whole_run(config.loads(text))
+    return float(values["rms_position_error_after_5s_m"] or 0.0)
+
+
+def _load_thread(cfg: config.RunConfig, stop: threading.Event, nice: int) -> int:
+    worker = PreviewWorker(nice=nice)
+    n = 0
+    try:
+        while not stop.is_set():
+            gen = worker.submit(config.with_values(cfg, {"mpc.r[0]": 10.0 + n % 20}))
+            while not stop.is_set():
+                latest = worker.latest()
+                if latest is not None and latest.generation == gen:
+                    break
+                time.sleep(0.001)
+            n += 1
+    finally:
+        worker.stop()
+    return n
+
+
+def _load_process(cfg: config.RunConfig, stop: threading.Event,
+                  pool: cf.ProcessPoolExecutor) -> int:
+    n = 0
+    while not stop.is_set():
+        pool.submit(_child_preview, config.dumps(
+            config.with_values(cfg, {"mpc.r[0]": 10.0 + n % 20}))).result()
+        n += 1
+    return n
+
+
+def pace(cfg: config.RunConfig, window_s: float, rounds: int) -> list[dict[str, object]]:
+    """The lateness table; the three conditions take turns ``rounds`` times (the machine's
+    load drifts: turns spread it over all three alike)."""
+    kinds = ("none", "thread", "thread, nice 10", "process")
+    late: dict[str, list[float]] = {k: [] for k in kinds}
+    previews = dict.fromkeys(kinds, 0)
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(1, mp_context=ctx) as pool:
+        pool.submit(_child_preview, config.dumps(cfg)).result()  # import and load the kernels
+        for _ in range(rounds):
+            for kind in kinds:
+                stop = threading.Event()
+                box: list[int] = []
+                load = None
+                if kind.startswith("thread"):
+                    nice = 10 if kind.endswith("10") else 0
+                    load = threading.Thread(target=lambda b=box, s=stop, n=nice: b.append(
+                        _load_thread(cfg, s, n)))
+                elif kind == "process":
+                    load = threading.Thread(target=lambda b=box, s=stop: b.append(
+                        _load_process(cfg, s, pool)))
+                if load is not None:
+                    load.start()
+                late[kind] += _paced_lateness(cfg, window_s, stop)
+                if load is not None:
+                    load.join()
+                previews[kind] += box[0] if box else 0
+    rows = []
+    for kind in kinds:
+        ms = np.asarray(late[kind]) * 1e3
+        rows.append({"preview": kind, "previews": previews[kind], "steps": len(ms),
+                     "late p50 (ms)": f"{np.percentile(ms, 50):.2f}",
+                     "late p95 (ms)": f"{np.percentile(ms, 95):.2f}",
+                     "late p99 (ms)": f"{np.percentile(ms, 99):.1f}",
+                     "steps > 10 ms late": f"{(ms > 10.0).mean():.1%}"})
+    return rows
+
+
+def latency(cfg: config.RunConfig, samples: int) -> dict[str, object]:
+    stop = threading.Event()
+    live = threading.Thread(target=_paced_lateness, args=(cfg, 1e9, stop), daemon=True)
+    live.start()
+    worker = PreviewWorker()
+    out = []
+    try:
+        for i in range(samples):
+            t0 = time.perf_counter()
+            gen = worker.submit(config.with_values(cfg, {"mpc.r[0]": 5.0 + i}))
+            while (p := worker.latest()) is None or p.generation != gen:
+                time.sleep(0.0005)
+            out.append(time.perf_counter() - t0)
+            time.sleep(0.2)  # the next edit after the user has looked
+    finally:
+        worker.stop()
+        stop.set()
+    ms = np.asarray(out) * 1e3
+    return {"preset": cfg.name, "duration (s)": cfg.sim.duration, "samples": samples,
+            "p50 (ms)": f"{np.percentile(ms, 50):.0f}", "p95 (ms)": f"{np.percentile(ms, 95):.0f}",
+            "max (ms)": f"{ms.max():.0f}"}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--window", type=float, default=5.0, help="s of pacing per turn")
+    parser.add_argument("--rounds", type=int, default=3, help="turns of the three conditions")
+    parser.add_argument("--samples", type=int, default=20, help="latency samples per preset")
+    args = parser.parse_args()
+    compile_kernels()
+    info = machine_info()
+    print(f"{info['cpu_model']}, {info['logical_cores']} cores, "
+          f"load {info['load_average_at_start']}")
+    rows = [latency(preset(name), args.samples) for name in ("spiral", "polyline")]
+    print(table("Preview latency (submit -> result published), a live run paced at x1 beside it",
+                [(k, k) for k in rows[0]], rows))
+    rows = pace(preset("spiral"), args.window, args.rounds)
+    print(table(f"Simulation thread pace at x{SPEED:g} while previews run back to back",
+                [(k, k) for k in rows[0]], rows))
+
+
+if __name__ == "__main__":
+    main()
