@@ -217,3 +217,29 @@ def test_memory_stays_bounded(cfg: RunConfig) -> None:
         assert np.all(np.diff(snap.main.t) > 0)  # oldest first, contiguous
     finally:
         runner.stop()
+
+
+def test_loop_replays_from_the_start_and_keeps_the_last_rate(cfg: RunConfig) -> None:
+    runner = SimRunner(with_values(cfg, {"sim.duration": 0.5}), speed=5.0, loop=True)
+    runner.start()
+    try:
+        first = wait_for(runner, lambda s: s.t > 0.0)
+        replayed = wait_for(runner, lambda s: s.run_id > first.run_id and s.playing)
+        assert replayed.loop and replayed.t < 0.5 and np.isfinite(replayed.last_rtf)
+        assert not any(n.title == "End of run" for n in runner.drain_notices())
+        runner.set_loop(False)  # the next end pauses there
+        end = wait_for(runner, lambda s: s.done and not s.playing and not s.loop)
+        assert end.rtf == 0.0 and 2.0 < end.last_rtf < 8.0  # paced at x5, measured
+    finally:
+        runner.stop()
+
+
+def test_compile_first_publishes_compiling_then_steps(cfg: RunConfig) -> None:
+    runner = SimRunner(cfg, speed=None, compile_first=True)
+    assert runner.snapshot().compiling and runner.snapshot().t == 0.0
+    runner.start()
+    try:
+        snap = wait_for(runner, lambda s: s.main.steps > 0, timeout=120.0)
+        assert not snap.compiling
+    finally:
+        runner.stop()

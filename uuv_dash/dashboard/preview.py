@@ -96,12 +96,12 @@ class PreviewWorker:
     Args:
         run: ``run(cfg, cancelled) -> (view, metrics)``; default :func:`whole_run` of the
             config's own controller. Tests inject slow or gated stand-ins.
-        nice: Niceness added to the worker thread (Linux schedules threads one by one), so
-            that on a busy machine the kernel prefers the simulation thread when both are
-            ready (``docs/performance.md``); 0 leaves it alone.
+        nice: Niceness added to the worker thread (Linux schedules threads one by one); 0
+            leaves it alone. Measured no help (``docs/performance.md``): a niced thread
+            descheduled while it holds the GIL only delays the simulation thread more.
     """
 
-    def __init__(self, run: Runner | None = None, nice: int = 10) -> None:
+    def __init__(self, run: Runner | None = None, nice: int = 0) -> None:
         self._run: Runner = run or (lambda cfg, cancelled: whole_run(cfg, None, cancelled))
         self._nice = nice
         self._lock = threading.Lock()  # guards everything below

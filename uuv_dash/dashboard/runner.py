@@ -11,9 +11,11 @@ Threads and ownership:
 * The thread publishes an immutable :class:`Snapshot`; readers take it with :meth:`snapshot`.
   It never touches the GUI, so it can never fire a widget callback.
 
-Behaviour at the end of a run: the runner pauses when the simulation reaches
-``sim.duration`` (a notice says so); *Play* then restarts from t = 0. A non-finite plant state
-or an exception in a step pauses the run with a notice; *Reset* recovers.
+Behaviour at the end of a run: with ``loop`` on (the dashboard's default) the runner replays
+the scenario from t = 0, so the vehicle never sits still while the user tunes; with it off it
+pauses when the simulation reaches ``sim.duration`` (a notice says so), and *Play* restarts
+from t = 0. A non-finite plant state or an exception in a step pauses the run with a notice;
+*Reset* recovers.
 """
 
 from __future__ import annotations
@@ -76,6 +78,12 @@ class Snapshot:
     """(n, 3) the whole reference path, sampled evenly from 0 to the duration (earth frame, m)."""
     halted: str
     """Why the main run stopped ("" while healthy)."""
+    last_rtf: float = float("nan")
+    """The achieved real-time factor when the run last played (NaN if it never has)."""
+    loop: bool = False
+    """Replay from t = 0 at the end of the run."""
+    compiling: bool = False
+    """The numeric kernels are being compiled (or loaded) before the first step."""
 
     @property
     def control_period(self) -> float:
@@ -122,7 +130,12 @@ class _Compare:
     controller: str | None
 
 
-Command = _Play | _Pause | _Step | _Reset | _Speed | _Load | _Compare
+@dataclass(frozen=True)
+class _Loop:
+    on: bool
+
+
+Command = _Play | _Pause | _Step | _Reset | _Speed | _Load | _Compare | _Loop
 
 # Changes that cannot be hot-applied to a running Simulation: they rebuild it from t = 0.
 _COLD_FIELDS = ("controller", "initial_state", "sim.seed", "sim.inner_dt", "mpc.sample_time")
@@ -173,11 +186,16 @@ class SimRunner:
         window: Control periods kept for the plots.
         trail: Positions kept for the 3D trail.
         publish_hz: Highest snapshot rate while playing (a step always publishes when paused).
+        loop: Replay the scenario from t = 0 when it ends (else pause there).
+        compile_first: Compile (or load) the numeric kernels in the simulation thread before
+            its first step, with ``Snapshot.compiling`` set meanwhile, so that a caller can
+            serve the page at once instead of waiting for numba.
     """
 
     def __init__(self, cfg: RunConfig, *, preset: str = "", comparison: str | None = None,
                  speed: float | None = 1.0, playing: bool = True, window: int = 300,
-                 trail: int = 4000, publish_hz: float = 30.0) -> None:
+                 trail: int = 4000, publish_hz: float = 30.0, loop: bool = False,
+                 compile_first: bool = False) -> None:
         self._check_speed(speed)
         self._check_comparison(comparison)
         self._window, self._trail_len = window, trail
@@ -195,6 +213,9 @@ class SimRunner:
         self._comparison = comparison
         self._speed = speed
         self._playing = playing
+        self._loop_on = loop
+        self._compiling = compile_first
+        self._last_rtf = float("nan")
         self._seq = 0
         self._run_id = 0
         self._cfg_version = 0
@@ -276,6 +297,10 @@ class SimRunner:
     def load_config(self, cfg: RunConfig, preset: str = "") -> None:
         """Replace the whole config (a preset or an upload) and restart from t = 0."""
         self._send(_Load(cfg, preset))
+
+    def set_loop(self, on: bool) -> None:
+        """Replay from t = 0 at the end of the run (True) or pause there (False)."""
+        self._send(_Loop(bool(on)))
 
     def set_comparison(self, controller: str | None) -> None:
         """Run ``controller`` (a baseline) beside the main run, or None; restarts both at t = 0."""
@@ -394,6 +419,8 @@ class SimRunner:
             self._preset = cmd.preset
             self._cfg_version += 1
             self._build(cmd.cfg)
+        elif isinstance(cmd, _Loop):
+            self._loop_on = cmd.on
         elif isinstance(cmd, _Compare):
             self._comparison = cmd.controller
             self._build(self._running)
@@ -445,7 +472,11 @@ class SimRunner:
             self._halt(f"{problem} at t = {rec.t:.2f} s")
         self._step_ghost()
         self._rtf_samples.append((time.perf_counter(), self._sim.t))
-        if self._sim.done and self._playing:
+        if self._sim.done and self._playing and self._loop_on and not self._halted:
+            self._last_rtf = self._rtf()
+            self._reset()  # replay: the vehicle never sits still while the user tunes
+        elif self._sim.done and self._playing:
+            self._last_rtf = self._rtf()
             self._playing = False
             self._notify("End of run", f"Reached {self._running.sim.duration:g} s: paused. "
                          "Press Play to run again from the start.")
@@ -485,14 +516,18 @@ class SimRunner:
         while len(self._rtf_samples) > 2 and now - self._rtf_samples[0][0] > 2.0:
             self._rtf_samples.popleft()
         (w0, s0), (w1, s1) = self._rtf_samples[0], self._rtf_samples[-1]
-        return (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+        rtf = (s1 - s0) / (w1 - w0) if w1 > w0 else 0.0
+        if rtf > 0.0:
+            self._last_rtf = rtf
+        return rtf
 
     def _publish(self) -> None:
         self._seq += 1
         snap = Snapshot(
             seq=self._seq, run_id=self._run_id, cfg=self._running, cfg_version=self._cfg_version,
             preset=self._preset, t=self._sim.t, playing=self._playing, done=self._sim.done,
-            speed=self._speed, rtf=self._rtf(), main=self._history.view(),
+            speed=self._speed, rtf=self._rtf(), last_rtf=self._last_rtf, loop=self._loop_on,
+            compiling=self._compiling, main=self._history.view(),
             ghost=self._ghost_history.view() if self._ghost_history is not None else None,
             reference_path=self._ref_path, halted=self._halted,
         )
@@ -513,7 +548,21 @@ class SimRunner:
             # Falling behind (slow steps or a long GC): drop the debt instead of bursting.
             self._anchor = (time.perf_counter(), self._sim.t)
 
+    def _compile(self) -> None:
+        """Compile (or load from numba's cache) every kernel before the first step."""
+        from uuv_dash.sim import compile_kernels
+
+        spent = self._guarded(compile_kernels)
+        self._compiling = False
+        if isinstance(spent, float) and spent > 2.0:
+            print(f"compiled the numeric kernels in {spent:.0f} s (cached from now on)",
+                  file=sys.stderr)
+        self._reanchor()
+        self._publish()
+
     def _loop(self) -> None:
+        if self._compiling:
+            self._compile()
         while not self._stop.is_set():
             self._wake.clear()
             changed = self._drain()

@@ -52,6 +52,15 @@ def _column(run: RunView, period: float) -> list[str]:
     ]
 
 
+def _achieved(snap: Snapshot) -> str:
+    """The real-time factor while playing; once stopped, the last one reached (or a dash)."""
+    if snap.playing and snap.rtf > 0.0:
+        return f"achieved {snap.rtf:.2f}x real time"
+    if math.isfinite(snap.last_rtf):
+        return f"last achieved {snap.last_rtf:.2f}x real time"
+    return "achieved –"
+
+
 ROWS = ("solve p50 / p95 / max (ms)", "step p50 / p95 (ms)", "p95 step vs period",
         "solver status", "limit violations", "limits holding the command (recent)",
         "peak thrust")
@@ -61,9 +70,11 @@ def status_markdown(snap: Snapshot) -> str:
     """Markdown for the status panel (sim time, RTF, timing, status, violations, peak thrust)."""
     period = snap.control_period
     state = "playing" if snap.playing else ("finished" if snap.done else "paused")
+    if snap.compiling:
+        state = "compiling numeric kernels (once after an install)"
     speed = "max" if snap.speed is None else f"x{snap.speed:g}"
-    head = (f"**t = {snap.t:.1f} / {snap.cfg.sim.duration:g} s** — {state}, speed {speed}, "
-            f"achieved {snap.rtf:.2f}x real time  \n"
+    head = (f"**t = {snap.t:.1f} / {snap.cfg.sim.duration:g} s** — {state}, speed {speed}"
+            f"{', loop' if snap.loop else ''}, {_achieved(snap)}  \n"
             f"preset *{snap.preset or '–'}*, control period T = {period * 1e3:g} ms, "
             f"Np = {snap.cfg.mpc.np}, Nc = {snap.cfg.mpc.nc}")
     if snap.halted:
