@@ -65,3 +65,19 @@ def test_matches_the_mpc_flags_over_the_whole_plan(spiral_cfg: config.RunConfig)
         nu_prev = np.asarray(res.nu_cmd)
         eta = np.asarray(res.predicted_eta)[1]
     assert active_cells > 0
+
+
+def test_the_mpc_result_and_the_step_record_carry_the_plan_activity(
+        spiral_cfg: config.RunConfig) -> None:
+    from uuv_dash.sim import Simulation
+
+    cfg = config.with_values(spiral_cfg, {"limits.dnu_min": [-0.05] * 4,
+                                          "limits.dnu_max": [0.05] * 4})
+    sim = Simulation(cfg)
+    recs = [sim.step() for _ in range(20)]
+    for rec in recs:
+        assert rec.activity.shape == (8, cfg.mpc.nc) and rec.activity.dtype == np.int8
+        # the first column is the record's own first-step flags
+        np.testing.assert_array_equal(rec.activity[:, 0].reshape(2, 4) != 0, rec.limits_active)
+    assert any(np.count_nonzero(r.activity[4:]) for r in recs)
+    assert Simulation(cfg, "backstepping").step().activity is None

@@ -49,6 +49,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import piqp
 
+from uuv_dash.activity import plan_activity
 from uuv_dash.config import LimitsConfig, MpcConfig
 from uuv_dash.jit import kernel
 from uuv_dash.reference import Reference
@@ -56,7 +57,8 @@ from uuv_dash.vehicle import wrap_angle
 
 Array = np.ndarray
 ACTIVE_TOL = 1e-7
-"""A bound counts as active within this distance (m/s, rad/s)."""
+"""A bound counts as active within this distance (m/s, rad/s); ``uuv_dash.activity`` has the
+same."""
 DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
                                     "eps_abs": 1e-8, "eps_rel": 1e-9,
                                     # No Ruiz scaling: in SI units these QPs are well scaled, and
@@ -311,6 +313,9 @@ class MpcResult(NamedTuple):
     """PIQP's own solve time (info.solve_time), 0 if it was not called."""
     step_time_s: float
     """Wall time of the whole step (reference, condensing, update, solve, result)."""
+    activity: Array | None = None
+    """(8, Nc) int8 constraint activity of the whole plan (``uuv_dash.activity``): rows the
+    velocity limits of u, v, w, r, then their rate limits; -1 at lower, 0 free, +1 at upper."""
 
 
 class KinematicMpc:
@@ -439,8 +444,11 @@ class KinematicMpc:
         plan, dnu, nu_cmd, predicted, active_nu, active_dnu, _ = result
         plan.setflags(write=False)  # shared by the result and the next fallback shift
         self._plan = plan
+        # The whole plan's bounds, from the buffers this step's QP was built in (~1 us).
+        activity = plan_activity(plan, self._h_l, self._h_u, self._dnu_min, self._dnu_max,
+                                 ACTIVE_TOL)
         return MpcResult(nu_cmd, dnu, plan, predicted, active_nu, active_dnu, status,
-                         solver_status, iters, solve_time, time.perf_counter() - start)
+                         solver_status, iters, solve_time, time.perf_counter() - start, activity)
 
     def _project(self, plan: Array, lo: Array, hi: Array) -> None:
         """Make a fallback plan (Nc, 4) feasible in place, step by step: each increment into the

@@ -82,6 +82,9 @@ class StepRecord:
     """(2, 4) bool per DOF: row 0, the command is at its absolute limit (eq. 12, or at the bound
     it ramps back along); row 1, its change is at the rate limit (eq. 13). The MPC's active
     bounds of its first step; all False for the baselines, which have no limits."""
+    activity: Array | None = None
+    """(8, Nc) int8 the MPC's constraint activity over its whole plan (``uuv_dash.activity``),
+    None for the baselines."""
 
 
 def make_outer(cfg: RunConfig, controller: str) -> OuterController | None:
@@ -249,6 +252,7 @@ class Simulation:
             step_time_s=float(getattr(plan, "step_time_s", 0.0)),
             status=status, iterations=int(getattr(plan, "iterations", 0)),
             s=s, tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
+            activity=getattr(plan, "activity", None),
         )
 
     def run(self, duration: float | None = None) -> list[StepRecord]:

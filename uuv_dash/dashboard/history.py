@@ -115,6 +115,9 @@ class RunView:
     limits_binding: Array = dataclasses.field(default_factory=lambda: np.zeros((2, 4)))
     """(2, 4) share of the recent steps (the timing window) in which the command was at its
     absolute limit (row 0) or its change at the rate limit (row 1), per DOF u, v, w, r."""
+    activity: Array | None = None
+    """(8, Nc) int8 constraint activity of the latest MPC plan (``uuv_dash.activity``), None
+    for the baselines or before the first step."""
 
     @property
     def eta_now(self) -> Array:
@@ -151,6 +154,7 @@ class RunHistory:
         self.step_times.clear()
         self.binding.clear()
         self.predicted: Array | None = None
+        self.activity: Array | None = None
         self.status = ""
         self.not_solved = 0
         self.failures = 0
@@ -169,6 +173,7 @@ class RunHistory:
         self.signals.append(row)
         self.trail.append(rec.eta[:3])
         self.predicted = None if rec.predicted is None else np.array(rec.predicted, dtype=float)
+        self.activity = rec.activity  # a fresh array per step, never written again
         self.solve_times.append(rec.solve_time_s)
         self.step_times.append(rec.step_time_s)
         self.binding.append(rec.limits_active)
@@ -215,4 +220,5 @@ class RunHistory:
             status=self.status, not_solved=self.not_solved, failures=self.failures,
             violations=self.violations, peak_thrust=self.peak_thrust,
             peak_thruster=self.peak_thruster, halted=self.halted, limits_binding=binding,
+            activity=self.activity,
         )
