@@ -4,6 +4,9 @@
 
 * **latency**: a config change submitted to the preview worker until its result is published
   (the whole 30 s paper preset simulated headless), while a live simulation runs paced at x1.
+* **page**: the same, seen by a user: in headless Chromium, from pressing Enter in `R u` until
+  the page's preview table shows the new numbers (the 0.3 s edit settle, the preview, the
+  render loop's next turn and the websocket included).
 * **pace**: a stand-in for the dashboard's simulation thread steps the spiral preset paced at
   x10 (a 10 ms budget per 100 ms control period) and records how late each step ends against
   its due time, with no preview running, with previews back to back in a thread of the same
@@ -142,11 +145,51 @@ def latency(cfg: config.RunConfig, samples: int) -> dict[str, object]:
             "max (ms)": f"{ms.max():.0f}"}
 
 
+def page_latency(name: str, samples: int) -> dict[str, object]:
+    """Enter in ``R u`` -> the page's preview table changed, ``samples`` times (Chromium)."""
+    from pathlib import Path
+
+    from playwright.sync_api import sync_playwright
+
+    from uuv_dash.dashboard.server import Dashboard
+
+    dash = Dashboard(preset(name), preset=name, presets_dir=Path("presets"), port=0,
+                     scene_hz=10.0)
+    dash.start()
+    out = []
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
+                                        args=["--no-sandbox", "--disable-gpu"])
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(f"http://127.0.0.1:{dash.port}")
+            table = page.locator("table").filter(has_text="peak abs thrust T1").first
+            table.wait_for(timeout=120_000)
+            label = page.locator("label").filter(has_text="R u").first.get_attribute("for")
+            box = page.locator(f'[id="{label}"]')
+            for i in range(samples):
+                before = table.inner_text()
+                box.fill(f"{10.0 + i:g}")
+                t0 = time.perf_counter()
+                box.press("Enter")
+                while table.inner_text() == before:
+                    time.sleep(0.002)
+                out.append(time.perf_counter() - t0)
+            browser.close()
+    finally:
+        dash.stop()
+    ms = np.asarray(out) * 1e3
+    return {"preset": name, "samples": samples, "p50 (ms)": f"{np.percentile(ms, 50):.0f}",
+            "p95 (ms)": f"{np.percentile(ms, 95):.0f}", "max (ms)": f"{ms.max():.0f}"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--window", type=float, default=5.0, help="s of pacing per turn")
     parser.add_argument("--rounds", type=int, default=3, help="turns of the three conditions")
     parser.add_argument("--samples", type=int, default=20, help="latency samples per preset")
+    parser.add_argument("--page", action="store_true",
+                        help="also measure in headless Chromium (needs playwright)")
     args = parser.parse_args()
     compile_kernels()
     info = machine_info()
@@ -155,6 +198,10 @@ def main() -> None:
     rows = [latency(preset(name), args.samples) for name in ("spiral", "polyline")]
     print(table("Preview latency (submit -> result published), a live run paced at x1 beside it",
                 [(k, k) for k in rows[0]], rows))
+    if args.page:
+        rows = [page_latency(name, args.samples) for name in ("spiral", "polyline")]
+        print(table("Preview latency in the page (Enter in R u -> the table shows the new run)",
+                    [(k, k) for k in rows[0]], rows))
     rows = pace(preset("spiral"), args.window, args.rounds)
     print(table(f"Simulation thread pace at x{SPEED:g} while previews run back to back",
                 [(k, k) for k in rows[0]], rows))

@@ -118,6 +118,9 @@ class Panels:
                                       initial_value=self._speed_label(snap.speed),
                                       hint="Simulated seconds per wall-clock second")
         self.speed.on_update(self._on_speed)
+        self.loop = gui.add_checkbox("Loop", snap.loop,
+                                     hint="Replay the scenario from the start when it ends")
+        self.loop.on_update(self._on_loop)
 
     def _build_scenario(self, gui: viser.GuiApi, cfg: RunConfig, snap: Snapshot) -> None:
         names = files.list_presets(self.presets_dir)
@@ -193,6 +196,10 @@ class Panels:
         with self._lock:
             self._edits[binding.key] = _Edit(binding, client, time.monotonic())
 
+    def _on_loop(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            self.runner.set_loop(bool(self.loop.value))
+
     def _on_speed(self, event: viser.GuiEvent) -> None:
         if event.client is not None:
             self.runner.set_speed(SPEED_LABELS[self.speed.value])
@@ -259,7 +266,7 @@ class Panels:
         # Mirror runner state only when it changes, so a choice the runner has not applied yet
         # is not flipped back in the meantime.
         state = (snap.speed, snap.ghost.controller if snap.ghost else NO_COMPARISON, snap.preset,
-                 snap.run_id)
+                 snap.run_id, snap.loop)
         if state != self._shown_state or "preset" in reverts:
             self._shown_state = state
             self._show_run_state(snap)
@@ -274,6 +281,7 @@ class Panels:
     def _show_run_state(self, snap: Snapshot) -> None:
         """Dropdowns that mirror runner state (speed, comparison, preset)."""
         self.speed.value = self._speed_label(snap.speed)
+        self.loop.value = snap.loop
         self.comparison.value = snap.ghost.controller if snap.ghost else NO_COMPARISON
         options = self.preset.options
         self.preset.value = snap.preset if snap.preset in options else UPLOADED

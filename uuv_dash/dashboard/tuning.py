@@ -13,8 +13,9 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -203,3 +204,75 @@ class TuningJob:
             if self._state.job == job:
                 self._state = replace(self._state, state=state, message=message,
                                        ended=time.monotonic())
+
+
+# --- the real search: uuv_dash.tune on the local process pool ------------------------------------
+
+GROUPS: dict[str, tuple[str, ...]] = {
+    "MPC weights": ("mpc.q", "mpc.r"),
+    "horizons": ("mpc.np", "mpc.nc"),
+    "SMC gains": ("smc.lam", "smc.k", "smc.gamma"),
+    "limits": ("limits.nu_max", "limits.dnu_max"),
+}
+"""Parameter group -> the config fields it tunes (every element of a vector)."""
+DEFAULT_GROUPS = {"MPC weights": True, "horizons": True, "SMC gains": True, "limits": False}
+"""Tuned unless unticked; the limits are a requirement of the vehicle, not a tuning knob."""
+HORIZONS = ((5, 30), (1, 10))
+"""Np and Nc search intervals: the schema allows 1..100, which is mostly slow or refused."""
+LIMIT_SPAN = 2.0
+"""A tuned limit is searched from its current value / LIMIT_SPAN to x LIMIT_SPAN."""
+OBJECTIVES = {"RMS error after 5 s": "rms_position_error_after_5s_m",
+              "peak thrust": "peak_thrust_norm",
+              "final error": "final_position_error_m",
+              "max speed jump": "max_abs_dnu_cmd"}
+"""Objective label -> the metric ``uuv_dash.tune.objective`` minimises."""
+DEFAULT_OBJECTIVES = ("RMS error after 5 s", "peak thrust")
+
+
+def _ranges(base: RunConfig, groups: Sequence[str]) -> list[Any]:
+    """The search ranges of ``groups`` around ``base`` (``uuv_dash.tune.search_ranges``)."""
+    from uuv_dash.sweep import Range
+    from uuv_dash.tune import search_ranges
+
+    params = [p for g in groups for p in GROUPS[g]]
+    narrowed = []
+    if "horizons" in groups:
+        (np_lo, np_hi), (nc_lo, nc_hi) = HORIZONS
+        narrowed += [Range("mpc.np", np_lo, np_hi, False, True),
+                     Range("mpc.nc", nc_lo, nc_hi, False, True)]
+    if "limits" in groups:
+        for name in GROUPS["limits"]:
+            for i, value in enumerate(getattr(base.limits, name.split(".")[1])):
+                narrowed.append(Range(f"{name}[{i}]", value / LIMIT_SPAN, value * LIMIT_SPAN))
+    # A draw with Nc > Np is refused by the schema: that trial is failed (infeasible), not run.
+    return search_ranges(params, narrowed)
+
+
+def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
+                 stop: threading.Event, preset: str = "live") -> None:
+    """:data:`Tuner` on ``uuv_dash.tune``: a seeded multi-objective Optuna study of the
+    request's groups around its base config, ``request.workers`` runs at a time on the local
+    process pool (``uuv_dash.batch``); the first trial is the base config itself."""
+    from uuv_dash import config as cfgmod
+    from uuv_dash.batch import make_engine
+    from uuv_dash.tune import TuneSpec, run_study
+
+    spec = TuneSpec(presets=((preset, cfgmod.dumps(request.base)),),
+                    params=tuple(_ranges(request.base, request.groups)),
+                    objectives=tuple(OBJECTIVES[o] for o in request.objectives))
+
+    def told(result: Any) -> None:
+        text = result.configs.get(preset)
+        cfg = cfgmod.loads(text) if text is not None else request.base
+        on_trial(Trial(result.number, cfg, tuple(result.values), bool(result.feasible)))
+
+    with make_engine("local", request.workers) as engine:
+        run_study(spec, engine, request.trials, on_trial=told, stop=stop)
+
+
+def objective_functions() -> dict[str, Callable[[Mapping[str, Any]], float]]:
+    """Objective label -> its value for one run's metrics (the Pareto plot's markers)."""
+    from uuv_dash.tune import objective
+
+    return {label: (lambda m, name=name: objective(name, dict(m)))
+            for label, name in OBJECTIVES.items()}

@@ -1,0 +1,207 @@
+"""Tuning in the page, in real headless Chromium: the whole-run preview table, the pinned
+baseline, a tuning job with its Pareto front and Load selected, the constraint activity plot.
+
+As in test_browser.py: a fresh in-process dashboard per test, conditions polled (the server's
+state or the page's own plotly data), never a fixed sleep.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from support import poll
+from test_browser import ARGS, CHROMIUM, PRESETS, VIEWPORT, control_id
+
+from uuv_dash import config
+from uuv_dash.config import to_dict
+from uuv_dash.dashboard.files import load_preset
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+pytestmark = [
+    pytest.mark.e2e,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
+]
+
+PLOT_JS = """(title) => {
+  for (const gd of document.querySelectorAll('.js-plotly-plot')) {
+    const t = gd.layout && gd.layout.title && gd.layout.title.text;
+    if (t !== title) continue;
+    // _fullData: the traces as plotly.js drew them (typed arrays decoded)
+    return (gd._fullData || []).map(tr => {
+      const flat = (v) => v == null ? [] : Array.from(v).flatMap(r =>
+        (r != null && typeof r === 'object') ? Array.from(r) : [r]);
+      return {uid: tr.uid, visible: tr.visible, n: flat(tr.x).length,
+              nonzero: flat(tr.z).filter(v => v !== 0 && v != null).length};
+    });
+  }
+  return null;
+}"""
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def dash() -> Iterator[Any]:
+    from uuv_dash.dashboard.server import Dashboard
+
+    cfg = load_preset(PRESETS, "spiral")  # the paper's 30 s run: what the preview covers
+    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
+                  scene_hz=10.0)
+    d.start()
+    yield d
+    d.stop()
+
+
+@pytest.fixture
+def page(browser: Any, dash: Any) -> Iterator[Any]:
+    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+    pg = context.new_page()
+    pg.goto(f"http://127.0.0.1:{dash.port}")
+    pg.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
+    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
+    yield pg
+    context.close()
+
+
+def plot(page: Any, title: str) -> dict[str, dict[str, Any]] | None:
+    """The traces of the page's plotly plot titled ``title``: uid -> {visible, n, nonzero}."""
+    traces = page.evaluate(PLOT_JS, title)
+    return None if traces is None else {t["uid"]: t for t in traces}
+
+
+def open_folder(page: Any, name: str) -> None:
+    page.get_by_text(name, exact=True).first.click()
+
+
+def fill_number(page: Any, label: str, value: float) -> None:
+    box = page.locator(f'[id="{control_id(page, label)}"]')
+    box.fill(f"{value:g}")
+    box.press("Enter")
+
+
+def fill_pair(page: Any, label: str, lo: float, hi: float) -> None:
+    # the label names the first box; both sit side by side in the row's container
+    boxes = page.locator(f'[id="{control_id(page, label)}"]').locator(
+        "xpath=ancestor::div[contains(@class, 'mantine-NumberInput-root')]/..").locator("input")
+    for i, value in enumerate((lo, hi)):
+        boxes.nth(i).fill(f"{value:g}")
+        boxes.nth(i).press("Enter")
+
+
+def table_text(page: Any) -> str:
+    """The rows of the whole-run preview table as the page shows them."""
+    table = page.locator("table").filter(has_text="peak abs thrust T1").first
+    return table.inner_text()
+
+
+def without_meta(cfg: config.RunConfig) -> dict[str, Any]:
+    data = to_dict(cfg)
+    data.pop("meta")
+    return data
+
+
+def test_changing_r_u_changes_the_preview_table(page: Any, dash: Any) -> None:
+    poll("the first preview", lambda: page.get_by_text("peak abs thrust T1").count())
+    before = table_text(page)
+    fill_number(page, "R u", 2.0)
+    poll("R u = 2 to be accepted", lambda: dash.runner.latest_config().mpc.r[0] == 2.0)
+    after = poll("the table to show the new preview",
+                 lambda: (text := table_text(page)) != before and not dash.tune.preview.pending
+                 and text)
+    preview = dash.tune.preview.latest()
+    assert preview.cfg.mpc.r[0] == 2.0
+    peak = abs(preview.metrics["peak_thrust_norm"][0])
+    assert f"{peak:.3f}" in after
+    traces = poll("the dashed preview in the thrust plot",
+                  lambda: (p := plot(page, "Normalised thrust (|T| > 1: saturation)"))
+                  and p["preview T1"]["visible"] is not False and p["preview T1"]["n"] > 250 and p)
+    assert traces["baseline T1"]["visible"] is False
+
+
+def test_pin_baseline_then_change_then_clear(page: Any, dash: Any) -> None:
+    poll("the first preview", lambda: page.get_by_text("peak abs thrust T1").count())
+    page.get_by_role("button", name="Pin baseline", exact=True).click()
+    pinned = poll("a baseline", dash.tune.baseline.get)
+    assert pinned.cfg.mpc.r[0] == 20.0
+    fill_number(page, "R u", 1.0)
+    poll("the preview of R u = 1", lambda: (p := dash.tune.preview.latest()) is not None
+         and p.cfg.mpc.r[0] == 1.0)
+    poll("baseline / current / change columns",
+         lambda: page.get_by_text("change", exact=True).count())
+    row = page.locator("tr").filter(has_text="peak abs thrust T1").first
+    cells = poll("the T1 row", lambda: (c := row.locator("td").all_inner_texts()) and len(c) == 4
+                 and c)
+    base, current = dash.tune.baseline.get(), dash.tune.preview.latest()
+    assert cells[1] == f"{abs(base.metrics['peak_thrust_norm'][0]):.3f}"
+    assert cells[2] == f"{abs(current.metrics['peak_thrust_norm'][0]):.3f}"
+    assert cells[1] != cells[2]
+    title = "Normalised thrust (|T| > 1: saturation)"
+    poll("grey baseline traces in the page", lambda: (p := plot(page, title))
+         and p["baseline T1"]["visible"] is not False and p["baseline T1"]["n"] > 250)
+    stream = dash.live["thrust"].stream
+    assert stream.trace("baseline T1")["y"] != stream.trace("preview T1")["y"]
+    page.get_by_role("button", name="Clear baseline", exact=True).click()
+    poll("the baseline gone", lambda: dash.tune.baseline.get() is None)
+    poll("the baseline traces hidden", lambda: (p := plot(page, title))
+         and p["baseline T1"]["visible"] is False)
+    poll("a single preview column", lambda: page.get_by_text("change", exact=True).count() == 0)
+
+
+def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
+        page: Any, dash: Any, tmp_path: Path) -> None:
+    open_folder(page, "Tune")
+    fill_number(page, "Trials", 6)
+    fill_number(page, "Workers", 1)
+    poll("6 trials, 1 worker", lambda: dash.tune.trials.value == 6
+         and dash.tune.workers.value == 1)
+    page.get_by_role("button", name="Start tuning", exact=True).click()
+    poll("the job to start", lambda: dash.tune.job.state().job == 1)
+    page.get_by_role("button", name="Start tuning", exact=True).click()  # while it runs
+    poll("the refusal", lambda: page.get_by_text("Tuning refused").count()
+         or dash.tune.job.state().state == "finished")
+    st = poll("6 finished trials", lambda: (s := dash.tune.job.state()).state == "finished"
+              and s, timeout=300.0)
+    assert len(st.trials) == 6 and st.front
+    poll("points on the Pareto front in the page",
+         lambda: (p := plot(page, "Pareto front")) and p["feasible"]["n"] + p["infeasible"]["n"]
+         == 6 and p["front"]["n"] == len(st.front))
+    assert page.get_by_text(re.compile(r"tuning finished: 6 / 6 trials")).count()
+    first = dash.tune.job.state().trials[sorted(st.front, key=lambda i: st.trials[i].values)[0]]
+    page.locator(f'[id="{control_id(page, "Pareto configs")}"]').click()
+    page.get_by_role("option", name=re.compile(f"^trial {first.number}:")).click()
+    poll("the selection", lambda: dash.tune.selected_trial() is not None)
+    trial = dash.tune.job.state().trials[dash.tune.selected_trial()]
+    page.get_by_role("button", name="Load selected", exact=True).click()
+    poll("the trial's config running", lambda: without_meta(dash.runner.snapshot().cfg)
+         == without_meta(trial.cfg))
+    with page.expect_download() as info:
+        page.get_by_role("button", name="Export config", exact=True).click()
+    path = tmp_path / "exported.json"
+    info.value.save_as(path)
+    assert without_meta(config.loads(path.read_bytes())) == without_meta(trial.cfg)
+
+
+def test_tight_rate_limits_make_constraint_activity_cells_active(page: Any, dash: Any) -> None:
+    poll("the Constraint activity plot", lambda: plot(page, "Constraint activity"))
+    dash.runner.pause()  # a software-rendered page scrolls the panel slowly while it plays
+    open_folder(page, "Limits")
+    page.get_by_text("du min/max").first.wait_for()
+    dash.runner.play()
+    fill_pair(page, "du min/max", -0.05, 0.05)
+    poll("du limited to +-0.05", lambda: (lim := dash.runner.snapshot().cfg.limits)
+         .dnu_min[0] == -0.05 and lim.dnu_max[0] == 0.05)
+    dash.runner.reset()  # from the start, where the spiral asks for the largest speed change
+    traces = poll("active cells in the page's heatmap",
+                  lambda: (p := plot(page, "Constraint activity")) and p["activity"]["nonzero"]
+                  and p)
+    assert traces["activity"]["nonzero"] > 0
