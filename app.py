@@ -18,7 +18,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from uuv_dash import config
 from uuv_dash.dashboard.runner import SPEEDS
 from uuv_dash.dashboard.server import Dashboard
-from uuv_dash.sim import compile_kernels
 
 HERE = Path(__file__).resolve().parent
 
@@ -53,15 +52,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {path}: {err}", file=sys.stderr)
             return 2
         preset = cfg.meta.preset or path.stem
-    # Before the server starts, so the first frames do not wait for numba's compiler.
-    spent = compile_kernels()
-    if spent > 2.0:
-        print(f"compiled the numeric kernels in {spent:.0f} s (once after an install or an "
-              "update; cached from now on)", file=sys.stderr)
+    # The page is served at once; the simulation thread compiles (or loads) the kernels before
+    # its first step, and the status says so meanwhile.
+    print("preparing the numeric kernels: about 30 s once after an install, then cached",
+          file=sys.stderr)
     dash = Dashboard(cfg, preset=preset, presets_dir=Path(args.presets_dir), host=args.host,
                      port=args.port, comparison=args.compare,
                      speed=None if args.speed == "max" else float(args.speed),
-                     playing=not args.paused)
+                     playing=not args.paused, compile_first=True)
     if args.port and dash.port != args.port:
         print(f"port {args.port} is busy: using {dash.port}", file=sys.stderr)
     dash.serve_forever()

@@ -167,8 +167,9 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     page.get_by_role("button", name="Start tuning", exact=True).click()
     poll("the job to start", lambda: dash.tune.job.state().job == 1)
     page.get_by_role("button", name="Start tuning", exact=True).click()  # while it runs
-    poll("the refusal", lambda: page.get_by_text("Tuning refused").count()
-         or dash.tune.job.state().state == "finished")
+    poll("the refusal", lambda: page.get_by_text("Tuning refused").count())
+    assert page.get_by_text(re.compile("a tuning job is already running")).count()
+    assert dash.tune.job.state().job == 1
     st = poll("6 finished trials", lambda: (s := dash.tune.job.state()).state == "finished"
               and s, timeout=300.0)
     assert len(st.trials) == 6 and st.front
