@@ -4,9 +4,9 @@
 
 * **latency**: a config change submitted to the preview worker until its result is published
   (the whole 30 s paper preset simulated headless), while a live simulation runs paced at x1.
-* **page**: the same, seen by a user: in headless Chromium, from pressing Enter in `R u` until
-  the page's preview table shows the new numbers (the 0.3 s edit settle, the preview, the
-  render loop's next turn and the websocket included).
+* **page**: the same, seen by a user: in headless Chromium, from typing a new value into `R u`
+  until the page's preview table shows the new numbers, timed in the page (the 0.3 s edit
+  settle, the preview, the render loop's next turn and the websocket included).
 * **pace**: a stand-in for the dashboard's simulation thread steps the spiral preset paced at
   x10 (a 10 ms budget per 100 ms control period) and records how late each step ends against
   its due time, with no preview running, with previews back to back in a thread of the same
@@ -145,8 +145,25 @@ def latency(cfg: config.RunConfig, samples: int) -> dict[str, object]:
             "max (ms)": f"{ms.max():.0f}"}
 
 
+WATCH_JS = """(id) => {
+  window.__rows = () => {
+    const t = Array.from(document.querySelectorAll('table'))
+      .find(t => t.innerText.includes('peak abs thrust T1'));
+    return t ? Array.from(t.querySelectorAll('tbody tr')).map(r => r.innerText).join('|') : '';
+  };
+  document.getElementById(id).addEventListener('input', () => {
+    if (window.__t0 === null) window.__t0 = performance.now();
+  }, true);
+  new MutationObserver(() => {
+    if (window.__t0 !== null && window.__t1 === null && window.__rows() !== window.__before)
+      window.__t1 = performance.now();
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+}"""
+
+
 def page_latency(name: str, samples: int) -> dict[str, object]:
-    """Enter in ``R u`` -> the page's preview table changed, ``samples`` times (Chromium)."""
+    """An edit of ``R u`` -> the page's preview table changed, ``samples`` times (Chromium)."""
+    import re
     from pathlib import Path
 
     from playwright.sync_api import sync_playwright
@@ -165,16 +182,19 @@ def page_latency(name: str, samples: int) -> dict[str, object]:
             page.goto(f"http://127.0.0.1:{dash.port}")
             table = page.locator("table").filter(has_text="peak abs thrust T1").first
             table.wait_for(timeout=120_000)
-            label = page.locator("label").filter(has_text="R u").first.get_attribute("for")
-            box = page.locator(f'[id="{label}"]')
+            label = page.locator("label").filter(has_text=re.compile(r"^R u$")).first
+            box = page.locator(f'[id="{label.get_attribute("for")}"]')
+            # Timed in the page's own clock: the edit (the box's first input event; viser sends
+            # the value as it is typed) -> the first DOM change that leaves the table's rows
+            # different (no Playwright round trip inside the interval).
+            page.evaluate(WATCH_JS, label.get_attribute("for"))
             for i in range(samples):
-                before = table.inner_text()
-                box.fill(f"{10.0 + i:g}")
-                t0 = time.perf_counter()
+                page.evaluate("() => { window.__t0 = null; window.__t1 = null; "
+                              "window.__before = window.__rows(); }")
+                box.fill(f"{10.0 + i:g}", timeout=120_000)
                 box.press("Enter")
-                while table.inner_text() == before:
-                    time.sleep(0.002)
-                out.append(time.perf_counter() - t0)
+                page.wait_for_function("() => window.__t1 !== null", timeout=120_000)
+                out.append(page.evaluate("() => (window.__t1 - window.__t0) / 1e3"))
             browser.close()
     finally:
         dash.stop()
@@ -199,9 +219,10 @@ def main() -> None:
     print(table("Preview latency (submit -> result published), a live run paced at x1 beside it",
                 [(k, k) for k in rows[0]], rows))
     if args.page:
-        rows = [page_latency(name, args.samples) for name in ("spiral", "polyline")]
-        print(table("Preview latency in the page (Enter in R u -> the table shows the new run)",
-                    [(k, k) for k in rows[0]], rows))
+        for name in ("spiral", "polyline"):
+            rows = [page_latency(name, args.samples)]
+            print(table("Preview latency in the page (an edit of R u -> the table shows the "
+                        "new run)", [(k, k) for k in rows[0]], rows), flush=True)
     rows = pace(preset("spiral"), args.window, args.rounds)
     print(table(f"Simulation thread pace at x{SPEED:g} while previews run back to back",
                 [(k, k) for k in rows[0]], rows))

@@ -65,10 +65,11 @@ def dash() -> Iterator[Any]:
 @pytest.fixture
 def page(browser: Any, dash: Any) -> Iterator[Any]:
     context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
+    context.set_default_timeout(90_000)  # a software-rendered page under load is slow to act
     pg = context.new_page()
     pg.goto(f"http://127.0.0.1:{dash.port}")
     pg.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
-    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
+    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1, timeout=120.0)
     yield pg
     context.close()
 
@@ -128,7 +129,7 @@ def test_changing_r_u_changes_the_preview_table(page: Any, dash: Any) -> None:
     assert traces["baseline T1"]["visible"] is False
 
 
-def test_pin_baseline_then_change_then_clear(page: Any, dash: Any) -> None:
+def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Path) -> None:
     poll("the first preview", lambda: page.get_by_text("peak abs thrust T1").count())
     page.get_by_role("button", name="Pin baseline", exact=True).click()
     pinned = poll("a baseline", dash.tune.baseline.get)
@@ -150,6 +151,12 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any) -> None:
          and p["baseline T1"]["visible"] is not False and p["baseline T1"]["n"] > 250)
     stream = dash.live["thrust"].stream
     assert stream.trace("baseline T1")["y"] != stream.trace("preview T1")["y"]
+    with page.expect_download() as info:
+        page.get_by_role("button", name="Export baseline", exact=True).click()
+    path = tmp_path / "baseline.json"
+    info.value.save_as(path)
+    assert info.value.suggested_filename.startswith("spiral-baseline")
+    assert without_meta(config.loads(path.read_bytes())) == without_meta(pinned.cfg)
     page.get_by_role("button", name="Clear baseline", exact=True).click()
     poll("the baseline gone", lambda: dash.tune.baseline.get() is None)
     poll("the baseline traces hidden", lambda: (p := plot(page, title))
@@ -159,6 +166,7 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any) -> None:
 
 def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
         page: Any, dash: Any, tmp_path: Path) -> None:
+    dash.runner.pause()  # the page acts faster without a playing scene to render
     open_folder(page, "Tune")
     fill_number(page, "Trials", 6)
     fill_number(page, "Workers", 1)
@@ -166,6 +174,8 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
          and dash.tune.workers.value == 1)
     page.get_by_role("button", name="Start tuning", exact=True).click()
     poll("the job to start", lambda: dash.tune.job.state().job == 1)
+    before = dash.runner.snapshot()
+    dash.runner.play()  # the live simulation keeps running beside the tuner
     page.get_by_role("button", name="Start tuning", exact=True).click()  # while it runs
     poll("the refusal", lambda: page.get_by_text("Tuning refused").count())
     assert page.get_by_text(re.compile("a tuning job is already running")).count()
@@ -173,6 +183,10 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     st = poll("6 finished trials", lambda: (s := dash.tune.job.state()).state == "finished"
               and s, timeout=300.0)
     assert len(st.trials) == 6 and st.front
+    after = dash.runner.snapshot()  # moved on (or looped back to the start)
+    assert (after.run_id, after.t) > (before.run_id, before.t)
+    dash.runner.pause()
+    poll("the status line", lambda: page.get_by_text("tuning finished: 6 / 6 trials").count() >= 2)
     poll("points on the Pareto front in the page",
          lambda: (p := plot(page, "Pareto front")) and p["feasible"]["n"] + p["infeasible"]["n"]
          == 6 and p["front"]["n"] == len(st.front))

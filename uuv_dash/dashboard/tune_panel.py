@@ -139,7 +139,9 @@ class TuneUi:
             self.load_selected.on_click(lambda e: self._on_load_selected(e.client))
 
     def build_right(self, gui: viser.GuiApi, nc: int) -> None:
-        """The preview metrics table and the ``Constraint activity`` plot (the status tab)."""
+        """The tuning line, the preview metrics table and the ``Constraint activity`` plot (the
+        status tab)."""
+        self.job_line = gui.add_markdown("")  # empty until a tuning job starts
         self.table = gui.add_markdown(metrics_markdown(None))
         self.activity_plot = LivePlot(gui, new_activity(nc), aspect=0.5,
                                       config={"displayModeBar": False})
@@ -299,13 +301,19 @@ class TuneUi:
             self._draw_job(st, current, base, selected)
         elif st.active and now - self._progress_at >= 0.5:  # the ETA moves with the clock
             self._progress_at = now
-            text = st.progress()
-            if text != self.progress.content:
-                self.progress.content = text
+            self._show_progress(st)
+
+    def _show_progress(self, st: JobState) -> None:
+        text = st.progress()
+        if text != self.progress.content:
+            self.progress.content = text
+        line = "" if st.state == "idle" else f"**{text}**"
+        if line != self.job_line.content:
+            self.job_line.content = line
 
     def _draw_job(self, st: JobState, current: Preview | None, base: Preview | None,
                   selected: int | None) -> None:
-        self.progress.content = st.progress()
+        self._show_progress(st)
         assert self.pareto_plot is not None
         names = st.request.objectives if st.request is not None else ()
         layout = {"xaxis": {"title": {"text": names[0] if names else ""}},
