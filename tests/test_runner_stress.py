@@ -29,13 +29,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from support import poll
+from support import PATIENCE, poll
 
 from uuv_dash import config as conf
-from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig
+from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig, get_path
 from uuv_dash.dashboard import files as dash_files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
-from uuv_dash.dashboard.widgets import get_value
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
@@ -69,9 +68,9 @@ def _log(rng: random.Random, lo: float, hi: float) -> float:
 VALID: dict[str, Callable[[random.Random], Any]] = {
     "mpc.np": lambda r: r.randint(1, 60),
     "mpc.nc": lambda r: r.randint(1, 30),  # rejected whenever > np
-    "mpc.sample_time": lambda r: r.choice([0.05, 0.1, 0.15, 0.2]),  # cold; may not divide
-    "sim.inner_dt": lambda r: r.choice([0.01, 0.02, 0.025, 0.05]),  # cold; may not divide
-    "controller": lambda r: r.choice(CONTROLLERS),  # cold
+    "mpc.sample_time": lambda r: r.choice([0.05, 0.1, 0.15, 0.2]),  # rebuild; may not divide
+    "sim.inner_dt": lambda r: r.choice([0.01, 0.02, 0.025, 0.05]),  # rebuild; may not divide
+    "controller": lambda r: r.choice(CONTROLLERS),  # restart
     "sim.duration": lambda r: r.uniform(2.0, 60.0),
     "thrusters.saturate": lambda r: r.random() < 0.8,
     "disturbance.mass_mismatch": lambda r: r.uniform(-0.5, 0.5),
@@ -231,7 +230,7 @@ def test_thousands_of_random_actions_from_many_threads(runner: SimRunner) -> Non
     for w in workers:
         w.start()
     for w in workers:
-        w.join(120)
+        w.join(10 * PATIENCE)
     elapsed = time.monotonic() - start
     assert not any(w.is_alive() for w in workers), "a worker hung"
     during = (watch.t_changes, watch.sim_time, watch.samples)
@@ -257,8 +256,11 @@ def test_thousands_of_random_actions_from_many_threads(runner: SimRunner) -> Non
     assert o["command queued"] > 600 and o["preset switch queued"] > 50
     assert o["command refused"] > 20
     assert runner.alive
-    # Time advanced and configs changed *during* the storm, not only after it.
-    assert during[0] > 50 and len(watch.versions) > 100
+    # Time advanced and configs changed *during* the storm, not only after it. The storm's
+    # pauses are wall time and its work is not, so a slower machine stretches it rather than
+    # squeezing the loop out; a quiet machine sees several hundred of each, these floors only
+    # tell a loop that kept going from one the storm froze.
+    assert during[0] >= 20 and len(watch.versions) >= 50
 
 
 OFFSET = 1000.0
@@ -311,7 +313,7 @@ class DelayAfterRelease:
             if self.handshake:
                 self.handshake = False
                 self.in_window.set()
-                self.proceed.wait(5.0)
+                self.proceed.wait(PATIENCE)
             elif self.pause:
                 time.sleep(self.pause)
         return out
@@ -336,7 +338,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         while not stop.is_set():
             cfg = r.snapshot().cfg
             for p in OWNED:
-                v = get_value(cfg, p)
+                v = get_path(cfg, p)
                 if v < seen[p]:
                     backwards.add(p)
                 seen[p] = max(seen[p], v)
@@ -349,7 +351,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         for t in (watcher, *cmds, *owners):
             t.start()
         for t in owners:
-            t.join(120)
+            t.join(10 * PATIENCE)
         r.play()
         final = poll("the pending change to land",
                      lambda: (s := r.snapshot()).cfg is r.latest_config() and s.cfg)
@@ -360,7 +362,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         assert last == dict.fromkeys(OWNED, OFFSET + 150)
         assert r.alive and revalidates(final)
         assert backwards == set(), f"accepted changes were lost: {sorted(backwards)}"
-        assert {p: get_value(final, p) for p in OWNED} == last
+        assert {p: get_path(final, p) for p in OWNED} == last
     finally:
         stop.set()
         r.stop(5.0)
@@ -375,7 +377,7 @@ def test_a_proposal_racing_the_apply_is_not_lost() -> None:
     r.start()
     try:
         r.propose({"mpc.q[0]": 111.0})  # taken by the sim thread, which then stalls
-        assert gate.in_window.wait(5.0)
+        assert gate.in_window.wait(PATIENCE)
         r.propose({"smc.k[0]": 222.0})  # a second widget commits at that moment
         gate.proceed.set()
         final = poll("both changes to land", lambda: (c := r.latest_config()).smc.k[0] == 222.0
@@ -388,28 +390,33 @@ def test_a_proposal_racing_the_apply_is_not_lost() -> None:
 
 def test_a_burst_of_commands_does_not_freeze_the_loop() -> None:
     """Regression: ``_drain`` applied commands until the queue was empty, so while they came
-    faster than they were applied the loop never published and stop() timed out."""
+    faster than they were applied the loop never published and stop() timed out.
+
+    Judged by order, not by the clock: snapshots must be published, and stop() must return,
+    while most of the backlog is still queued. A slower machine only makes the backlog last
+    longer (the drain's budget is wall time), so this holds at any speed."""
     r = SimRunner(conf.with_values(START, {"sim.duration": 1e5}), speed=None, playing=False)
     r.start()
+    stopped = False
     try:
         seq0 = r.snapshot().seq
         for _ in range(5000):  # a script (or a stuck key) sending Step as fast as it can
             r.step(1)
-        time.sleep(0.5)
-        published = r.snapshot().seq - seq0
+        poll("5 snapshots during the backlog", lambda: r.snapshot().seq - seq0 >= 5)
+        backlog_at_publish = r._commands.qsize()
         t_seen = r.snapshot().t
+        r.stop(PATIENCE)
+        stopped = True
+        backlog_at_stop = r._commands.qsize()
     finally:
-        try:
-            r.stop(0.5)
-            stopped = True
-        except RuntimeError:
-            stopped = False
+        if not stopped:
             with contextlib.suppress(queue.Empty):  # drop the backlog, then let it stop
                 while True:
                     r._commands.get_nowait()
-            r.stop(10.0)
-    assert published >= 5 and t_seen > 0.0, "no snapshot published for 0.5 s"
-    assert stopped, "stop() did not return within 0.5 s"
+            r.stop(PATIENCE)
+    assert t_seen > 0.0
+    assert backlog_at_publish > 2500, "snapshots only came once the backlog was worked off"
+    assert backlog_at_stop > 0, "stop() waited for the whole backlog"
 
 
 def test_a_huge_step_count_is_refused_or_stays_responsive() -> None:
@@ -419,20 +426,15 @@ def test_a_huge_step_count_is_refused_or_stays_responsive() -> None:
     try:
         try:
             r.step(10**6)
-        except ValueError:
-            return  # refused up front: as good
-        time.sleep(0.3)
+        except ValueError as err:
+            assert "1.." in str(err)
+            return  # refused up front, with the allowed range: as good
         seq0 = r.snapshot().seq
-        time.sleep(0.5)
-        published = r.snapshot().seq - seq0
-        try:
-            r.stop(0.5)
-            stopped = True
-        except RuntimeError:
-            pass
+        poll("snapshots while stepping", lambda: r.snapshot().seq - seq0 >= 3)
+        r.stop(PATIENCE)
+        stopped = True
+        assert r.snapshot().main.steps < 10**6, "stop() waited for the whole step command"
     finally:
         if not stopped:
             r._halted = "test cleanup"  # the step loop checks it every step
-            r.stop(10.0)
-    assert published >= 3, "no snapshot published while stepping"
-    assert stopped, "stop() did not return within 0.5 s"
+            r.stop(PATIENCE)

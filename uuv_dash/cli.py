@@ -1,4 +1,5 @@
-"""Headless command line: ``python -m uuv_dash run PRESET.json`` and ``reproduce``.
+"""Command line: ``python -m uuv_dash run PRESET``, ``reproduce``, ``sweep``, ``tune`` and ``dash``
+(the dashboard).
 
 Exit codes: 0 success, 2 bad input (unreadable file, bad ``--set``, invalid config: one line
 naming the field, no traceback), 3 the simulation diverged (non-finite plant state).
@@ -7,45 +8,25 @@ naming the field, no traceback), 3 the simulation diverged (non-finite plant sta
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import sys
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
 from uuv_dash import config as cfgmod
+from uuv_dash.controllers import PluginError
+from uuv_dash.dashboard.runner import SPEEDS  # the runner imports neither viser nor plotly
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
-from uuv_dash.sim import Simulation, StepRecord
+from uuv_dash.presets import load_preset
+from uuv_dash.records import CSV_COLUMNS, records_csv
+from uuv_dash.reproduce import reproduce
+from uuv_dash.sim import Simulation
+
+__all__ = ["CSV_COLUMNS", "build_parser", "main", "records_csv"]
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
-
-CSV_COLUMNS = (
-    ["t"] + [f"eta_{n}" for n in ("x", "y", "z", "psi")]
-    + [f"eta_d_{n}" for n in ("x", "y", "z", "psi")]
-    + [f"nu_{n}" for n in cfgmod.DOF_NAMES] + [f"nu_cmd_{n}" for n in cfgmod.DOF_NAMES]
-    + [f"tau_{n}" for n in ("X", "Y", "Z", "N")] + [f"T{i}" for i in range(1, 6)]
-    + [f"at_nu_limit_{n}" for n in cfgmod.DOF_NAMES]
-    + [f"at_dnu_limit_{n}" for n in cfgmod.DOF_NAMES]
-    + ["solve_time_ms", "status"]
-)
-
-
-def records_csv(records: Sequence[StepRecord]) -> str:
-    """One row per control sample (columns ``CSV_COLUMNS``)."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
-    for r in records:
-        nums = np.concatenate([[r.t], r.eta, r.eta_d, r.nu, r.nu_cmd, r.tau, r.thrust])
-        writer.writerow([repr(float(v)) for v in nums] + [int(a) for a in r.limits_active.ravel()]
-                        + [repr(r.solve_time_s * 1e3), r.status])
-    return buf.getvalue()
-
 
 def format_metrics(m: dict[str, Any]) -> str:
     """A readable metrics table."""
@@ -66,7 +47,7 @@ def format_metrics(m: dict[str, Any]) -> str:
 def load_config(path: str, assignments: Sequence[str] = (), controller: str | None = None
                 ) -> cfgmod.RunConfig:
     """A config file with ``--set`` assignments and a controller override applied."""
-    cfg = cfgmod.load(path)
+    cfg = load_preset(path)
     values: dict[str, Any] = dict(cfgmod.parse_assignment(a) for a in assignments)
     if controller is not None:
         values["controller"] = controller
@@ -98,16 +79,23 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from uuv_dash.reproduce import reproduce
-
     return reproduce(args.out, quick=args.quick)
+
+
+def cmd_dash(args: argparse.Namespace) -> int:
+    # Imported here: the dashboard (viser, plotly) is the optional top layer; the headless
+    # commands must load without it.
+    from uuv_dash.dashboard.app import run as run_dashboard
+
+    return run_dashboard(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate one config and print its metrics")
-    run.add_argument("preset", help="config JSON file (e.g. presets/spiral.json)")
+    run.add_argument("preset", help="a shipped preset's name (spiral, polyline, ...) or a config "
+                                    "JSON file")
     run.add_argument("--controller", choices=cfgmod.CONTROLLERS, help="override the controller")
     run.add_argument("--set", action="append", metavar="SECTION.FIELD=JSON",
                      help="override one field, e.g. --set mpc.np=20 (repeatable)")
@@ -118,10 +106,31 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="reproduction", help="output folder")
     rep.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
     rep.set_defaults(func=cmd_reproduce)
+    dash = sub.add_parser("dash", help="serve the live-tuning dashboard in the browser")
+    dash.add_argument("--preset", default=None,
+                      help="preset name or config JSON to start with (default: spiral)")
+    dash.add_argument("--presets-dir", default=None,
+                      help="folder offered by the preset dropdown (default: the shipped presets)")
+    dash.add_argument("--host", default="127.0.0.1", help="interface to bind (default: local)")
+    dash.add_argument("--port", type=int, default=8080, help="port (0: any free port)")
+    dash.add_argument("--compare", choices=cfgmod.CONTROLLERS, default=None,
+                      help="start with a comparison controller running beside the main one")
+    dash.add_argument("--speed", default="1", choices=[f"{s:g}" for s in SPEEDS] + ["max"],
+                      help="real-time multiplier")
+    dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
+    dash.set_defaults(func=cmd_dash)
+    from uuv_dash import sweep, tune  # their options and commands live in their modules
+
+    sweep.add_parser(sub)
+    tune.add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    return int(args.func(args))
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return int(args.func(args))
+    except PluginError as err:  # raised by the first read of the controller registry
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT

@@ -25,6 +25,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, Union
 
+from uuv_dash.controllers import CONTROLLER_NAMES
+
 SCHEMA_VERSION = 1
 MAX_DOCUMENT_BYTES = 1_000_000
 MAX_LIST_LENGTH = 2000
@@ -32,7 +34,9 @@ MAX_LIST_LENGTH = 2000
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 DOF_NAMES = ("u", "v", "w", "r")
-CONTROLLERS = ("mpc-smc", "backstepping", "pid")
+CONTROLLERS = CONTROLLER_NAMES
+"""The registered controller names, live (``uuv_dash.controllers``): a controller registered
+later (a plugin, a test) is a valid ``controller`` value from then on."""
 
 
 class ConfigError(ValueError):
@@ -59,14 +63,18 @@ def spec(
     lo: float | None = None,
     hi: float | None = None,
     open_lo: bool = False,
-    choices: tuple[str, ...] | None = None,
+    choices: typing.Sequence[str] | None = None,
     length: int | None = None,
     unit: str = "",
     help: str = "",
+    log: bool = False,
 ) -> Any:
-    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``)."""
+    """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``).
+
+    ``log`` marks a weight or gain whose useful values span decades: searches (``tune``,
+    ``sweep --sample``) draw it on a log scale."""
     meta = {"lo": lo, "hi": hi, "open_lo": open_lo, "choices": choices, "length": length,
-            "unit": unit, "help": help}
+            "unit": unit, "help": help, "log": log}
     if dataclasses.is_dataclass(default):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
@@ -293,8 +301,10 @@ class MpcConfig(Section):
 
     np: int = spec(10, lo=1, hi=100, help="prediction horizon Np (samples)")
     nc: int = spec(5, lo=1, hi=100, help="control horizon Nc (free increments)")
-    q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi")
-    r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr")
+    q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi",
+                   log=True)
+    r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr",
+                   log=True)
     sample_time: float = spec(0.1, lo=0.005, hi=2.0, unit="s", help="control period T")
 
     def _consistency(self) -> None:
@@ -306,9 +316,11 @@ class MpcConfig(Section):
 class SmcConfig(Section):
     """Adaptive sliding-mode velocity loop (eqs. 20-26; implementable form in docs/paper.md)."""
 
-    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda")
-    k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)")
-    gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma")
+    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda", log=True)
+    k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)",
+                   log=True)
+    gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma",
+                       log=True)
     feedforward: bool = spec(True, help="use the command's rate nu_c_dot in tau_eq")
     command_hold: str = spec("ramp", choices=("ramp", "step"),
                              help="ramp: interpolate nu_c across the period; step: hold it")
@@ -338,16 +350,16 @@ class LimitsConfig(Section):
 class BacksteppingConfig(Section):
     """Kinematic backstepping gains k1 (x, y), k2 (z), k3 (psi); the paper uses 12 for all."""
 
-    k: Vec3 = spec((12.0, 12.0, 12.0), lo=0.0, hi=1e4, unit="1/s")
+    k: Vec3 = spec((12.0, 12.0, 12.0), lo=0.0, hi=1e4, unit="1/s", log=True)
 
 
 @dataclass(frozen=True)
 class PidConfig(Section):
     """Force-level PID on the earth-frame pose error (paper: kp = 100, ki = 5, kd = 1)."""
 
-    kp: Vec4 = spec((100.0, 100.0, 100.0, 100.0), lo=0.0, hi=1e7)
-    ki: Vec4 = spec((5.0, 5.0, 5.0, 5.0), lo=0.0, hi=1e7)
-    kd: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e7)
+    kp: Vec4 = spec((100.0, 100.0, 100.0, 100.0), lo=0.0, hi=1e7, log=True)
+    ki: Vec4 = spec((5.0, 5.0, 5.0, 5.0), lo=0.0, hi=1e7, log=True)
+    kd: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e7, log=True)
 
 
 @dataclass(frozen=True)
@@ -565,6 +577,111 @@ def load(path: str) -> RunConfig:
     return loads(data)
 
 
+def split_path(dotted: str) -> tuple[list[str], int | None]:
+    """``"limits.nu_max[0]"`` -> (["limits", "nu_max"], 0); ``"mpc.np"`` -> (["mpc", "np"], None).
+
+    The one parser of dotted config paths (``with_values``, ``get_path``, ``path_meta``, the
+    dashboard's widgets and the change classification all use it). Raises ConfigError for an
+    index that is not a whole number.
+    """
+    index: int | None = None
+    key_path = dotted
+    if dotted.endswith("]") and "[" in dotted:
+        key_path, _, idx = dotted[:-1].rpartition("[")
+        if not (idx.isascii() and idx.isdigit()):
+            raise ConfigError(dotted, "index must be a whole number")
+        index = int(idx)
+    return key_path.split("."), index
+
+
+def get_path(cfg: Any, dotted: str) -> Any:
+    """The value at a dotted path of a config (or of any section, relative to it)."""
+    parts, index = split_path(dotted)
+    node: Any = cfg
+    for depth, part in enumerate(parts):
+        if not dataclasses.is_dataclass(node) or part not in {f.name for f in
+                                                                dataclasses.fields(node)}:
+            raise ConfigError(".".join(parts[: depth + 1]), "unknown key")
+        node = getattr(node, part)
+    if index is None:
+        return node
+    if not isinstance(node, tuple) or index >= len(node):
+        raise ConfigError(dotted, "index out of range")
+    return node[index]
+
+
+def path_meta(dotted: str, cfg: Any = None) -> dict[str, Any]:
+    """The field metadata of a dotted path (lo, hi, open_lo, choices, length, unit, help and
+    any key a ``spec`` adds), plus its Python type under ``"type"`` (``float`` for an element
+    ``[i]`` of a float vector, the tuple type for the whole vector), ``vector`` (a whole vector
+    field), ``item`` (the name of one value's type: "float", "int", "bool", "str", "list"),
+    ``length`` (a whole vector's, None for variable length or a scalar) and ``default`` (the
+    schema's value; None for an element beyond a variable-length default). A field of the
+    reference union resolves in ``cfg``'s reference kind when ``cfg`` is given, else in the
+    first kind that has it."""
+    parts, index = split_path(dotted)
+    cls: Any = RunConfig
+    node: Any = cfg
+    meta: dict[str, Any] = {}
+    tp: Any = RunConfig
+    for depth, part in enumerate(parts):
+        candidates = [node.__class__] if dataclasses.is_dataclass(node) else (
+            list(typing.get_args(cls)) if typing.get_origin(cls) in (Union, types.UnionType)
+            else [cls])
+        owner = next((c for c in candidates if dataclasses.is_dataclass(c)
+                      and part in _hints(c)), None)
+        if owner is None:
+            raise ConfigError(".".join(parts[: depth + 1]), "unknown key")
+        tp = _hints(owner)[part]
+        meta = field_meta(owner, part)
+        default = getattr(owner(), part)
+        node = getattr(node, part) if node is not None else None
+        cls = tp
+    args = typing.get_args(tp)
+    vector = typing.get_origin(tp) is tuple
+    length = (meta.get("length") or (None if args[-1] is Ellipsis else len(args))) if vector \
+        else None
+    if index is not None:
+        if not vector:
+            raise ConfigError(dotted, "not a vector field")
+        if length is not None and index >= length:
+            raise ConfigError(dotted, "index out of range")
+        tp, vector, length = args[0], False, None
+        default = default[index] if index < len(default) else None
+    meta = {**_NO_META, **meta}  # a field without spec() has the defaults
+    if meta["choices"] is not None:  # a snapshot of a live view (the controller names)
+        meta["choices"] = tuple(meta["choices"])
+    return {**meta, "type": tp, "vector": vector, "length": length, "default": default,
+            "item": _type_name(args[0] if vector else tp)}
+
+
+def _type_name(tp: Any) -> str:
+    if tp in (float, int, bool, str):
+        return tp.__name__
+    if typing.get_origin(tp) is Literal:
+        return "str"
+    return "list"
+
+
+_NO_META: dict[str, Any] = {"lo": None, "hi": None, "open_lo": False, "choices": None,
+                            "length": None, "unit": "", "help": "", "log": False}
+
+
+def leaf_paths(cfg: Any, prefix: str = "") -> list[str]:
+    """Every scalar field of ``cfg`` as a dotted path, vectors element by element
+    (``"limits.nu_max[0]"``); ``meta.versions`` as one path."""
+    out: list[str] = []
+    for f in dataclasses.fields(cfg):
+        value, path = getattr(cfg, f.name), f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            out += leaf_paths(value, path + ".")
+        elif isinstance(value, tuple) and f.name != "versions":
+            out += [f"{path}[{i}]" for i in range(len(value))]
+        else:
+            out.append(path)
+    return out
+
+
 def with_values(cfg: RunConfig, values: dict[str, Any]) -> RunConfig:
     """A copy of ``cfg`` with dotted-path fields replaced, validated as a whole.
 
@@ -578,14 +695,7 @@ def with_values(cfg: RunConfig, values: dict[str, Any]) -> RunConfig:
 
 
 def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
-    index: int | None = None
-    key_path = dotted
-    if dotted.endswith("]") and "[" in dotted:
-        key_path, _, idx = dotted[:-1].rpartition("[")
-        if not idx.isdigit():
-            raise ConfigError(dotted, "index must be a whole number")
-        index = int(idx)
-    parts = key_path.split(".")
+    parts, index = split_path(dotted)
     node: Any = data
     for depth, part in enumerate(parts[:-1]):
         if not isinstance(node, dict) or part not in node:
@@ -593,7 +703,7 @@ def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
         node = node[part]
     last = parts[-1]
     if not isinstance(node, dict) or last not in node:
-        raise ConfigError(key_path, "unknown key")
+        raise ConfigError(".".join(parts), "unknown key")
     if index is None:
         node[last] = value
         return
@@ -613,3 +723,5 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     except (ValueError, RecursionError):  # not JSON: a bare word
         value = raw
     return path.strip(), value
+
+
