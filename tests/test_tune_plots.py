@@ -14,7 +14,7 @@ from uuv_dash.dashboard.tune_plots import (
     new_pareto,
     pareto_data,
 )
-from uuv_dash.dashboard.tuning import JobState, Trial, TuneRequest, pareto_front
+from uuv_dash.dashboard.tuning import JobState, Trial, TuneRequest, front_indices
 
 
 def _job(cfg: config.RunConfig, values: list[tuple[float, float]],
@@ -22,8 +22,7 @@ def _job(cfg: config.RunConfig, values: list[tuple[float, float]],
     request = TuneRequest(cfg, ("MPC weights",), len(values), 1, ("rms", "peak"))
     trials = tuple(Trial(i, cfg, v, f) for i, (v, f) in enumerate(zip(values, feasible,
                                                                      strict=True)))
-    mask = pareto_front(np.array(values), feasible)
-    return JobState(1, "running", request, trials, front=tuple(np.flatnonzero(mask).tolist()))
+    return JobState(1, "running", request, trials, front=front_indices(trials))
 
 
 def test_pareto_figure_has_its_traces_and_title() -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 
-import numpy as np
 import pytest
 from support import poll
 
@@ -20,7 +19,7 @@ from uuv_dash.dashboard.tuning import (
     Trial,
     TuneRequest,
     TuningJob,
-    pareto_front,
+    front_indices,
 )
 
 # (rms error, peak thrust) per trial; trial 2 is infeasible, trial 3 is dominated by trial 0
@@ -54,13 +53,12 @@ def request_(spiral_cfg: config.RunConfig) -> TuneRequest:
                        objectives=("rms error", "peak thrust"))
 
 
-def test_pareto_front() -> None:
-    mask = pareto_front(np.array(VALUES), FEASIBLE)
+def test_front_indices(spiral_cfg: config.RunConfig) -> None:
+    trials = [Trial(i, spiral_cfg, v, f) for i, (v, f) in enumerate(zip(VALUES, FEASIBLE,
+                                                                        strict=True))]
     # 2 is infeasible; 3 is dominated by 0; 1 and 5 tie (neither dominates the other)
-    assert mask.tolist() == [True, True, False, False, True, True]
-    assert pareto_front(np.array([[np.nan, 1.0], [2.0, 2.0]]), [True, True]).tolist() == [
-        False, True]
-    assert pareto_front(np.zeros((0, 2)), []).tolist() == []
+    assert front_indices(trials) == (0, 1, 4, 5)
+    assert front_indices([]) == ()
 
 
 def test_start_progress_and_finish(request_: TuneRequest) -> None:

@@ -116,19 +116,13 @@ class JobState:
         return f"tuning {self.state}: {done}" + (f" ({self.message})" if self.message else "")
 
 
-def pareto_front(values: Array, feasible: Sequence[bool] | Array) -> Array:
-    """Mask (n,) of the feasible rows of ``values`` (n, k), all minimised, that no other
-    feasible row dominates (<= in every objective and < in one). Rows with NaN never make it."""
-    values = np.asarray(values, dtype=float)
-    if values.ndim == 1:
-        values = values.reshape(len(feasible), -1)
-    ok = np.asarray(feasible, dtype=bool) & np.all(np.isfinite(values), axis=1)
-    front = ok.copy()
-    for i in np.flatnonzero(ok):
-        others = values[ok]
-        dominated = np.all(others <= values[i], axis=1) & np.any(others < values[i], axis=1)
-        front[i] = not dominated.any()
-    return front
+def front_indices(trials: Sequence[Trial]) -> tuple[int, ...]:
+    """Indices of the Pareto-optimal feasible trials (``uuv_dash.tune.pareto_front``: no other
+    feasible trial is as good in every objective and better in one), in trial order."""
+    from uuv_dash.tune import pareto_front
+
+    on_front = {id(t) for t in pareto_front(trials)}  # type: ignore[arg-type]
+    return tuple(i for i, t in enumerate(trials) if id(t) in on_front)
 
 
 class TuningJob:
@@ -187,9 +181,7 @@ class TuningJob:
             if st.job != job or not st.active or len(st.trials) >= st.total:
                 return  # a late report of a job that ended, or more trials than asked
             trials = (*st.trials, trial)
-            mask = pareto_front(np.array([t.values for t in trials]), [t.feasible for t in trials])
-            self._state = replace(st, trials=trials,
-                                   front=tuple(int(i) for i in np.flatnonzero(mask)))
+            self._state = replace(st, trials=trials, front=front_indices(trials))
 
     def _run(self, job: int, request: TuneRequest, stop: threading.Event) -> None:
         state, message = FINISHED, ""
