@@ -29,6 +29,14 @@ from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.dashboard.scene import SceneView
 from uuv_dash.dashboard.status import status_markdown
 from uuv_dash.dashboard.stream import LivePlot
+from uuv_dash.dashboard.tune_panel import TuneUi
+from uuv_dash.dashboard.tuning import (
+    DEFAULT_GROUPS,
+    DEFAULT_OBJECTIVES,
+    Tuner,
+    objective_functions,
+    optuna_tuner,
+)
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 # viser 1.1's client sizes a plot as height = width * aspect (its docstring says width/height).
@@ -51,12 +59,18 @@ class Dashboard:
         speed, playing: Initial pacing (see :class:`SimRunner`).
         scene_hz, plot_hz: Render rates of the 3D scene and of each plot.
         plot_path: One of :data:`PLOT_PATHS`.
+        loop: Replay the scenario from t = 0 at its end (the ``Loop`` checkbox).
+        compile_first: Compile the numeric kernels in the simulation thread after the page is
+            served (the status says so meanwhile), instead of before.
+        tuner: The search behind ``Start tuning`` (default: ``uuv_dash.tune`` on the local
+            process pool).
     """
 
     def __init__(self, cfg: RunConfig, *, preset: str = "", presets_dir: Path = Path("presets"),
                  host: str = "127.0.0.1", port: int = 8080, comparison: str | None = None,
                  speed: float | None = 1.0, playing: bool = True, scene_hz: float = 30.0,
-                 plot_hz: float = 5.0, plot_path: str = "stream") -> None:
+                 plot_hz: float = 5.0, plot_path: str = "stream", loop: bool = True,
+                 compile_first: bool = False, tuner: Tuner | None = None) -> None:
         if plot_path not in PLOT_PATHS:
             raise ValueError(f"plot_path must be one of {', '.join(PLOT_PATHS)}, "
                              f"not {plot_path!r}")
@@ -65,7 +79,7 @@ class Dashboard:
             print(f"warning: the dashboard listens on {host}: anyone who can reach this port "
                   "can watch and change the simulation", file=sys.stderr)
         self.runner = SimRunner(cfg, preset=preset, comparison=comparison, speed=speed,
-                                playing=playing)
+                                playing=playing, loop=loop, compile_first=compile_first)
         loop_safe.install()  # before the server builds its message buffers
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,
@@ -84,8 +98,12 @@ class Dashboard:
         self.server.gui.main_panel.dock_left()
         self.server.gui.main_panel.set_width(330)
         self.panels = Panels(self.server, self.runner, presets_dir)
+        self.tune = TuneUi(self.server, self.runner, tuner or optuna_tuner, DEFAULT_GROUPS,
+                           objective_functions(), DEFAULT_OBJECTIVES)
+        self.tune.build_left(self.server.gui)
         self._build_plot_panel()
         self.scene = SceneView(self.server, cfg)
+        self.tune.attach(self.live)
         self.server.on_client_connect(self._on_connect)
 
     @property
@@ -98,6 +116,7 @@ class Dashboard:
         snap = self.runner.snapshot()
         with panel.add_tab("Status and plots", viser.Icon.CHART_LINE):
             self.status = gui.add_markdown(status_markdown(snap))
+            self.tune.build_right(gui, snap.cfg.mpc.nc)
             self.plots: dict[str, viser.GuiPlotlyHandle] = {}
             self.live: dict[str, LivePlot] = {}
             self.figures: dict[str, go.Figure] = {}
@@ -140,6 +159,7 @@ class Dashboard:
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(2.0)
+        self.tune.stop_all()
         self.runner.stop()
         self.server.stop()
 
@@ -177,6 +197,7 @@ class Dashboard:
             return  # nobody is watching: a browser that connects gets the state replayed
         self._frame_cameras(snap)
         self.scene.update(snap)
+        self.tune.tick(snap, start)
         if start >= self._next_plot:
             # One plot per turn: the cost is spread out and each refreshes at plot_hz.
             keys = list(PLOTS)
