@@ -26,6 +26,7 @@ pytestmark = [
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
 
+THRUST = "Normalised thrust (|T| > 1: saturation)"
 PLOT_JS = """(title) => {
   for (const gd of document.querySelectorAll('.js-plotly-plot')) {
     const t = gd.layout && gd.layout.title && gd.layout.title.text;
@@ -74,10 +75,13 @@ def page(browser: Any, dash: Any) -> Iterator[Any]:
     context.close()
 
 
-def plot(page: Any, title: str) -> dict[str, dict[str, Any]] | None:
-    """The traces of the page's plotly plot titled ``title``: uid -> {visible, n, nonzero}."""
+def plot(page: Any, title: str, live: Any) -> dict[str, dict[str, Any]] | None:
+    """The traces of the page's plotly plot titled ``title``, by the keys of its stream
+    ``live`` (the page has them in the stream's order): key -> {visible, n, nonzero}."""
     traces = page.evaluate(PLOT_JS, title)
-    return None if traces is None else {t["uid"]: t for t in traces}
+    if traces is None or len(traces) != len(live.stream.keys):
+        return None
+    return dict(zip(live.stream.keys, traces, strict=True))
 
 
 def open_folder(page: Any, name: str) -> None:
@@ -124,7 +128,7 @@ def test_changing_r_u_changes_the_preview_table(page: Any, dash: Any) -> None:
     peak = abs(preview.metrics["peak_thrust_norm"][0])
     assert f"{peak:.3f}" in after
     traces = poll("the dashed preview in the thrust plot",
-                  lambda: (p := plot(page, "Normalised thrust (|T| > 1: saturation)"))
+                  lambda: (p := plot(page, THRUST, dash.live["thrust"]))
                   and p["preview T1"]["visible"] is not False and p["preview T1"]["n"] > 250 and p)
     assert traces["baseline T1"]["visible"] is False
 
@@ -146,8 +150,8 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Pat
     assert cells[1] == f"{abs(base.metrics['peak_thrust_norm'][0]):.3f}"
     assert cells[2] == f"{abs(current.metrics['peak_thrust_norm'][0]):.3f}"
     assert cells[1] != cells[2]
-    title = "Normalised thrust (|T| > 1: saturation)"
-    poll("grey baseline traces in the page", lambda: (p := plot(page, title))
+    title = THRUST
+    poll("grey baseline traces in the page", lambda: (p := plot(page, title, dash.live["thrust"]))
          and p["baseline T1"]["visible"] is not False and p["baseline T1"]["n"] > 250)
     stream = dash.live["thrust"].stream
     assert stream.trace("baseline T1")["y"] != stream.trace("preview T1")["y"]
@@ -159,7 +163,7 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Pat
     assert without_meta(config.loads(path.read_bytes())) == without_meta(pinned.cfg)
     page.get_by_role("button", name="Clear baseline", exact=True).click()
     poll("the baseline gone", lambda: dash.tune.baseline.get() is None)
-    poll("the baseline traces hidden", lambda: (p := plot(page, title))
+    poll("the baseline traces hidden", lambda: (p := plot(page, title, dash.live["thrust"]))
          and p["baseline T1"]["visible"] is False)
     poll("a single preview column", lambda: page.get_by_text("change", exact=True).count() == 0)
 
@@ -188,8 +192,8 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     dash.runner.pause()
     poll("the status line", lambda: page.get_by_text("tuning finished: 6 / 6 trials").count() >= 2)
     poll("points on the Pareto front in the page",
-         lambda: (p := plot(page, "Pareto front")) and p["feasible"]["n"] + p["infeasible"]["n"]
-         == 6 and p["front"]["n"] == len(st.front))
+         lambda: (p := plot(page, "Pareto front", dash.tune.pareto_plot))
+         and p["feasible"]["n"] + p["infeasible"]["n"] == 6 and p["front"]["n"] == len(st.front))
     assert page.get_by_text(re.compile(r"tuning finished: 6 / 6 trials")).count()
     first = dash.tune.job.state().trials[sorted(st.front, key=lambda i: st.trials[i].values)[0]]
     page.locator(f'[id="{control_id(page, "Pareto configs")}"]').click()
@@ -207,7 +211,10 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
 
 
 def test_tight_rate_limits_make_constraint_activity_cells_active(page: Any, dash: Any) -> None:
-    poll("the Constraint activity plot", lambda: plot(page, "Constraint activity"))
+    def activity() -> dict[str, dict[str, Any]] | None:
+        return plot(page, "Constraint activity", dash.tune.activity_plot)
+
+    poll("the Constraint activity plot", activity)
     dash.runner.pause()  # a software-rendered page scrolls the panel slowly while it plays
     open_folder(page, "Limits")
     page.get_by_text("du min/max").first.wait_for()
@@ -217,6 +224,5 @@ def test_tight_rate_limits_make_constraint_activity_cells_active(page: Any, dash
          .dnu_min[0] == -0.05 and lim.dnu_max[0] == 0.05)
     dash.runner.reset()  # from the start, where the spiral asks for the largest speed change
     traces = poll("active cells in the page's heatmap",
-                  lambda: (p := plot(page, "Constraint activity")) and p["activity"]["nonzero"]
-                  and p)
+                  lambda: (p := activity()) and p["activity"]["nonzero"] and p)
     assert traces["activity"]["nonzero"] > 0
