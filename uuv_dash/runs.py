@@ -27,3 +27,6 @@ class Claim:
     text: str
     passed: bool
     measured: str
+    margin: float = 0.0
+    """How far inside the claim the number is, relative to its threshold: > 0 where it holds,
+    < 0 by how much it fails (a graded constraint for the calibration)."""
