@@ -73,6 +73,10 @@ class OuterResult(NamedTuple):
     """The solver's own time (PIQP's info.solve_time); the whole law's for a closed form."""
     step_time_s: float = 0.0
     """Wall time of the whole step."""
+    activity: Array | None = None
+    """(8, Nc) int8 constraint activity of the whole plan (``uuv_dash.activity``): rows the
+    velocity limits of u, v, w, r, then their rate limits; -1 at lower, 0 free, +1 at upper
+    (MPC)."""
 
 
 class OuterController(Protocol):

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 import piqp
 
+from uuv_dash.activity import plan_activity
 from uuv_dash.config import LimitsConfig, MpcConfig, RunConfig
 from uuv_dash.controllers import OuterResult
 from uuv_dash.jit import kernel
@@ -57,7 +58,8 @@ from uuv_dash.vehicle import wrap_angle
 
 Array = np.ndarray
 ACTIVE_TOL = 1e-7
-"""A bound counts as active within this distance (m/s, rad/s)."""
+"""A bound counts as active within this distance (m/s, rad/s); ``uuv_dash.activity`` has the
+same."""
 DEFAULT_SETTINGS: dict[str, Any] = {"compute_timings": True, "verbose": False,
                                     "eps_abs": 1e-8, "eps_rel": 1e-9,
                                     # no Ruiz scaling: in SI units these QPs are well scaled
@@ -426,8 +428,11 @@ class KinematicMpc:
         plan, dnu, nu_cmd, predicted, active_nu, active_dnu, _ = result
         plan.setflags(write=False)  # shared by the result and the next fallback shift
         self._plan = plan
+        # The whole plan's bounds, from the buffers this step's QP was built in (~1 us).
+        activity = plan_activity(plan, self._h_l, self._h_u, self._dnu_min, self._dnu_max,
+                                 ACTIVE_TOL)
         return MpcResult(nu_cmd, dnu, plan, predicted, active_nu, active_dnu, status,
-                         solver_status, iters, solve_time, time.perf_counter() - start)
+                         solver_status, iters, solve_time, time.perf_counter() - start, activity)
 
     def _project(self, plan: Array, lo: Array, hi: Array) -> None:
         """Make a fallback plan (Nc, 4) feasible in place, step by step: each increment into the

@@ -182,6 +182,9 @@ class StepRecord:
     """(5,) delivered normalised thrust e_i f_i / f_max, the signed value at its peak |.|."""
     efficiency: Array = field(default_factory=lambda: np.ones(5))
     """(5,) the thrusters' efficiencies in the period's last inner step (docs/plant.md)."""
+    activity: Array | None = None
+    """(8, Nc) int8 the MPC's constraint activity over its whole plan (``uuv_dash.activity``),
+    None for the baselines."""
 
 
 class Simulation:
@@ -384,7 +387,8 @@ class Simulation:
             tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
             solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
             status=status, iterations=int(plan.iterations), s=s,
-            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan), **delivered,
+            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
+            activity=plan.activity, **delivered,
         )
 
     def _plant_rows(self, n: int, dt: float) -> tuple[Array, Array, Array, Array]:

@@ -120,6 +120,9 @@ class RunView:
     """(n, 4) mean demanded generalised force per period (X, Y, Z in N, N in N m)."""
     tau_delivered: Array = dataclasses.field(default_factory=lambda: np.zeros((0, 4)))
     """(n, 4) mean force the thrusters delivered, B (e f) (docs/plant.md)."""
+    activity: Array | None = None
+    """(8, Nc) int8 constraint activity of the latest MPC plan (``uuv_dash.activity``), None
+    for the baselines or before the first step."""
 
     @property
     def eta_now(self) -> Array:
@@ -156,6 +159,7 @@ class RunHistory:
         self.step_times.clear()
         self.binding.clear()
         self.predicted: Array | None = None
+        self.activity: Array | None = None
         self.status = ""
         self.not_solved = 0
         self.failures = 0
@@ -174,6 +178,7 @@ class RunHistory:
         self.signals.append(row)
         self.trail.append(rec.eta[:3])
         self.predicted = None if rec.predicted is None else np.array(rec.predicted, dtype=float)
+        self.activity = rec.activity  # a fresh array per step, never written again
         self.solve_times.append(rec.solve_time_s)
         self.step_times.append(rec.step_time_s)
         self.binding.append(rec.limits_active)
@@ -221,4 +226,5 @@ class RunHistory:
             violations=self.violations, peak_thrust=self.peak_thrust,
             peak_thruster=self.peak_thruster, halted=self.halted, limits_binding=binding,
             tau=cols["tau"], tau_delivered=cols["tau_delivered"],
+            activity=self.activity,
         )
