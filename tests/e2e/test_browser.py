@@ -39,6 +39,7 @@ if os.environ.get("CI") and not CHROMIUM.exists():
     raise RuntimeError(f"CI is set but there is no Chromium at {CHROMIUM}")
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 expect = sync_api.expect
+PlaywrightTimeout = sync_api.TimeoutError
 expect.set_options(timeout=PATIENCE * 1000)
 LOAD_MS = 3 * PATIENCE * 1000
 """The first load of a page (plotly, the scene and every widget in software WebGL)."""
@@ -174,12 +175,27 @@ def test_export_downloads_a_config_the_cli_reruns(page: Any, dash: Any, tmp_path
     np.testing.assert_allclose(snap.main.eta_now, cli_eta, rtol=0, atol=1e-9)
 
 
+def choose_file(page: Any, button: str, file: dict[str, Any], attempts: int = 3) -> None:
+    """Click an upload button and give its file chooser ``file``. On a starved machine a
+    click has been seen to open no chooser within minutes (the click is viser's button
+    forwarding to a hidden file input); each attempt waits a third of the patience, and the
+    button is clicked again only when no chooser came."""
+    for attempt in range(attempts):
+        try:
+            with page.expect_file_chooser(timeout=PATIENCE * 1000 / attempts) as chooser:
+                page.get_by_role("button", name=button, exact=True).click()
+        except PlaywrightTimeout:
+            if attempt == attempts - 1:
+                raise
+            continue
+        chooser.value.set_files(file)
+        return
+
+
 def test_malformed_upload_is_rejected_and_the_sim_keeps_running(page: Any, dash: Any) -> None:
     before = dash.runner.snapshot()
-    with page.expect_file_chooser() as chooser:
-        page.get_by_role("button", name="Import config", exact=True).click()
-    chooser.value.set_files({"name": "broken.json", "mimeType": "application/json",
-                             "buffer": b'{"mpc": {"np": 12,}'})
+    choose_file(page, "Import config", {"name": "broken.json", "mimeType": "application/json",
+                                        "buffer": b'{"mpc": {"np": 12,}'})
     expect(page.get_by_text("Import rejected").first).to_be_visible()
     expect(page.get_by_text(re.compile("malformed JSON")).first).to_be_visible()
     poll("sim time still advancing", lambda: dash.runner.snapshot().t > before.t + 0.5)
