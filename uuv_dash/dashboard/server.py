@@ -17,7 +17,6 @@ import traceback
 from collections import deque
 from pathlib import Path
 
-import numpy as np
 import plotly.graph_objects as go
 import viser
 
@@ -237,15 +236,3 @@ class Dashboard:
         for client in list(self.server.get_clients().values()):
             client.camera.position = position
             client.camera.look_at = look_at
-
-    def plot_timing(self) -> tuple[float, float]:
-        """(median, max) plot refresh time in ms over the recent refreshes."""
-        if not self.plot_ms:
-            return float("nan"), float("nan")
-        values = np.asarray(self.plot_ms)
-        return float(np.median(values)), float(values.max())
-
-
-def serve(cfg: RunConfig, **kwargs: object) -> None:
-    """Build a :class:`Dashboard` and serve it until Ctrl-C."""
-    Dashboard(cfg, **kwargs).serve_forever()  # type: ignore[arg-type]
