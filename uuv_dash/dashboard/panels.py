@@ -132,7 +132,7 @@ class Panels:
                                        initial_value=snap.preset if snap.preset in names
                                        else options[-1],
                                        hint=f"Configs in {self.presets_dir}; choosing one restarts")
-        self.preset.on_update(lambda event: self._load_preset(event.client))
+        self.preset.on_update(lambda event: self._on_preset_choice(event.client))
         self.reload = gui.add_button("Reload preset", icon=viser.Icon.FILE_IMPORT,
                                      hint="Discard edits: load the selected preset again")
         self._on_click(self.reload, self._load_preset)
@@ -236,6 +236,14 @@ class Panels:
             self.runner.propose({f"faults.efficiency[{i}]": 0.0})
         except ConfigError as err:
             notify(client, "Fault not applied", str(err), "error")
+
+    def _on_preset_choice(self, client: viser.ClientHandle | None) -> None:
+        """The dropdown: load a preset other than the running one. A page echoes the value the
+        render loop mirrors into the dropdown (after any load, a trial's included); taking
+        that echo for a choice would reload the preset over the config just loaded. Loading
+        the running preset again is the ``Reload preset`` button's job."""
+        if self.preset.value != self.runner.snapshot().preset:
+            self._load_preset(client)
 
     def _load_preset(self, client: viser.ClientHandle | None) -> None:
         if client is None:
