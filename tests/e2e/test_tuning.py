@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import poll
+from support import PATIENCE, poll
 from test_browser import ARGS, CHROMIUM, PRESETS, VIEWPORT, control_id
 
 from uuv_dash import config
@@ -200,9 +200,17 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     page.get_by_role("option", name=re.compile(f"^trial {first.number}:")).click()
     poll("the selection", lambda: dash.tune.selected_trial() is not None)
     trial = dash.tune.job.state().trials[dash.tune.selected_trial()]
-    page.get_by_role("button", name="Load selected", exact=True).click()
-    poll("the trial's config running", lambda: without_meta(dash.runner.snapshot().cfg)
-         == without_meta(trial.cfg))
+    # A starved page has been seen to lose a click (no event reached the server): click
+    # again, at most twice more, only when the trial is not running a third of the patience on.
+    for attempt in range(3):
+        page.get_by_role("button", name="Load selected", exact=True).click()
+        try:
+            poll("the trial's config running", lambda: without_meta(dash.runner.snapshot().cfg)
+                 == without_meta(trial.cfg), timeout=PATIENCE / 3)
+            break
+        except AssertionError:
+            if attempt == 2:
+                raise
     with page.expect_download() as info:
         page.get_by_role("button", name="Export config", exact=True).click()
     path = tmp_path / "exported.json"
