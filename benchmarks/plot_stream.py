@@ -16,7 +16,14 @@ counts, over a window:
 - from the child: the render loop's time per plot refresh (frame, serialise, queue; the
   dashboard's own ``plot_ms``), plot refreshes and 3D scene updates per second.
 
-The measurements alternate between the two paths (figure, stream, stream, figure, ...), so
+A third kind of row, ``no redraw``, runs the stream path with ``Plotly.react`` made a no-op in
+the pages once every plot has drawn: its frame rate is the most often any plot could redraw on
+this machine, since viser's client applies incoming messages once per rendered 3D frame.
+
+Only the live plots (the five refreshed at ``plot_hz``, found by title) are counted; the Pareto
+front and the constraint activity redraw when they change.
+
+The measurements alternate between the row kinds (figure, stream, stream, figure, ...), so
 both see the same machine; every number is from one run.
 """
 
@@ -39,19 +46,25 @@ from benchmarks.common import ROOT, preset, timed
 from benchmarks.runner_cpu import _Child
 
 PATHS = ("figure", "stream")
+CEILING = "no redraw"
+"""A third row kind: the stream path with the page's ``Plotly.react`` made a no-op once every
+plot has drawn. viser's client applies incoming messages once per rendered 3D frame (its
+message queue is drained in the three.js frame loop), so no plot can redraw more often than the
+page renders frames; this row's frame rate is that ceiling on this machine, plots costing
+nothing."""
+ROWS = (*PATHS, CEILING)
 CHROMIUM = Path("/usr/bin/chromium")
 # As tests/e2e/test_browser.py: software rendering, nothing in the background.
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 VIEWPORT = {"width": 1280, "height": 800}
-PLOTS = 4
 
 # Counts each plot's redraws and the page's animation frames; re-attaches to plot divs that
 # appear later (viser mounts them when the figure arrives).
 COUNTER_JS = """() => {
   if (window.__redraws) return;
-  window.__redraws = [];
+  window.__redraws = {};  // plot title -> plotly_afterplot events
   window.__frames = 0;
   window.__react = [0, 0];  // Plotly.react calls, their synchronous time (ms)
   const wrap = () => {
@@ -68,18 +81,28 @@ COUNTER_JS = """() => {
   };
   const frame = () => { window.__frames++; requestAnimationFrame(frame); };
   requestAnimationFrame(frame);
-  const attach = () => document.querySelectorAll('.js-plotly-plot').forEach((gd, i) => {
-    if (gd.__counted || typeof gd.on !== 'function') return;
+  const attach = () => document.querySelectorAll('.js-plotly-plot').forEach((gd) => {
+    const title = gd.layout && gd.layout.title && gd.layout.title.text;
+    if (gd.__counted || typeof gd.on !== 'function' || !title) return;
     gd.__counted = true;
-    window.__redraws[i] = window.__redraws[i] || 0;
-    gd.on('plotly_afterplot', () => { window.__redraws[i]++; });
+    window.__redraws[title] = window.__redraws[title] || 0;
+    gd.on('plotly_afterplot', () => { window.__redraws[title]++; });
   });
   wrap();
   attach();
   setInterval(() => { wrap(); attach(); }, 250);
 }"""
-READ_JS = ("() => [window.__redraws.slice(), window.__frames, window.__react.slice(), "
-           "performance.now()]")
+READ_JS = ("() => [Object.assign({}, window.__redraws), window.__frames, "
+           "window.__react.slice(), performance.now()]")
+STUB_JS = "() => { window.Plotly.react = () => Promise.resolve(); }"
+
+
+def live_titles() -> tuple[str, ...]:
+    """The titles of the live plots (the ones refreshed at ``plot_hz``), as their builders set
+    them; the Pareto front and the constraint activity redraw only when they change."""
+    from uuv_dash.dashboard.plots import PLOTS
+
+    return tuple(new().layout.title.text for new, _ in PLOTS.values())
 
 
 def _wait(what: str, pred: Callable[[], Any], timeout: float = 90.0) -> Any:
@@ -106,11 +129,14 @@ def _cpu_s(procs: Sequence[Any]) -> dict[int, float]:
 
 def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: float,
             rep: int = 0) -> dict[str, Any]:
-    """One row: ``pages`` Chromium pages on a dashboard whose plots take ``path``."""
+    """One row: ``pages`` Chromium pages on a dashboard whose plots take ``path`` (or the
+    stream path with the redraws stubbed out in the pages: :data:`CEILING`)."""
     import psutil
 
     row: dict[str, Any] = {"path": path, "pages": pages, "rep": rep, "window_s": window_s}
-    cmd = [sys.executable, "-m", "benchmarks.plot_stream", "--child", path]
+    titles = live_titles()
+    child_path = "stream" if path == CEILING else path
+    cmd = [sys.executable, "-m", "benchmarks.plot_stream", "--child", child_path]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     contexts: list[Any] = []
     with tempfile.TemporaryFile("w+") as err:
@@ -126,8 +152,10 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
                 tab.evaluate(COUNTER_JS)
                 tabs.append(tab)
             for tab in tabs:
-                _wait("four plots drawing", lambda tab=tab: len(
-                    [c for c in tab.evaluate(READ_JS)[0] if c]) >= PLOTS)
+                _wait("every live plot drawing", lambda tab=tab: all(
+                    tab.evaluate(READ_JS)[0].get(t) for t in titles))
+                if path == CEILING:
+                    tab.evaluate(STUB_JS)
             time.sleep(warmup_s)
             server = psutil.Process(child.proc.pid)
             chrome = [p for p in psutil.Process().children(recursive=True)
@@ -151,16 +179,18 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
                 ctx.close()
         child.stop()
     spans = [(b[3] - a[3]) / 1e3 for a, b in zip(r0, r1, strict=True)]  # s, per page
-    rates = [(b[0][i] - a[0][i]) / span for a, b, span in zip(r0, r1, spans, strict=True)
-             for i in range(PLOTS)]
+    rates = [(b[0][t] - a[0][t]) / span for a, b, span in zip(r0, r1, spans, strict=True)
+             for t in titles]
     frames = [(b[1] - a[1]) / span for a, b, span in zip(r0, r1, spans, strict=True)]
     calls = sum(b[2][0] - a[2][0] for a, b in zip(r0, r1, strict=True))
     react_ms = sum(b[2][1] - a[2][1] for a, b in zip(r0, r1, strict=True))
     child_s = s1["clock"] - s0["clock"]
     plot_ms = s1["plot_ms"][s0["refreshes"]:]
     browsers = sum(b1[pid] - b0[pid] for pid in b1 if pid in b0)
+    stubbed = path == CEILING  # no redraws by construction: only the frame rate counts
     return {**row, "status": "measured",
-            "redraws_min": min(rates), "redraws_mean": float(np.mean(rates)),
+            "redraws_min": None if stubbed else min(rates),
+            "redraws_mean": None if stubbed else float(np.mean(rates)),
             "page_fps": float(np.mean(frames)),
             "react_ms": react_ms / calls if calls else None,
             "react_share": react_ms / 1e3 / sum(spans),
@@ -168,7 +198,7 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
             "browsers_cpu": browsers / wall,
             "refresh_median_ms": float(np.median(plot_ms)) if plot_ms else None,
             "refresh_p95_ms": float(np.percentile(plot_ms, 95)) if plot_ms else None,
-            "refreshes_per_s": (s1["refreshes"] - s0["refreshes"]) / child_s / PLOTS,
+            "refreshes_per_s": (s1["refreshes"] - s0["refreshes"]) / child_s / len(titles),
             "scene_per_s": (s1["scene"] - s0["scene"]) / child_s,
             "achieved_speed": (s1["t"] - s0["t"]) / child_s}
 
@@ -182,10 +212,10 @@ def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: i
         from playwright.sync_api import sync_playwright
     except ImportError as err:
         return [{**base, "path": p, "pages": n, "status": "skipped",
-                 "reason": f"not installed: {err.name}"} for n in pages for p in PATHS]
+                 "reason": f"not installed: {err.name}"} for n in pages for p in ROWS]
     if not CHROMIUM.exists():
         return [{**base, "path": p, "pages": n, "status": "skipped",
-                 "reason": f"no Chromium at {CHROMIUM}"} for n in pages for p in PATHS]
+                 "reason": f"no Chromium at {CHROMIUM}"} for n in pages for p in ROWS]
     rows = []
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
@@ -194,13 +224,13 @@ def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: i
             for rep in range(reps):
                 for i, n in enumerate(pages):
                     # Which path goes first alternates, per page count and across page counts.
-                    order = PATHS if (rep + i) % 2 == 0 else PATHS[::-1]
+                    order = ROWS if (rep + i) % 2 == 0 else ROWS[::-1]
                     for path in order:
                         log(f"plot_stream: {path}, {n} page(s), rep {rep + 1}/{reps}")
                         rows.append(measure(path, n, browser, window_s, warmup_s, rep))
         finally:
             browser.close()
-    return sorted(rows, key=lambda r: (r["pages"], PATHS.index(r["path"]), r.get("rep", 0)))
+    return sorted(rows, key=lambda r: (r["pages"], ROWS.index(r["path"]), r.get("rep", 0)))
 
 
 def ratios(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -215,11 +245,14 @@ def ratios(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         def med(p: str, key: str, got: dict = got) -> float:
             return float(np.median([r[key] for r in got[p]]))
 
-        out.append({"pages": n,
-                    "redraws_ratio": med("stream", "redraws_min") / med("figure", "redraws_min"),
-                    "server_cpu_ratio": med("stream", "server_cpu") / med("figure", "server_cpu"),
-                    "refresh_ms_ratio": (med("stream", "refresh_median_ms")
-                                         / med("figure", "refresh_median_ms"))})
+        def ratio(key: str) -> float:
+            # A path whose slowest plot never redrew in the window has no ratio (nan).
+            base = med("figure", key)
+            return med("stream", key) / base if base > 0 else None
+
+        out.append({"pages": n, "redraws_ratio": ratio("redraws_min"),
+                    "server_cpu_ratio": ratio("server_cpu"),
+                    "refresh_ms_ratio": ratio("refresh_median_ms")})
     return out
 
 
@@ -238,18 +271,25 @@ RATIO_COLUMNS = [("pages", "pages"), ("redraws_ratio", "redraws/s (slowest plot)
 # --- the child --------------------------------------------------------------------------------
 
 
+def simulated(snap: Any, duration: float) -> float:
+    """Simulated seconds since the dashboard started: replays (Loop) count whole runs. Run ids
+    start at 1 and grow by one per replay (nothing else restarts the run here)."""
+    return (snap.run_id - 1) * duration + snap.t
+
+
 def _child(path: str) -> int:
     """The dashboard on the spiral at x1; answers each "stats" line with a JSON line."""
     answers = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # whatever a library prints goes to stderr, not into the answers
     sys.stdout = sys.stderr
-    from uuv_dash import config
     from uuv_dash.dashboard.server import Dashboard
 
-    # Long enough not to reach the end (and pause) during a measurement.
-    cfg = config.with_values(preset("spiral"), {"sim.duration": 3600.0})
+    # The paper's 30 s spiral as a user gets it, replayed from t = 0 at its end (Loop), so a
+    # measurement never sees a paused run. (An hour-long run, used before, also made the
+    # whole-run preview an hour of samples and the server simulate it beside the measurement.)
+    cfg = preset("spiral")
     dash = Dashboard(cfg, preset="spiral", host="127.0.0.1", port=0, speed=1.0, playing=True,
-                     plot_path=path)
+                     plot_path=path, loop=True)
     dash.plot_ms = deque(maxlen=1_000_000)  # every refresh of the run, not just the recent
     scene: list[float] = []
     dash.scene.update = timed(dash.scene.update, scene)  # type: ignore[method-assign]
@@ -259,7 +299,7 @@ def _child(path: str) -> int:
             if line.strip() == "stop":
                 break
             print(json.dumps({"port": dash.port, "clock": time.monotonic(),
-                              "t": dash.runner.snapshot().t,
+                              "t": simulated(dash.runner.snapshot(), cfg.sim.duration),
                               "refreshes": len(dash.plot_ms), "plot_ms": list(dash.plot_ms),
                               "scene": len(scene)}), file=answers, flush=True)
     finally:

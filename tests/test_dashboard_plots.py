@@ -262,3 +262,22 @@ def test_ring_keeps_the_newest_rows_oldest_first() -> None:
     out = ring.array()
     np.testing.assert_array_equal(out[:, 0], [2, 3, 4])
     assert not out.flags.writeable
+
+
+def test_decimate_keeps_every_peak_the_span_and_the_order() -> None:
+    t = 0.05 * np.arange(72_000)  # an hour at 20 Hz
+    y = np.sin(0.3 * t)
+    y[12_345], y[40_000], y[7] = 9.0, -7.0, np.nan  # a one-sample jump each way, and a gap
+    td, yd = plots.decimate(t, y)
+    assert 2 < len(td) <= plots.OVERLAY_POINTS
+    assert np.nanmax(yd) == 9.0 and np.nanmin(yd) == -7.0
+    assert td[0] == t[0] and td[-1] == t[-1]
+    assert np.all(np.diff(td) >= 0)
+    assert set(td) <= set(t)  # samples of the signal, none made up
+    np.testing.assert_array_equal(yd, y[np.searchsorted(t, td)])
+    for k in (2, 999, 1000):  # short signals pass unchanged
+        tk, yk = plots.decimate(t[:k], y[:k])
+        np.testing.assert_array_equal(tk, t[:k])
+        np.testing.assert_array_equal(yk, y[:k])
+    for k in (1001, 1500, 2999, 72_001 - 1):
+        assert len(plots.decimate(t[:k], y[:k])[0]) <= plots.OVERLAY_POINTS

@@ -71,6 +71,24 @@ def test_preview_baseline_and_overlays(dash: Any) -> None:
     assert stream.trace("baseline T1")["visible"] is False and not ui.baseline_path.visible
 
 
+def test_a_long_runs_preview_is_drawn_thinned_with_its_peaks(dash: Any) -> None:
+    import base64
+
+    from uuv_dash.dashboard.plots import OVERLAY_POINTS
+
+    ui, stream = dash.tune, dash.live["thrust"].stream
+    dash.runner.propose({"sim.duration": 150.0})  # 1 500 control periods of 0.1 s
+    p = tick_until(dash, "the 150 s preview", lambda: (p := ui.preview.latest())
+                   and p.cfg.sim.duration == 150.0 and not ui.preview.pending and p)
+    tick_until(dash, "the overlay drawn", lambda: stream.trace("preview T1")["visible"])
+    run_t1 = p.run.thrust[:, 0]
+    assert len(run_t1) == round(150.0 / p.cfg.mpc.sample_time) > OVERLAY_POINTS
+    spec = stream.trace("preview T1")["y"]
+    drawn = np.frombuffer(base64.b64decode(spec["bdata"]), np.float32)
+    assert len(drawn) <= OVERLAY_POINTS
+    assert drawn.max() == np.float32(run_t1.max()) and drawn.min() == np.float32(run_t1.min())
+
+
 def test_tuning_job_pareto_plot_and_load_selected(dash: Any) -> None:
     ui = dash.tune
     tick_until(dash, "the live config's preview", ui.preview.latest)

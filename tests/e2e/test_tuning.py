@@ -168,6 +168,18 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Pat
     poll("a single preview column", lambda: page.get_by_text("change", exact=True).count() == 0)
 
 
+def differing(a: config.RunConfig, b: config.RunConfig) -> dict[str, tuple[Any, Any]]:
+    """The leaves (dotted paths) whose values differ between two configs, meta aside."""
+    def flat(obj: Any, path: str = "") -> dict[str, Any]:
+        if isinstance(obj, dict):
+            return {k: v for key, val in obj.items() for k, v in flat(val, f"{path}{key}.").items()}
+        return {path.rstrip("."): obj}
+
+    fa, fb = flat(without_meta(a)), flat(without_meta(b))
+    return {k: (fa.get(k), fb.get(k)) for k in sorted(fa.keys() | fb.keys())
+            if fa.get(k) != fb.get(k)}
+
+
 def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
         page: Any, dash: Any, tmp_path: Path) -> None:
     dash.runner.pause()  # the page acts faster without a playing scene to render
@@ -203,6 +215,7 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     # A starved page has been seen to lose a click (no event reached the server): click
     # again, at most twice more, only when the trial is not running a third of the patience on.
     for attempt in range(3):
+        run_before = dash.runner.snapshot().run_id
         page.get_by_role("button", name="Load selected", exact=True).click()
         try:
             poll("the trial's config running", lambda: without_meta(dash.runner.snapshot().cfg)
@@ -210,7 +223,12 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
             break
         except AssertionError:
             if attempt == 2:
-                raise
+                snap = dash.runner.snapshot()
+                raise AssertionError(
+                    f"trial {trial.number} not running after 3 clicks: run {run_before} -> "
+                    f"{snap.run_id} (a load restarts the run), selection "
+                    f"{dash.tune.pareto_configs.value!r}, fields that differ: "
+                    f"{differing(snap.cfg, trial.cfg)}") from None
     with page.expect_download() as info:
         page.get_by_role("button", name="Export config", exact=True).click()
     path = tmp_path / "exported.json"

@@ -42,6 +42,41 @@ def f32(values: Array | list[float]) -> Array:
     return np.asarray(values, dtype=np.float32)
 
 
+OVERLAY_POINTS = 1000
+"""Most samples an overlay trace (a whole-run preview or baseline) is drawn with: a plot is a few
+hundred pixels wide, and plotly.js's redraw time grows with the points of every trace."""
+
+
+def decimate(t: Array, y: Array, n: int = OVERLAY_POINTS) -> tuple[Array, Array]:
+    """(t, y) cut to at most ``n`` samples that keep every peak: the span is split into
+    n // 2 - 1 buckets, each contributes its minimum and its maximum in time order, and the
+    first and last samples are kept.
+
+    Plain subsampling would drop a one-sample speed jump; this keeps each bucket's extremes, so
+    the drawn envelope is the signal's. Short signals (``len(t) <= n``) are returned as given.
+
+    Args:
+        t: (k,) sample times (s), increasing.
+        y: (k,) values.
+        n: Most samples returned (>= 2).
+    """
+    k = len(t)
+    if k <= n:
+        return t, y
+    size = -(-k // (n // 2 - 1))  # samples per bucket; the last bucket is padded with its end
+    buckets = -(-k // size)
+    padded = np.empty(buckets * size)
+    padded[:k], padded[k:] = y, y[-1]
+    # A gap (NaN) must not win a bucket: it is its bucket's neither min nor max.
+    rows = padded.reshape(buckets, size)
+    lo = np.where(np.isnan(rows), np.inf, rows).argmin(axis=1)
+    hi = np.where(np.isnan(rows), -np.inf, rows).argmax(axis=1)
+    base = np.arange(buckets) * size
+    idx = np.minimum(np.sort(np.stack([base + lo, base + hi], axis=1), axis=1).ravel(), k - 1)
+    idx = np.concatenate([[0], idx, [k - 1]])  # the drawn span is the signal's
+    return t[idx], y[idx]
+
+
 def _layout(fig: go.Figure, title: str, height: int) -> None:
     for trace in fig.data:
         trace.uid = trace.name

@@ -27,7 +27,7 @@ from uuv_dash.config import DOF_NAMES, RunConfig
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.panels import notify
-from uuv_dash.dashboard.plots import ERROR_NAMES, THRUSTERS
+from uuv_dash.dashboard.plots import ERROR_NAMES, THRUSTERS, decimate
 from uuv_dash.dashboard.preview import BaselineStore, Preview, PreviewWorker, metrics_markdown
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.dashboard.scene import polyline_segments, to_display
@@ -281,9 +281,14 @@ class TuneUi:
             data: dict[str, dict[str, Any]] = {}
             for kind, run in runs.items():
                 for source, get in signals:
-                    data[f"{kind} {source}"] = dict(_EMPTY) if run is None else {
-                        "x": run.t.astype(np.float32),
-                        "y": np.asarray(get(run), dtype=np.float32), "visible": True}
+                    if run is None:
+                        data[f"{kind} {source}"] = dict(_EMPTY)
+                        continue
+                    # A long run's whole preview is thinned to what a plot can show: every
+                    # point of every trace costs the page on each redraw of the plot.
+                    t, y = decimate(run.t, np.asarray(get(run), dtype=float))
+                    data[f"{kind} {source}"] = {"x": t.astype(np.float32),
+                                                "y": y.astype(np.float32), "visible": True}
             live.update(data)
         for handle, run in ((self.preview_path, runs["preview"]),
                             (self.baseline_path, runs["baseline"])):
