@@ -131,7 +131,8 @@ def test_seeded_study_with_one_worker_is_reproducible(tmp_path: Path) -> None:
 
 def test_a_driver_killed_mid_study_continues_from_its_storage(tmp_path: Path) -> None:
     out, log = tmp_path / "k", tmp_path / "err.txt"
-    args = [sys.executable, "-m", "uuv_dash", "tune", "spiral", "--trials", "40",
+    n = 2000  # far more than can finish before the kill, however slow the test process
+    args = [sys.executable, "-m", "uuv_dash", "tune", "spiral", "--trials", str(n),
             "--workers", "1", *SHORT, "--out", str(out)]
     with log.open("w") as err:
         proc = subprocess.Popen(args, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=err,
@@ -145,7 +146,7 @@ def test_a_driver_killed_mid_study_continues_from_its_storage(tmp_path: Path) ->
     before = trials_of(out)
     done = [(t.number, t.params, t.values) for t in before
             if t.state == optuna.trial.TrialState.COMPLETE]
-    assert 3 <= len(done) < 40
+    assert 3 <= len(done) < n
     proc2 = cli("tune", "spiral", "--trials", "2", "--workers", "1", *SHORT, "--out", str(out))
     assert proc2.returncode == 0, proc2.stderr
     after = trials_of(out)
@@ -230,15 +231,19 @@ def test_run_study_in_a_thread_reports_trials_and_stops(spiral_cfg: config.RunCo
 
 def test_ctrl_c_writes_the_front_of_the_finished_trials(tmp_path: Path) -> None:
     out, log = tmp_path / "c", tmp_path / "err.txt"
+    # Far more trials than can finish before the signal on any machine: a starved test
+    # process once polled its way to two finished trials only after all 40 of an earlier,
+    # smaller study had finished.
+    n = 2000
     with log.open("w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "uuv_dash", "tune", "spiral", "--trials",
-                                 "40", "--workers", "1", *SHORT, "--out", str(out)], cwd=ROOT,
+                                 str(n), "--workers", "1", *SHORT, "--out", str(out)], cwd=ROOT,
                                 env=ENV, stdout=subprocess.PIPE, stderr=err, text=True)
         try:
             poll("two finished trials", lambda: completed(out, log) >= 2, timeout=300,
                  every=0.2)
             proc.send_signal(signal.SIGINT)
-            stdout, _ = proc.communicate(timeout=60)
+            stdout, _ = proc.communicate(timeout=600)  # a hang guard
         finally:
             proc.kill()
     assert proc.returncode == 130, log.read_text()
@@ -246,7 +251,7 @@ def test_ctrl_c_writes_the_front_of_the_finished_trials(tmp_path: Path) -> None:
     doc = json.loads((out / "pareto.json").read_text())
     trials = trials_of(out)
     complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert 2 <= doc["trials_complete"] == len(complete) < 40
+    assert 2 <= doc["trials_complete"] == len(complete) < n
     assert all(t.state != optuna.trial.TrialState.RUNNING for t in trials)  # none left open
     assert doc["pareto"] and all((out / f).exists() for e in doc["pareto"]
                                  for f in e["configs"].values())

@@ -207,10 +207,16 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
          lambda: (p := plot(page, "Pareto front", dash.tune.pareto_plot))
          and p["feasible"]["n"] + p["infeasible"]["n"] == 6 and p["front"]["n"] == len(st.front))
     assert page.get_by_text(re.compile(r"tuning finished: 6 / 6 trials")).count()
-    first = dash.tune.job.state().trials[sorted(st.front, key=lambda i: st.trials[i].values)[0]]
-    page.locator(f'[id="{control_id(page, "Pareto configs")}"]').click()
-    page.get_by_role("option", name=re.compile(f"^trial {first.number}:")).click()
-    poll("the selection", lambda: dash.tune.selected_trial() is not None)
+    # The last option: unless the front has one point, not the one the dropdown starts on.
+    want = dash.tune.job.state().trials[sorted(st.front, key=lambda i: st.trials[i].values)[-1]]
+    control = page.locator(f'[id="{control_id(page, "Pareto configs")}"]')
+    control.click()
+    page.get_by_role("option", name=re.compile(f"^trial {want.number}:")).click()
+    # What the page shows is what it chose; wait until the server has the same. A starved page
+    # has been seen to take the option beside the one clicked (the list moved under the
+    # pointer), and the default choice alone once satisfied a wait for "a selection".
+    poll("the page's choice at the server", lambda: (v := control.input_value())
+         .startswith("trial ") and v == str(dash.tune.pareto_configs.value))
     trial = dash.tune.job.state().trials[dash.tune.selected_trial()]
     # A starved page has been seen to lose a click (no event reached the server): click
     # again, at most twice more, only when the trial is not running a third of the patience on.
