@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import signal
 import time
 import warnings
 from collections.abc import Callable
@@ -20,6 +21,18 @@ PATIENCE = 120.0
 second or two on a quiet machine; CI shares a 2-core machine whose speed varies several-fold
 from day to day, so a wait must hold on a machine 10x slower than a good day and more. A longer
 wait only costs time when the test fails anyway."""
+
+
+def foreground_sigint() -> None:
+    """``Popen(preexec_fn=...)`` for a child that a test interrupts: SIGINT as a foreground
+    terminal job has it.
+
+    A shell that starts a job in the background (``nohup pytest &``, some CI runners) sets
+    SIGINT to ignored for it; children inherit that, and Python then installs no
+    KeyboardInterrupt handler, so a child told to stop with SIGINT would run to its end. A test
+    of what Ctrl-C does must not depend on how the suite itself was started.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def poll(what: str, pred: Callable[[], Any], timeout: float = PATIENCE, every: float = 0.005

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import poll, run_cli
+from support import foreground_sigint, poll, run_cli
 
 from uuv_dash import config, sweep
 
@@ -109,16 +109,14 @@ def test_unknown_preset_exits_2() -> None:
 
 def test_ctrl_c_mid_sweep_writes_the_finished_rows(tmp_path: Path) -> None:
     csv_out, json_out, log = tmp_path / "p.csv", tmp_path / "p.json", tmp_path / "err.txt"
-    # Far more runs than can finish between the first one and the signal, however the machine
-    # is loaded (a starved test process once saw the first progress line only after all 60
-    # of an earlier, smaller sweep had finished in 12 s).
-    n = 3000
+    n = 3000  # far more runs than can finish before the signal, on any machine
     with log.open("w") as err:
         proc = subprocess.Popen(
             [sys.executable, "-m", "uuv_dash", "sweep", "spiral", "--set", "sim.duration=60",
              "--vary", f"smc.k[0]={json.dumps([50.0 + 0.01 * i for i in range(n)])}",
              "--workers", "1", "--csv", str(csv_out), "--json", str(json_out)],
-            cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=err, text=True)
+            cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=err, text=True,
+            preexec_fn=foreground_sigint)
         try:
             poll("the first finished run", lambda: f"1/{n}" in log.read_text(), timeout=180)
             proc.send_signal(signal.SIGINT)

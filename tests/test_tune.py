@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import poll, run_cli
+from support import foreground_sigint, poll, run_cli
 
 from uuv_dash import batch, config, tune
 
@@ -231,14 +231,12 @@ def test_run_study_in_a_thread_reports_trials_and_stops(spiral_cfg: config.RunCo
 
 def test_ctrl_c_writes_the_front_of_the_finished_trials(tmp_path: Path) -> None:
     out, log = tmp_path / "c", tmp_path / "err.txt"
-    # Far more trials than can finish before the signal on any machine: a starved test
-    # process once polled its way to two finished trials only after all 40 of an earlier,
-    # smaller study had finished.
-    n = 2000
+    n = 2000  # far more trials than can finish before the signal, on any machine
     with log.open("w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "uuv_dash", "tune", "spiral", "--trials",
                                  str(n), "--workers", "1", *SHORT, "--out", str(out)], cwd=ROOT,
-                                env=ENV, stdout=subprocess.PIPE, stderr=err, text=True)
+                                env=ENV, stdout=subprocess.PIPE, stderr=err, text=True,
+                                preexec_fn=foreground_sigint)
         try:
             poll("two finished trials", lambda: completed(out, log) >= 2, timeout=300,
                  every=0.2)
