@@ -119,11 +119,15 @@ class _Gated:
         self.started: list[float] = []
         self.release = threading.Event()
         self.honour_cancel = honour_cancel
+        self.may_cancel = threading.Event()
+        """Cleared, a run does not look at its cancellation until the test sets it: what the
+        test submits meanwhile is one batch, however the threads are scheduled."""
+        self.may_cancel.set()
 
     def __call__(self, cfg: config.RunConfig, cancelled: Callable[[], bool]) -> tuple:
         self.started.append(cfg.mpc.r[0])
         while not self.release.wait(0.001):
-            if self.honour_cancel and cancelled():
+            if self.honour_cancel and self.may_cancel.is_set() and cancelled():
                 raise SupersededError
         return None, _fake_metrics(cfg.mpc.r[0])
 
@@ -138,8 +142,12 @@ def test_a_newer_change_supersedes_one_still_computing(spiral_cfg: config.RunCon
     try:
         worker.submit(_cfg_r(spiral_cfg, 1.0))
         poll("the first run to start", lambda: run.started == [1.0])
+        # Both while the first still runs and before it may notice: a starved machine once let
+        # the worker take 2.0 between the two submits, when the first gave up in between.
+        run.may_cancel.clear()
         gen = worker.submit(_cfg_r(spiral_cfg, 2.0))
         gen = worker.submit(_cfg_r(spiral_cfg, 3.0))  # 2.0 is dropped before it ever starts
+        run.may_cancel.set()
         poll("the first run to give up", lambda: worker.cancelled_runs == 1)
         poll("the newest to start", lambda: run.started[-1] == 3.0)
         assert worker.latest() is None and worker.pending
