@@ -213,8 +213,8 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     control.click()
     page.get_by_role("option", name=re.compile(f"^trial {want.number}:")).click()
     # What the page shows is what it chose; wait until the server has the same. A starved page
-    # has been seen to take the option beside the one clicked (the list moved under the
-    # pointer), and the default choice alone once satisfied a wait for "a selection".
+    # once sent an option other than the one clicked (likely the one beside it: the list moved
+    # under the pointer), and the default choice alone satisfied a wait for "a selection".
     poll("the page's choice at the server", lambda: (v := control.input_value())
          .startswith("trial ") and v == str(dash.tune.pareto_configs.value))
     trial = dash.tune.job.state().trials[dash.tune.selected_trial()]
