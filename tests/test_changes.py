@@ -5,12 +5,12 @@ for every field, and the dashboard's runner obeys it."""
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
+from support import poll
 
 from uuv_dash import config
 from uuv_dash.changes import Change, changed_fields, classify, field_change
@@ -166,15 +166,9 @@ def test_a_rebuilt_period_keeps_t_on_its_new_grid() -> None:
 # --- the dashboard's runner obeys the class --------------------------------------------------
 
 
-def wait_for(runner: SimRunner, pred: Callable[[Snapshot], bool], timeout: float = 10.0
-             ) -> Snapshot:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        snap = runner.snapshot()
-        if pred(snap):
-            return snap
-        time.sleep(0.005)
-    raise AssertionError(f"condition not met within {timeout} s")
+def wait_for(runner: SimRunner, pred: Callable[[Snapshot], bool]) -> Snapshot:
+    """The first published snapshot that satisfies ``pred`` (support.poll's patience)."""
+    return poll("the runner's snapshot", lambda: pred(s := runner.snapshot()) and s)
 
 
 @pytest.mark.parametrize(("change", "values"), [

@@ -9,12 +9,12 @@ import json
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support import poll
 
 from uuv_dash import config, controllers
 from uuv_dash.controllers import CONTROLLERS, PLUGINS_ENV, OuterResult, make_controller
@@ -95,9 +95,7 @@ def test_registered_controller_runs_in_the_dashboard_runner(hold: str) -> None:
     try:
         runner.propose({"controller": hold})  # a restart: the main run is the test's now
         runner.step(4)
-        end = time.monotonic() + 10.0
-        while runner.snapshot().main.steps < 4 and time.monotonic() < end:
-            time.sleep(0.005)
+        poll("four steps", lambda: runner.snapshot().main.steps >= 4)
         snap = runner.snapshot()
         assert snap.cfg.controller == hold and snap.main.steps == 4
         assert snap.ghost is not None and snap.ghost.steps == 4

@@ -173,7 +173,7 @@ def test_sample_of_an_integer_field_gives_integers(spiral_cfg: config.RunConfig)
 
 
 def test_html_layout_follows_the_number_of_fields() -> None:
-    from uuv_dash.tune_report import sweep_figures
+    from uuv_dash.report_tune import sweep_figures
 
     def rows(fields: list[str]) -> list[dict[str, Any]]:
         return [{"run": i, **{f: float(i % (k + 2)) for k, f in enumerate(fields)},

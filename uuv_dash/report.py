@@ -1,7 +1,8 @@
 """Self-contained HTML report of a reproduction: the paper's figures, tables, claims, configs.
 
-The only module outside ``dashboard/`` that imports plotly: reports are an output layer, the
-simulation core stays free of it. plotly.js is embedded once, so the file works offline.
+With ``report_tune.py`` (sweeps and studies), the only modules outside ``dashboard/`` that import
+plotly: reports are an output layer, the simulation core stays free of it. plotly.js is embedded
+once, so the file works offline.
 """
 
 from __future__ import annotations

@@ -391,6 +391,6 @@ def write_outputs(args: argparse.Namespace, rows: list[dict[str, Any]], p: Plan,
     if args.json:
         write_atomic(args.json, rows_json(rows, p, complete))
     if args.html:
-        from uuv_dash.tune_report import sweep_html
+        from uuv_dash.report_tune import sweep_html
 
         write_atomic(args.html, sweep_html(rows, p.fields, p.preset))

@@ -414,7 +414,7 @@ def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
                        "configs": {p: config_name(r.number, p) for p in r.configs},
                        "metrics": r.metrics} for r in front]}
     write_atomic(out / "pareto.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    from uuv_dash.tune_report import tune_html
+    from uuv_dash.report_tune import tune_html
 
     write_atomic(out / "report.html", tune_html(spec, results, front, base))
 

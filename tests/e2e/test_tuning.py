@@ -14,13 +14,13 @@ from typing import Any
 
 import pytest
 from support import PATIENCE, poll
-from test_browser import ARGS, CHROMIUM, PRESETS, VIEWPORT, control_id
+from test_browser import CHROMIUM, PRESETS, VIEWPORT, control_id
 
 from uuv_dash import config
 from uuv_dash.config import to_dict
 from uuv_dash.dashboard.files import load_preset
 
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 pytestmark = [
     pytest.mark.e2e,
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
@@ -41,14 +41,6 @@ PLOT_JS = """(title) => {
   }
   return null;
 }"""
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture
