@@ -156,6 +156,33 @@ def test_a_driver_killed_mid_study_continues_from_its_storage(tmp_path: Path) ->
     assert [kept[n] for n, _, _ in done] == done
 
 
+def test_a_trial_killed_between_two_suggestions_resumes_with_all_its_fields(
+        spiral_cfg: config.RunConfig, tmp_path: Path) -> None:
+    """SIGKILL can land after the first of a trial's suggestions is stored and before the
+    rest are: the resumed trial keeps the stored value and samples the missing ones."""
+    spec = tune.TuneSpec(
+        presets=(("spiral", config.dumps(config.with_values(spiral_cfg,
+                                                            {"sim.duration": 6.0}))),),
+        params=tuple(tune.search_ranges(["smc.k"])), seed=5)
+    study = tune.open_study(spec)
+    start, partial = study.ask(), study.ask()  # the enqueued start values, then a sampled one
+    first = spec.params[0]
+    kept = partial.suggest_float(first.field, first.lo, first.hi, log=first.log)
+    with batch.LocalEngine(1) as engine:
+        done = tune.run_study(spec, engine, 0, study=study)
+    names = [r.field for r in spec.params]
+    assert [r.number for r in done] == [start.number, partial.number]
+    assert all(sorted(r.params) == sorted(names) for r in done)
+    assert done[1].params[first.field] == kept
+    assert done[0].params == {n: config.get_path(config.loads(spec.presets[0][1]), n)
+                              for n in names}
+    for r in done:  # the config run is the trial's values, field by field
+        cfg = config.loads(r.configs["spiral"])
+        assert [config.get_path(cfg, n) for n in names] == [r.params[n] for n in names]
+    tune.write_outputs(tmp_path, spec, done, tune.pareto_front(done), None)
+    assert (tmp_path / "pareto.csv").read_text().splitlines()[0].split(",")[-len(names):] == names
+
+
 @pytest.mark.parametrize(("args", "names"), [
     (["--params", "mpc.zz"], "mpc.zz"),
     (["--params", "smc.command_hold"], "smc.command_hold"),

@@ -246,8 +246,9 @@ def trial_configs(spec: TuneSpec, params: dict[str, Any]) -> dict[str, str | Non
 
 
 def _suggest(trial: optuna.Trial, spec: TuneSpec) -> dict[str, Any]:
-    if trial.params:  # a trial resumed from storage keeps its values
-        return dict(trial.params)
+    # Every field is asked for, also on a trial resumed from storage: Optuna returns a value
+    # already stored and samples only the rest, so a driver killed between two suggestions
+    # leaves a trial that resumes with all of its fields.
     return {r.field: (trial.suggest_int(r.field, int(r.lo), int(r.hi), log=r.log) if r.integer
                       else trial.suggest_float(r.field, r.lo, r.hi, log=r.log))
             for r in spec.params}
