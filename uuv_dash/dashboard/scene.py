@@ -22,7 +22,7 @@ import viser.transforms as vtf
 
 from uuv_dash.config import RunConfig, ThrusterConfig, path_meta
 from uuv_dash.dashboard.history import RunView
-from uuv_dash.dashboard.runner import REFERENCE_POINTS_MAX, Snapshot
+from uuv_dash.dashboard.runner import Snapshot
 from uuv_dash.events import efficiency_at
 
 Array = np.ndarray
@@ -36,7 +36,6 @@ ARROW_MAX = 1.0
 PREDICTION_POINTS = int(path_meta("mpc.np")["hi"]) + 1
 """Points of the longest prediction, Np + 1 at the schema's largest Np (a buffer of fixed size,
 so that the scene node is created once)."""
-REFERENCE_POINTS = REFERENCE_POINTS_MAX
 
 GREEN, AMBER, RED = np.array([40, 180, 70]), np.array([255, 170, 0]), np.array([220, 30, 30])
 DEAD_GREY = np.array([70, 70, 70])
@@ -120,6 +119,17 @@ def polyline_segments(points: Array, capacity: int, dashed: bool = False) -> Arr
     seg = seg[-capacity:]
     out[: len(seg)] = seg
     return out
+
+
+def path_segments(points: Array) -> Array:
+    """(max(1, n - 1), 2, 3) segments joining ``points`` (n, 3), with no padding.
+
+    For the reference path, which changes only with the config: a buffer padded to the longest
+    path (4 000 points) costs every frame of the page the padding, each unused slot still a
+    segment for the line shader; with software WebGL the padded 30 s spiral took about two
+    thirds of a 3D frame. A new size costs one geometry rebuild, once per config change.
+    """
+    return polyline_segments(points, max(1, len(points) - 1))
 
 
 class Trail:
@@ -220,9 +230,9 @@ class SceneView:
         scene.add_grid("/surface", width=40.0, height=40.0, cell_size=1.0, section_size=5.0,
                        plane="xy", fade_distance=60.0, shadow_opacity=0.0)
         self._axes(scene)
+        # Sized to each path when it is set (see update), not to a fixed buffer.
         self.reference = scene.add_line_segments(
-            "/reference", polyline_segments(np.zeros((1, 3)), REFERENCE_POINTS), REF_GREY,
-            thickness=2.0,
+            "/reference", polyline_segments(np.zeros((1, 3)), 1), REF_GREY, thickness=2.0,
             thickness_units="screen")
         self.trail = Trail(scene, "/trail", TRAIL_BLUE, 3.0)
         self.predicted = scene.add_line_segments(
@@ -278,8 +288,7 @@ class SceneView:
         with self.server.atomic():
             if snap.reference_path is not self._ref_source:
                 self._ref_source = snap.reference_path
-                self.reference.points = polyline_segments(to_display(snap.reference_path),
-                                                          REFERENCE_POINTS)
+                self.reference.points = path_segments(to_display(snap.reference_path))
             if snap.cfg.thrusters != self._thrusters_cfg:
                 self._thrusters_cfg = snap.cfg.thrusters
             self._update_craft(main, snap)
