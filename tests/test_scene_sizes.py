@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from support import poll
 
 from uuv_dash.config import RunConfig, load, path_meta, with_values
@@ -35,9 +36,32 @@ def test_the_longest_reference_path_fits_the_points_bound() -> None:
     assert reference_points(RunConfig()) < REFERENCE_POINTS_MAX
 
 
-def test_the_reference_is_drawn_with_exactly_its_segments() -> None:
-    """No padding to the longest path (every padded slot costs the page each frame), and a
-    path of another length after a config change is drawn whole."""
+def distance_to_polyline(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(n,) distance of each point (n, 3) to the polyline through ``vertices`` (m, 3)."""
+    a, b = vertices[:-1], vertices[1:]
+    ab = b - a
+    u = np.clip(np.einsum("nmk,mk->nm", points[:, None] - a, ab)
+                / np.maximum(np.einsum("mk,mk->m", ab, ab), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(points[:, None] - (a + u[..., None] * ab), axis=2).min(axis=1)
+
+
+@pytest.mark.parametrize("tol", [0.002, 0.05])
+def test_simplify_keeps_every_point_within_tolerance_and_the_corners(tol: float) -> None:
+    t = np.linspace(0.0, 30.0, 600)
+    spiral = np.stack([np.sin(0.5 * t), -np.cos(0.5 * t), 0.1 * t], axis=1)
+    kept = scene.simplify(spiral, tol)
+    assert kept[0] == 0 and kept[-1] == 599 and np.all(np.diff(kept) > 0)
+    assert distance_to_polyline(spiral, spiral[kept]).max() <= tol
+    assert len(kept) < (200 if tol < 0.01 else 40)  # fewer segments, or there is no point
+    # an L: three vertices, whatever the sampling of its straight legs
+    leg = np.linspace(0.0, 1.0, 50)[:, None]
+    ell = np.vstack([leg * [1.0, 0.0, 0.0], [1.0, 0.0, 0.0] + leg[1:] * [0.0, 2.0, 0.0]])
+    assert scene.simplify(ell, tol).tolist() == [0, 49, 98]
+
+
+def test_the_reference_is_drawn_unpadded_within_tolerance_of_its_path() -> None:
+    """No padding to the longest path (every segment costs the page each frame, drawn or not),
+    and a path of another length after a config change is drawn whole."""
     from uuv_dash.dashboard.server import Dashboard
 
     dash = Dashboard(load(str(PRESETS / "spiral.json")), preset="spiral", presets_dir=PRESETS,
@@ -51,8 +75,11 @@ def test_the_reference_is_drawn_with_exactly_its_segments() -> None:
             dash.scene.update(snap)
             path = scene.to_display(snap.reference_path)
             drawn = dash.scene.reference.points
-            assert len(path) == reference_points(snap.cfg) and drawn.shape == (len(path) - 1, 2, 3)
-            np.testing.assert_allclose(drawn[:, 0], path[:-1], rtol=1e-6, atol=1e-6)
-            np.testing.assert_allclose(drawn[:, 1], path[1:], rtol=1e-6, atol=1e-6)
+            assert len(path) == reference_points(snap.cfg)
+            assert drawn.shape[0] < len(path) / 3
+            np.testing.assert_array_equal(drawn[1:, 0], drawn[:-1, 1])  # one connected line
+            vertices = np.vstack([drawn[:, 0], drawn[-1:, 1]])
+            np.testing.assert_allclose(vertices[[0, -1]], path[[0, -1]], atol=1e-6)
+            assert distance_to_polyline(path, vertices).max() <= scene.REFERENCE_TOLERANCE + 1e-6
     finally:
         dash.stop()

@@ -121,15 +121,54 @@ def polyline_segments(points: Array, capacity: int, dashed: bool = False) -> Arr
     return out
 
 
-def path_segments(points: Array) -> Array:
-    """(max(1, n - 1), 2, 3) segments joining ``points`` (n, 3), with no padding.
+REFERENCE_TOLERANCE = 0.002
+"""Largest distance (m) between the sampled reference path and its drawn polyline: a third of
+a pixel at the default framing of the paper's spiral."""
 
-    For the reference path, which changes only with the config: a buffer padded to the longest
-    path (4 000 points) costs every frame of the page the padding, each unused slot still a
-    segment for the line shader; with software WebGL the padded 30 s spiral took about two
-    thirds of a 3D frame. A new size costs one geometry rebuild, once per config change.
+
+def simplify(points: Array, tol: float) -> Array:
+    """Indices (m,) of the points (n, 3) a polyline keeps within ``tol`` (m) of all of them.
+
+    Ramer-Douglas-Peucker: the first and last points are kept, then, in every span, the point
+    farthest from the chord joining the span's ends, while it lies farther than ``tol``. Corners
+    survive; a straight stretch becomes one segment.
     """
-    return polyline_segments(points, max(1, len(points) - 1))
+    p = np.asarray(points, dtype=float)
+    n = len(p)
+    if n <= 2:
+        return np.arange(n)
+    keep = np.zeros(n, dtype=bool)
+    keep[[0, n - 1]] = True
+    spans = [(0, n - 1)]
+    while spans:
+        a, b = spans.pop()
+        if b - a < 2:
+            continue
+        inner = p[a + 1: b]
+        chord = p[b] - p[a]
+        length2 = float(chord @ chord)
+        # distance to the segment a-b (to the point a where a == b: a closed path)
+        u = np.clip((inner - p[a]) @ chord / length2, 0.0, 1.0) if length2 > 0 else 0.0
+        d = np.linalg.norm(inner - (p[a] + np.multiply.outer(u, chord)), axis=1)
+        k = int(np.argmax(d))
+        if d[k] > tol:
+            keep[a + 1 + k] = True
+            spans += [(a, a + 1 + k), (a + 1 + k, b)]
+    return np.flatnonzero(keep)
+
+
+def path_segments(points: Array, tol: float = REFERENCE_TOLERANCE) -> Array:
+    """(m - 1, 2, 3) segments of the polyline through ``points`` (n, 3) that :func:`simplify`
+    keeps (at least one segment), with no padding.
+
+    For the reference path, which changes only with the config. Each segment costs every frame
+    of the page, drawn or not: with software WebGL, a buffer padded to the longest path
+    (4 000 points) held the page at 13 frames/s with the paper's 30 s spiral and plot redraws
+    stubbed out, its 599 sampled segments at 20, none at 34; the spiral drawn within 2 mm takes
+    about a fifth of them. A new size costs one geometry rebuild, once per config change.
+    """
+    kept = np.asarray(points)[simplify(points, tol)]
+    return polyline_segments(kept, max(1, len(kept) - 1))
 
 
 class Trail:
