@@ -18,7 +18,9 @@ counts, over a window:
 
 A third kind of row, ``no redraw``, runs the stream path with ``Plotly.react`` made a no-op in
 the pages once every plot has drawn: its frame rate is the most often any plot could redraw on
-this machine, since viser's client applies incoming messages once per rendered 3D frame.
+this machine, since viser's client applies a batch of messages that touches the 3D scene (and
+whatever is queued behind one) in its next rendered 3D frame, and the dashboard's plot updates
+travel with its 30 Hz scene updates.
 
 Only the live plots (the five refreshed at ``plot_hz``, found by title) are counted; the Pareto
 front and the constraint activity redraw when they change.
@@ -48,8 +50,9 @@ from benchmarks.runner_cpu import _Child
 PATHS = ("figure", "stream")
 CEILING = "no redraw"
 """A third row kind: the stream path with the page's ``Plotly.react`` made a no-op once every
-plot has drawn. viser's client applies incoming messages once per rendered 3D frame (its
-message queue is drained in the three.js frame loop), so no plot can redraw more often than the
+plot has drawn. viser's client drains its message queue in the three.js frame loop (only a
+batch of GUI messages alone on an empty queue is applied at once), and with the scene updated at
+30 Hz the queue is rarely empty, so in practice no plot can redraw more often than the
 page renders frames; this row's frame rate is that ceiling on this machine, plots costing
 nothing."""
 ROWS = (*PATHS, CEILING)
