@@ -183,6 +183,30 @@ def test_a_trial_killed_between_two_suggestions_resumes_with_all_its_fields(
     assert (tmp_path / "pareto.csv").read_text().splitlines()[0].split(",")[-len(names):] == names
 
 
+def test_ctrl_c_inside_ask_leaves_no_trial_running(spiral_cfg: config.RunConfig) -> None:
+    """The interrupt can land after ``study.ask()`` has stored a trial and before it returns
+    (the sampler runs in between): that trial is failed too, not left for a resume."""
+    spec = tune.TuneSpec(
+        presets=(("spiral", config.dumps(config.with_values(spiral_cfg,
+                                                            {"sim.duration": 6.0}))),),
+        params=tuple(tune.search_ranges(["smc.k"])), seed=2)
+    study = tune.open_study(spec)
+    calls = {"n": 0}
+    before_trial = study.sampler.before_trial
+
+    def interrupted(st: Any, trial: Any) -> None:
+        calls["n"] += 1
+        if calls["n"] == 2:  # the second trial is in storage, RUNNING, when the signal lands
+            raise KeyboardInterrupt
+        before_trial(st, trial)
+
+    study.sampler.before_trial = interrupted  # type: ignore[method-assign]
+    with batch.LocalEngine(1) as engine, pytest.raises(KeyboardInterrupt):
+        tune.run_study(spec, engine, 5, study=study)
+    states = [t.state for t in study.get_trials(deepcopy=False)]
+    assert states == [optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL]
+
+
 @pytest.mark.parametrize(("args", "names"), [
     (["--params", "mpc.zz"], "mpc.zz"),
     (["--params", "smc.command_hold"], "smc.command_hold"),

@@ -287,6 +287,7 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
     stop = stop or threading.Event()
     running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
     resumed = [optuna.Trial(study, ft._trial_id) for ft in running]
+    first_new = len(study.get_trials(deepcopy=False))  # trials numbered from here are this call's
     finished: list[TrialResult] = []
     new = 0
     batch: list[optuna.Trial] = []
@@ -311,6 +312,12 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
         for t in batch:
             with contextlib.suppress(Exception):  # already told
                 study.tell(t, state=optuna.trial.TrialState.FAIL)
+        # A Ctrl-C inside study.ask() (after the trial is stored, while the sampler runs) leaves
+        # a trial no batch holds yet. Like resuming, this assumes one driver per study.
+        for ft in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+            if ft.number >= first_new:
+                with contextlib.suppress(Exception):
+                    study.tell(ft.number, state=optuna.trial.TrialState.FAIL)
     return finished
 
 
