@@ -181,6 +181,11 @@ def test_a_trial_killed_between_two_suggestions_resumes_with_all_its_fields(
         assert [config.get_path(cfg, n) for n in names] == [r.params[n] for n in names]
     tune.write_outputs(tmp_path, spec, done, tune.pareto_front(done), None)
     assert (tmp_path / "pareto.csv").read_text().splitlines()[0].split(",")[-len(names):] == names
+    # a complete trial without all the fields (what the old resume could store) is left out
+    old = study.ask()
+    old.suggest_float(first.field, first.lo, first.hi, log=first.log)
+    study.tell(old, list(done[0].values))
+    assert [r.number for r in tune.study_results(spec, study)] == [start.number, partial.number]
 
 
 def test_ctrl_c_inside_ask_leaves_no_trial_running(spiral_cfg: config.RunConfig) -> None:

@@ -372,11 +372,14 @@ def pareto_front(results: Sequence[TrialResult]) -> list[TrialResult]:
 
 
 def study_results(spec: TuneSpec, study: optuna.Study) -> list[TrialResult]:
-    """Every complete trial of the study (this run's and earlier ones)."""
+    """Every complete trial of the study (this run's and earlier ones) that has all the tuned
+    fields. One without (an earlier version could resume a half-suggested trial; it ran with
+    the preset's values for the rest) is left out: its parameters do not say what ran."""
     import optuna
 
+    names = {r.field for r in spec.params}
     return [result_of(spec, ft) for ft in study.get_trials(
-        deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))]
+        deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)) if names <= set(ft.params)]
 
 
 # --- outputs ----------------------------------------------------------------------------------
