@@ -233,7 +233,9 @@ def test_loop_replays_from_the_start_and_keeps_the_last_rate(cfg: RunConfig) -> 
         assert not any(n.title == "End of run" for n in runner.drain_notices())
         runner.set_loop(False)  # the next end pauses there
         end = wait_for(runner, lambda s: s.done and not s.playing and not s.loop)
-        assert end.rtf == 0.0 and 2.0 < end.last_rtf < 8.0  # paced at x5, measured
+        # paced at x5: never faster than that (a slow machine can make it any slower; a fresh
+        # clone's CI once measured 0.91 for this 0.5 s run), and the last run's rate is kept
+        assert end.rtf == 0.0 and 0.0 < end.last_rtf < 8.0
     finally:
         runner.stop()
 
