@@ -157,3 +157,43 @@ def test_make_engine_refuses_an_unknown_kind() -> None:
         batch.make_engine("slurm")
     with pytest.raises(ValueError, match="workers"):
         batch.LocalEngine(0)
+
+
+def test_ctrl_c_is_seen_even_when_python_drops_the_keyboardinterrupt(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A SIGINT handled inside a finaliser raises KeyboardInterrupt there, where Python prints
+    and drops it (what let a tune run to its end after the test's Ctrl-C); ``ctrl_c`` still
+    records it, and puts the previous handler back."""
+    import gc
+    import sys
+
+    dropped: list[type] = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: dropped.append(u.exc_type))
+
+    class Finaliser:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # the handler runs at one of these bytecodes, still in here
+                pass
+
+    def lose_one() -> None:
+        Finaliser()
+        gc.collect()
+
+    # Python's own handler, whatever this process inherited (a suite started in the background
+    # ignores SIGINT; a test runner's worker may have its own)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        lose_one()  # the default handler: dropped, and nothing else knows
+        assert dropped == [KeyboardInterrupt]
+        with batch.ctrl_c() as stop:
+            assert not stop.is_set()
+            lose_one()
+            assert dropped == [KeyboardInterrupt] * 2 and stop.is_set()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)
+    with monkeypatch.context() as m:  # an inherited ignore is respected: nothing installed
+        m.setattr(signal, "getsignal", lambda s: signal.SIG_IGN)
+        with batch.ctrl_c() as stop:
+            assert not stop.is_set()

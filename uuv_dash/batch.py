@@ -23,6 +23,7 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -55,6 +56,34 @@ def worker_init() -> None:
     from uuv_dash.sim import compile_kernels
 
     compile_kernels()
+
+
+@contextlib.contextmanager
+def ctrl_c() -> Iterator[threading.Event]:
+    """A Ctrl-C that cannot be lost: the event it yields is set by every SIGINT.
+
+    Python raises KeyboardInterrupt wherever the main thread happens to be; raised inside a
+    finaliser or a weakref callback of a garbage-collection pass (SQLAlchemy, under Optuna's
+    storage, has such callbacks) it is printed and dropped, and a long sweep or study ran on to
+    its end. The handler raises it as before and also sets the event, which the command looks
+    at after every result. Outside the main thread, or with SIGINT ignored (a background job
+    inherits that, and is not for Ctrl-C), nothing is installed.
+    """
+    stop = threading.Event()
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield stop
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        stop.set()
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def evaluate(config_json: str, controller: str | None = None) -> dict[str, Any]:

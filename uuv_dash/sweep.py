@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.batch import ENGINES, Engine, Job, make_engine
+from uuv_dash.batch import ENGINES, Engine, Job, ctrl_c, make_engine
 from uuv_dash.files import write_atomic
 from uuv_dash.presets import preset_names, preset_path
 
@@ -367,12 +367,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rows: list[dict[str, Any]] = []
     interrupted = False
     with make_engine(args.engine, args.workers, args.scheduler) as engine, \
-            Progress(len(p.jobs), f"sweep {name}") as bar:
+            Progress(len(p.jobs), f"sweep {name}") as bar, ctrl_c() as stop:
         it = run(p, engine)
         try:
             for row in it:
                 rows.append(row)
                 bar.advance()
+                if stop.is_set():  # a Ctrl-C that Python dropped (see batch.ctrl_c)
+                    raise KeyboardInterrupt
         except KeyboardInterrupt:
             interrupted = True
             it.close()

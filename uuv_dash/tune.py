@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.batch import Engine, Job, make_engine
+from uuv_dash.batch import Engine, Job, ctrl_c, make_engine
 from uuv_dash.files import write_atomic
 from uuv_dash.sweep import (
     EXIT_BAD_INPUT,
@@ -526,12 +526,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
     base: dict[str, Any] | None = None
     resumed = sum(t.state.name == "RUNNING" for t in study.get_trials(deepcopy=False))
     with make_engine(args.engine, args.workers, args.scheduler) as engine, \
-            Progress(args.trials + resumed, f"tune {spec.study_name}") as bar:
+            Progress(args.trials + resumed, f"tune {spec.study_name}") as bar, ctrl_c() as stop:
         try:
             base = baseline(spec, engine)
-            run_study(spec, engine, args.trials, on_trial=lambda _: bar.advance(), study=study)
+            # stop: a Ctrl-C that Python dropped (see batch.ctrl_c) ends the study at the next
+            # finished run, its unfinished trials failed
+            run_study(spec, engine, args.trials, on_trial=lambda _: bar.advance(), stop=stop,
+                      study=study)
         except KeyboardInterrupt:
             interrupted = True
+        interrupted = interrupted or stop.is_set()
     results = study_results(spec, study)
     front = pareto_front(results)
     write_outputs(out, spec, results, front, base)
