@@ -44,6 +44,14 @@ def completed(out: Path, log: Path) -> int:
     return sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials_of(out))
 
 
+def short_spec(spiral_cfg: config.RunConfig, seed: int) -> tune.TuneSpec:
+    """An in-memory study of the spiral's SMC gains on 6 s runs."""
+    return tune.TuneSpec(
+        presets=(("spiral", config.dumps(config.with_values(spiral_cfg,
+                                                            {"sim.duration": 6.0}))),),
+        params=tuple(tune.search_ranges(["smc.k"])), seed=seed)
+
+
 @pytest.fixture(scope="module")
 def study12(tmp_path_factory: pytest.TempPathFactory
             ) -> tuple[Path, subprocess.CompletedProcess[str]]:
@@ -160,10 +168,7 @@ def test_a_trial_killed_between_two_suggestions_resumes_with_all_its_fields(
         spiral_cfg: config.RunConfig, tmp_path: Path) -> None:
     """SIGKILL can land after the first of a trial's suggestions is stored and before the
     rest are: the resumed trial keeps the stored value and samples the missing ones."""
-    spec = tune.TuneSpec(
-        presets=(("spiral", config.dumps(config.with_values(spiral_cfg,
-                                                            {"sim.duration": 6.0}))),),
-        params=tuple(tune.search_ranges(["smc.k"])), seed=5)
+    spec = short_spec(spiral_cfg, seed=5)
     study = tune.open_study(spec)
     start, partial = study.ask(), study.ask()  # the enqueued start values, then a sampled one
     first = spec.params[0]
@@ -191,10 +196,7 @@ def test_a_trial_killed_between_two_suggestions_resumes_with_all_its_fields(
 def test_ctrl_c_inside_ask_leaves_no_trial_running(spiral_cfg: config.RunConfig) -> None:
     """The interrupt can land after ``study.ask()`` has stored a trial and before it returns
     (the sampler runs in between): that trial is failed too, not left for a resume."""
-    spec = tune.TuneSpec(
-        presets=(("spiral", config.dumps(config.with_values(spiral_cfg,
-                                                            {"sim.duration": 6.0}))),),
-        params=tuple(tune.search_ranges(["smc.k"])), seed=2)
+    spec = short_spec(spiral_cfg, seed=2)
     study = tune.open_study(spec)
     calls = {"n": 0}
     before_trial = study.sampler.before_trial
@@ -257,10 +259,7 @@ def test_objective_metrics_are_the_runs_numeric_metrics(spiral_cfg: config.RunCo
 
 
 def test_run_study_in_a_thread_reports_trials_and_stops(spiral_cfg: config.RunConfig) -> None:
-    spec = tune.TuneSpec(
-        presets=(("spiral", config.dumps(config.with_values(spiral_cfg,
-                                                            {"sim.duration": 6.0}))),),
-        params=tuple(tune.search_ranges(["smc.k"])), seed=3)
+    spec = short_spec(spiral_cfg, seed=3)
     stop = threading.Event()
     seen: list[tune.TrialResult] = []
 

@@ -308,14 +308,12 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
                     on_trial(result)
     finally:
         # A batch that did not finish (stop, Ctrl-C, an error) is failed, not left running:
-        # only a killed driver leaves trials to resume.
-        for t in batch:
-            with contextlib.suppress(Exception):  # already told
-                study.tell(t, state=optuna.trial.TrialState.FAIL)
-        # A Ctrl-C inside study.ask() (after the trial is stored, while the sampler runs) leaves
-        # a trial no batch holds yet. Like resuming, this assumes one driver per study.
+        # only a killed driver leaves trials to resume. So is a trial that a Ctrl-C inside
+        # study.ask() (stored, its sampler still running) left in no batch: every trial this
+        # call numbered. Like resuming, this assumes one driver per study.
+        ours = {t.number for t in batch}
         for ft in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-            if ft.number >= first_new:
+            if ft.number in ours or ft.number >= first_new:
                 with contextlib.suppress(Exception):
                     study.tell(ft.number, state=optuna.trial.TrialState.FAIL)
     return finished

@@ -164,8 +164,9 @@ def path_segments(points: Array, tol: float = REFERENCE_TOLERANCE) -> Array:
     For the reference path, which changes only with the config. Each segment costs every frame
     of the page, drawn or not: with software WebGL, a buffer padded to the longest path
     (4 000 points) held the page at 13 frames/s with the paper's 30 s spiral and plot redraws
-    stubbed out, its 599 sampled segments at 20, none at 34; the spiral drawn within 2 mm takes
-    about a fifth of them. A new size costs one geometry rebuild, once per config change.
+    stubbed out, its 599 sampled segments at 20, no reference (and no trail) at 34; the spiral
+    drawn within 2 mm takes about a quarter of them. A new size costs one geometry rebuild,
+    once per config change.
     """
     kept = np.asarray(points)[simplify(points, tol)]
     return polyline_segments(kept, max(1, len(kept) - 1))
