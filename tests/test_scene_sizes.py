@@ -83,3 +83,21 @@ def test_the_reference_is_drawn_unpadded_within_tolerance_of_its_path() -> None:
             assert distance_to_polyline(path, vertices).max() <= scene.REFERENCE_TOLERANCE + 1e-6
     finally:
         dash.stop()
+
+
+def test_the_surface_grid_is_lines_at_z0_a_metre_apart_darker_every_five() -> None:
+    """The sea-surface grid, drawn as line segments (viser's grid plane shades every pixel it
+    covers): 41 lines each way over the 40 m square, on z = 0, one colour per line."""
+    segments, colors = scene.surface_grid()
+    assert segments.shape == colors.shape == (82, 2, 3) and colors.dtype == np.uint8
+    assert np.all(segments[..., 2] == 0.0) and np.abs(segments).max() == 20.0
+    for axis in (0, 1):  # lines along x (y constant), then along y (x constant)
+        lines = segments[41 * axis: 41 * (axis + 1)]
+        across = lines[:, 0, 1 - axis]
+        np.testing.assert_array_equal(lines[:, 1, 1 - axis], across)  # axis-aligned
+        np.testing.assert_array_equal(across, np.arange(-20.0, 21.0))
+        np.testing.assert_array_equal(lines[:, :, axis], [[-20.0, 20.0]] * 41)  # whole width
+        dark = colors[41 * axis: 41 * (axis + 1), 0, 0] == scene.SECTION_GREY[0]
+        np.testing.assert_array_equal(across[dark], np.arange(-20.0, 21.0, 5.0))
+    np.testing.assert_array_equal(colors[:, 0], colors[:, 1])
+    assert set(map(tuple, colors[:, 0])) == {scene.CELL_GREY, scene.SECTION_GREY}

@@ -11,7 +11,8 @@ arrow; the five thrusters as arrows along their force, scaled by the demanded no
 and coloured green -> amber -> red as |T| approaches and passes 1 (a dead thruster dark grey, a
 weakened one faded towards grey by the thrust it has lost); the full reference path
 (grey), the travelled trail (blue), the MPC predicted path (orange, dashed, with sample dots),
-the current reference point (red); optionally a comparison ghost (purple) with its trail.
+the current reference point (red); optionally a comparison ghost (purple) with its trail; the
+sea surface (z = 0) as a grid of lines; north, east and down arrows at the origin.
 """
 
 from __future__ import annotations
@@ -119,6 +120,31 @@ def polyline_segments(points: Array, capacity: int, dashed: bool = False) -> Arr
     seg = seg[-capacity:]
     out[: len(seg)] = seg
     return out
+
+
+SURFACE_HALF_WIDTH, SURFACE_CELL, SURFACE_SECTION = 20.0, 1.0, 5.0
+"""The sea-surface grid (m): a 40 m square at z = 0, a line every metre, darker every 5 m."""
+CELL_GREY, SECTION_GREY = (200, 200, 200), (140, 140, 140)
+
+
+def surface_grid(half: float = SURFACE_HALF_WIDTH, cell: float = SURFACE_CELL,
+                 section: float = SURFACE_SECTION) -> tuple[Array, Array]:
+    """Segments (n, 2, 3) float32 and their colours (n, 2, 3) uint8 of the z = 0 grid.
+
+    Lines, not viser's grid plane: the plane shades every pixel it covers, which in a
+    software-rendered page (no GPU: headless browsers, remote desktops) cost a fifth to a
+    quarter of each 3D frame, about twice what the same lines cost (docs/performance.md).
+    Symmetric about the origin, so the same in model (NED) and display (ENU) coordinates.
+    """
+    k = np.arange(-round(half / cell), round(half / cell) + 1)  # line number from the origin
+    at, zero, end = (k * cell).astype(np.float32), np.zeros(len(k), np.float32), np.float32(half)
+    along_x = np.stack([np.stack([zero - end, at, zero], axis=1),
+                        np.stack([zero + end, at, zero], axis=1)], axis=1)
+    segments = np.concatenate([along_x, along_x[:, :, [1, 0, 2]]])  # and the same along y
+    is_section = np.tile(k % round(section / cell) == 0, 2)
+    colors = np.where(is_section[:, None, None], np.array(SECTION_GREY, dtype=np.uint8),
+                      np.array(CELL_GREY, dtype=np.uint8))
+    return segments, np.broadcast_to(colors, segments.shape).astype(np.uint8)
 
 
 REFERENCE_TOLERANCE = 0.002
@@ -267,8 +293,8 @@ class SceneView:
         # No shadows: they mean nothing under water and triple the cost of a software-rendered
         # frame (headless browsers, remote desktops).
         scene.configure_default_lights(enabled=True, cast_shadow=False)
-        scene.add_grid("/surface", width=40.0, height=40.0, cell_size=1.0, section_size=5.0,
-                       plane="xy", fade_distance=60.0, shadow_opacity=0.0)
+        scene.add_line_segments("/surface", *surface_grid(), thickness=1.0,
+                                thickness_units="screen")
         self._axes(scene)
         # Sized to each path when it is set (see update), not to a fixed buffer.
         self.reference = scene.add_line_segments(
