@@ -3,9 +3,9 @@
 Threads: the runner's simulation thread; viser's own threads (websocket, callback pool); and
 the render loop (the main thread under ``serve_forever``, a helper thread under ``start``). The
 render loop reads the runner's latest snapshot, commits settled GUI edits, moves the scene at
-~30 Hz inside short ``server.atomic()`` blocks and refreshes one plot at a time so that each
-refreshes at ``plot_hz``. Several browsers share one simulation and one set of widgets; a browser
-that leaves changes nothing.
+~30 Hz inside short ``server.atomic()`` blocks and refreshes every plot together at ``plot_hz``
+(one batch, so that a browser draws them in one frame). Several browsers share one simulation
+and one set of widgets; a browser that leaves changes nothing.
 """
 
 from __future__ import annotations
@@ -171,7 +171,6 @@ class Dashboard:
 
     def _render_loop(self) -> None:
         self._next_plot = time.monotonic()
-        self._turn = 0
         self._last_status = 0.0
         last_error = ""
         while not self._stop.is_set():
@@ -186,7 +185,7 @@ class Dashboard:
             self._stop.wait(max(0.0, self.scene_period - (time.monotonic() - start)))
 
     def _tick(self, start: float) -> None:
-        """One render-loop turn: edits, notices, scene, at most one plot, the status."""
+        """One render-loop turn: edits, notices, scene, the plots at ``plot_hz``, the status."""
         snap = self.runner.snapshot()
         self.panels.tick(snap, start)
         for notice in self.runner.drain_notices():
@@ -198,13 +197,16 @@ class Dashboard:
         self.scene.update(snap)
         self.tune.tick(snap, start)
         if start >= self._next_plot:
-            # One plot per turn: the cost is spread out and each refreshes at plot_hz.
-            keys = list(PLOTS)
-            self._refresh_plot(keys[self._turn % len(keys)], snap)
-            self._turn += 1
+            # Every plot in one turn and one message batch, so that a page draws them all in one
+            # frame: a page whose frames come slower than the plots' period then still draws
+            # every refresh, where one plot per turn let two refreshes of a plot meet in a frame
+            # and lost one (docs/performance.md, "What limits the browser").
+            with self.server.atomic():
+                for key in PLOTS:
+                    self._refresh_plot(key, snap)
             # Fixed cadence (not "now + interval") so slow turns do not lower the rate; after a
             # long stall, start afresh instead of bursting.
-            self._next_plot = max(self._next_plot + self.plot_period / len(keys), start - 0.5)
+            self._next_plot = max(self._next_plot + self.plot_period, start - 0.5)
         if start - self._last_status >= 0.25:
             self._last_status = start
             text = status_markdown(snap)
