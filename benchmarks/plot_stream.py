@@ -7,7 +7,9 @@ the dashboard runs the spiral at x1 in a child process (``python -m benchmarks.p
 counts, over a window:
 
 - each plot's ``plotly_afterplot`` events on each page (listeners installed in the page): its
-  redraws per second;
+  redraws per second, as the redraws after its last one before the window over the time from
+  that one to its last one in the window (a plain count over the window, off by up to one
+  redraw at each edge, is reported beside it);
 - the page's animation frames per second (``requestAnimationFrame``): is the page saturated?
   and the synchronous time of each ``Plotly.react`` call (viser's client redraws a plot with
   it), per call and as a share of the page's time;
@@ -68,6 +70,7 @@ VIEWPORT = {"width": 1280, "height": 800}
 COUNTER_JS = """() => {
   if (window.__redraws) return;
   window.__redraws = {};  // plot title -> plotly_afterplot events
+  window.__last = {};  // plot title -> performance.now() of its latest plotly_afterplot
   window.__frames = 0;
   window.__react = [0, 0];  // Plotly.react calls, their synchronous time (ms)
   const wrap = () => {
@@ -89,14 +92,17 @@ COUNTER_JS = """() => {
     if (gd.__counted || typeof gd.on !== 'function' || !title) return;
     gd.__counted = true;
     window.__redraws[title] = window.__redraws[title] || 0;
-    gd.on('plotly_afterplot', () => { window.__redraws[title]++; });
+    gd.on('plotly_afterplot', () => {
+      window.__redraws[title]++;
+      window.__last[title] = performance.now();
+    });
   });
   wrap();
   attach();
   setInterval(() => { wrap(); attach(); }, 250);
 }"""
 READ_JS = ("() => [Object.assign({}, window.__redraws), window.__frames, "
-           "window.__react.slice(), performance.now()]")
+           "window.__react.slice(), performance.now(), Object.assign({}, window.__last)]")
 STUB_JS = "() => { window.Plotly.react = () => Promise.resolve(); }"
 
 
@@ -182,8 +188,13 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
                 ctx.close()
         child.stop()
     spans = [(b[3] - a[3]) / 1e3 for a, b in zip(r0, r1, strict=True)]  # s, per page
-    rates = [(b[0][t] - a[0][t]) / span for a, b, span in zip(r0, r1, spans, strict=True)
-             for t in titles]
+    # A count over a fixed window is off by up to one redraw at each edge (+-0.07/s over 15 s,
+    # whatever the page does); the redraws after the last one before the window, over the time
+    # from it to the last one in the window, are not.
+    counted = [(b[0][t] - a[0][t]) / span for a, b, span in zip(r0, r1, spans, strict=True)
+               for t in titles]
+    rates = [(b[0][t] - a[0][t]) / ((b[4][t] - a[4][t]) / 1e3) if b[0][t] > a[0][t] else 0.0
+             for a, b in zip(r0, r1, strict=True) for t in titles]
     frames = [(b[1] - a[1]) / span for a, b, span in zip(r0, r1, spans, strict=True)]
     calls = sum(b[2][0] - a[2][0] for a, b in zip(r0, r1, strict=True))
     react_ms = sum(b[2][1] - a[2][1] for a, b in zip(r0, r1, strict=True))
@@ -194,6 +205,7 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
     return {**row, "status": "measured",
             "redraws_min": None if stubbed else min(rates),
             "redraws_mean": None if stubbed else float(np.mean(rates)),
+            "counted_min": None if stubbed else min(counted),
             "page_fps": float(np.mean(frames)),
             "react_ms": react_ms / calls if calls else None,
             "react_share": react_ms / 1e3 / sum(spans),
@@ -261,6 +273,7 @@ def ratios(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 COLUMNS = [("path", "plot path"), ("pages", "pages"), ("rep", "rep"),
            ("redraws_min", "redraws/s, slowest plot"), ("redraws_mean", "redraws/s, mean"),
+           ("counted_min", "redraws in the window / s, slowest plot"),
            ("page_fps", "page frames/s"), ("react_ms", "Plotly.react ms"),
            ("react_share", "page time in Plotly.react"), ("server_cpu", "server CPU (of one core)"),
            ("browsers_cpu", "browsers CPU (cores)"), ("refresh_median_ms", "refresh median ms"),
