@@ -176,3 +176,47 @@ def test_unknown_plot_path_is_rejected_by_name() -> None:
 
     with pytest.raises(ValueError, match="plot_path must be one of stream, figure"):
         Dashboard(RunConfig(), port=0, plot_path="svg")
+
+
+def test_the_render_loop_refreshes_every_plot_together_in_one_atomic_batch() -> None:
+    """At plot_hz every live plot is refreshed in the same render-loop turn, inside one
+    ``server.atomic()`` block (one message batch: a browser draws them all in one frame), and
+    the next refresh is one period later; turns in between refresh none."""
+    from contextlib import contextmanager
+
+    from support import poll
+
+    from uuv_dash.config import RunConfig
+    from uuv_dash.dashboard.server import PLOTS, Dashboard
+
+    dash = Dashboard(RunConfig(), port=0, playing=False)
+    dash.runner.start()  # no render loop: the test turns it by hand
+    try:
+        poll("a first snapshot", lambda: dash.runner.snapshot().seq >= 0)
+        atomic, depth, refreshed = dash.server.atomic, [0], []
+
+        @contextmanager
+        def counted():
+            depth[0] += 1
+            with atomic():
+                yield
+            depth[0] -= 1
+
+        refresh = dash._refresh_plot
+        dash.server.atomic = counted  # type: ignore[method-assign]
+        dash._refresh_plot = lambda key, s: (refreshed.append((key, depth[0])),  # type: ignore
+                                             refresh(key, s))
+        dash.server.get_clients = lambda: {0: object()}  # type: ignore[method-assign]
+        dash._frame_cameras = lambda s: None  # type: ignore[method-assign]
+        dash._next_plot, dash._last_status = 100.0, 100.0
+        dash._tick(100.0)
+        assert refreshed == [(key, 1) for key in PLOTS]  # all five, each inside the block
+        assert all(dash._plot_seq[key] == dash.runner.snapshot().seq for key in PLOTS)
+        assert dash._next_plot == pytest.approx(100.0 + dash.plot_period)
+        refreshed.clear()
+        dash._tick(100.0 + 0.5 * dash.plot_period)
+        assert refreshed == []
+        dash._tick(100.0 + dash.plot_period)
+        assert [key for key, _ in refreshed] == list(PLOTS)
+    finally:
+        dash.stop()
