@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -214,6 +215,62 @@ def test_ctrl_c_inside_ask_leaves_no_trial_running(spiral_cfg: config.RunConfig)
     assert states == [optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL]
 
 
+def test_ctrl_c_inside_the_first_ask_fails_the_queued_trial_it_started(
+        spiral_cfg: config.RunConfig) -> None:
+    """A new study queues the preset's values as trial 0 (WAITING) before ``run_study`` counts
+    the trials; the first ``ask()`` starts that one. Interrupted there, it is failed too."""
+    spec = short_spec(spiral_cfg, seed=3)
+    study = tune.open_study(spec)
+    assert [t.state for t in study.get_trials()] == [optuna.trial.TrialState.WAITING]
+
+    def interrupted(st: Any, trial: Any) -> None:
+        raise KeyboardInterrupt
+
+    study.sampler.before_trial = interrupted  # type: ignore[method-assign]
+    with batch.LocalEngine(1) as engine, pytest.raises(KeyboardInterrupt):
+        tune.run_study(spec, engine, 5, study=study)
+    assert [t.state for t in study.get_trials()] == [optuna.trial.TrialState.FAIL]
+
+
+@pytest.mark.parametrize("stored", [True, False])
+def test_a_trial_this_session_cannot_tell_is_failed_through_a_new_connection(
+        spiral_cfg: config.RunConfig, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        stored: bool) -> None:
+    """An interrupt inside a storage write can leave the study's session unusable: the clean-up
+    then tells the trial through a new connection to the same storage; with no storage to
+    reconnect to, it names the trial on stderr."""
+    storage = f"sqlite:///{tmp_path / 'study.db'}" if stored else None
+    spec = replace(short_spec(spiral_cfg, seed=4), storage=storage)
+    study = tune.open_study(spec)
+    tell, before_trial, calls = study.tell, study.sampler.before_trial, {"n": 0}
+
+    def broken(*args: Any, **kwargs: Any) -> Any:
+        if kwargs.get("state") == optuna.trial.TrialState.FAIL:
+            raise optuna.exceptions.StorageInternalError("the session is gone")
+        return tell(*args, **kwargs)
+
+    def interrupted(st: Any, trial: Any) -> None:
+        calls["n"] += 1
+        if calls["n"] == 2:  # trial 1 is RUNNING when the signal lands
+            raise KeyboardInterrupt
+        before_trial(st, trial)
+
+    study.tell = broken  # type: ignore[method-assign]
+    study.sampler.before_trial = interrupted  # type: ignore[method-assign]
+    with batch.LocalEngine(1) as engine, pytest.raises(KeyboardInterrupt):
+        tune.run_study(spec, engine, 5, study=study)
+    err = capsys.readouterr().err
+    if stored:
+        again = optuna.load_study(study_name=spec.study_name, storage=storage)
+        assert [t.state for t in again.get_trials()] == [optuna.trial.TrialState.COMPLETE,
+                                                        optuna.trial.TrialState.FAIL]
+        assert "warning" not in err
+    else:
+        assert [t.state for t in study.get_trials()] == [optuna.trial.TrialState.COMPLETE,
+                                                        optuna.trial.TrialState.RUNNING]
+        assert "could not mark trial(s) 1 as failed" in err and "runs them again" in err
+
+
 @pytest.mark.parametrize(("args", "names"), [
     (["--params", "mpc.zz"], "mpc.zz"),
     (["--params", "smc.command_hold"], "smc.command_hold"),
@@ -305,6 +362,7 @@ def test_ctrl_c_writes_the_front_of_the_finished_trials(tmp_path: Path) -> None:
     trials = trials_of(out)
     complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert 2 <= doc["trials_complete"] == len(complete) < n
-    assert all(t.state != optuna.trial.TrialState.RUNNING for t in trials)  # none left open
+    assert all(t.state != optuna.trial.TrialState.RUNNING for t in trials), (  # none open
+        [(t.number, t.state.name) for t in trials], log.read_text())
     assert doc["pareto"] and all((out / f).exists() for e in doc["pareto"]
                                  for f in e["configs"].values())

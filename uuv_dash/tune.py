@@ -20,7 +20,6 @@ killed driver left running are evaluated again first.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import io
 import json
@@ -287,7 +286,11 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
     stop = stop or threading.Event()
     running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
     resumed = [optuna.Trial(study, ft._trial_id) for ft in running]
-    first_new = len(study.get_trials(deepcopy=False))  # trials numbered from here are this call's
+    # Trials numbered from here are this call's: the next new one, or a queued (WAITING) one that
+    # ask() will start (the preset's values are queued when the study is created).
+    first_new = min([t.number for t in study.get_trials(
+        deepcopy=False, states=(optuna.trial.TrialState.WAITING,))]
+        + [len(study.get_trials(deepcopy=False))])
     finished: list[TrialResult] = []
     new = 0
     batch: list[optuna.Trial] = []
@@ -312,11 +315,42 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
         # study.ask() (stored, its sampler still running) left in no batch: every trial this
         # call numbered. Like resuming, this assumes one driver per study.
         ours = {t.number for t in batch}
-        for ft in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-            if ft.number in ours or ft.number >= first_new:
-                with contextlib.suppress(Exception):
-                    study.tell(ft.number, state=optuna.trial.TrialState.FAIL)
+        _fail_running(spec, study, lambda n: n in ours or n >= first_new)
     return finished
+
+
+def _fail_running(spec: TuneSpec, study: optuna.Study, ours: Callable[[int], bool]) -> None:
+    """Tell every RUNNING trial whose number ``ours`` accepts as failed.
+
+    An interrupt can land inside a storage write and leave this study's session unusable; a
+    trial it cannot tell is told through a new connection to the same storage, and one that
+    still cannot be told is named on stderr (a later run of the study re-runs it).
+    """
+    import optuna
+
+    fail = optuna.trial.TrialState.FAIL
+    left = []
+    for ft in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        if ours(ft.number):
+            try:
+                study.tell(ft.number, state=fail, skip_if_finished=True)
+            except Exception:  # retried below, then reported
+                left.append(ft.number)
+    if not left:
+        return
+    errors = []
+    if spec.storage:
+        try:
+            fresh = optuna.load_study(study_name=spec.study_name, storage=spec.storage)
+            for number in list(left):
+                fresh.tell(number, state=fail, skip_if_finished=True)
+                left.remove(number)
+        except Exception as err:  # reported below
+            errors.append(f"{type(err).__name__}: {err}")
+    if left:
+        print(f"warning: could not mark trial(s) {', '.join(map(str, left))} as failed "
+              f"({'; '.join(errors) or 'no storage to reconnect to'}); a later run of this "
+              "study runs them again", file=sys.stderr)
 
 
 def _run_batch(spec: TuneSpec, engine: Engine, study: optuna.Study, batch: list[optuna.Trial],
