@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from support import poll
 
 from uuv_dash import batch, config
 from uuv_dash.metrics import json_safe, metrics
@@ -197,3 +198,21 @@ def test_ctrl_c_is_seen_even_when_python_drops_the_keyboardinterrupt(
         m.setattr(signal, "getsignal", lambda s: signal.SIG_IGN)
         with batch.ctrl_c() as stop:
             assert not stop.is_set()
+
+
+def test_graceful_ctrl_c_only_asks_to_stop_the_first_time() -> None:
+    """``ctrl_c(graceful=True)`` (the tuner's): the first SIGINT sets the event and raises
+    nothing (the command ends at its next look, and no interrupt lands inside a storage write);
+    a second raises KeyboardInterrupt."""
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with batch.ctrl_c(graceful=True) as stop:
+            os.kill(os.getpid(), signal.SIGINT)
+            poll("the first SIGINT handled", stop.is_set)
+            with pytest.raises(KeyboardInterrupt):
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(10_000_000):  # the handler runs at one of these bytecodes
+                    pass
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)

@@ -59,15 +59,16 @@ def worker_init() -> None:
 
 
 @contextlib.contextmanager
-def ctrl_c() -> Iterator[threading.Event]:
+def ctrl_c(graceful: bool = False) -> Iterator[threading.Event]:
     """A Ctrl-C that cannot be lost: the event it yields is set by every SIGINT.
 
     Python raises KeyboardInterrupt wherever the main thread happens to be; raised inside a
     finaliser or a weakref callback of a garbage-collection pass (SQLAlchemy, under Optuna's
     storage, has such callbacks) it is printed and dropped, and a long sweep or study ran on to
     its end. The handler raises it as before and also sets the event, which the command looks
-    at after every result. Outside the main thread, or with SIGINT ignored (a background job
-    inherits that, and is not for Ctrl-C), nothing is installed.
+    at after every result. ``graceful``: the first SIGINT only sets the event (the command ends
+    at its next look), a second raises. Outside the main thread, or with SIGINT ignored (a
+    background job inherits that, and is not for Ctrl-C), nothing is installed.
     """
     stop = threading.Event()
     if (threading.current_thread() is not threading.main_thread()
@@ -76,8 +77,10 @@ def ctrl_c() -> Iterator[threading.Event]:
         return
 
     def handler(signum: int, frame: Any) -> None:
+        first = not stop.is_set()
         stop.set()
-        raise KeyboardInterrupt
+        if not (graceful and first):
+            raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGINT, handler)
     try:

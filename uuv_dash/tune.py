@@ -322,35 +322,40 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
 def _fail_running(spec: TuneSpec, study: optuna.Study, ours: Callable[[int], bool]) -> None:
     """Tell every RUNNING trial whose number ``ours`` accepts as failed.
 
-    An interrupt can land inside a storage write and leave this study's session unusable; a
-    trial it cannot tell is told through a new connection to the same storage, and one that
-    still cannot be told is named on stderr (a later run of the study re-runs it).
+    An interrupt that lands inside a storage write can leave the study's connection unusable,
+    or SQLite's file locked for a while: a trial that cannot be told is retried through a new
+    connection to the storage, and one that still cannot be told is named on stderr (a later
+    run of the study runs it again).
     """
     import optuna
 
     fail = optuna.trial.TrialState.FAIL
-    left = []
-    for ft in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        if ours(ft.number):
+    running = [ft.number for ft in study.get_trials(
+        deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)) if ours(ft.number)]
+    errors: list[str] = []
+
+    def tell_all(target: optuna.Study, numbers: list[int]) -> list[int]:
+        left = []
+        for number in numbers:
             try:
-                study.tell(ft.number, state=fail, skip_if_finished=True)
-            except Exception:  # retried below, then reported
-                left.append(ft.number)
-    if not left:
-        return
-    errors = []
-    if spec.storage:
+                target.tell(number, state=fail, skip_if_finished=True)
+            except Exception as err:  # retried below, then reported
+                cause = err.__cause__ or err
+                errors.append(f"{type(cause).__name__}: {cause}")
+                left.append(number)
+        return left
+
+    left = tell_all(study, running)
+    if left and spec.storage:
         try:
-            fresh = optuna.load_study(study_name=spec.study_name, storage=spec.storage)
-            for number in list(left):
-                fresh.tell(number, state=fail, skip_if_finished=True)
-                left.remove(number)
+            left = tell_all(optuna.load_study(study_name=spec.study_name, storage=spec.storage),
+                            left)
         except Exception as err:  # reported below
             errors.append(f"{type(err).__name__}: {err}")
     if left:
         print(f"warning: could not mark trial(s) {', '.join(map(str, left))} as failed "
-              f"({'; '.join(errors) or 'no storage to reconnect to'}); a later run of this "
-              "study runs them again", file=sys.stderr)
+              f"({errors[-1] if errors else 'no storage to reconnect to'}); a later run of "
+              "this study runs them again", file=sys.stderr)
 
 
 def _run_batch(spec: TuneSpec, engine: Engine, study: optuna.Study, batch: list[optuna.Trial],
@@ -558,11 +563,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
     base: dict[str, Any] | None = None
     resumed = sum(t.state.name == "RUNNING" for t in study.get_trials(deepcopy=False))
     with make_engine(args.engine, args.workers, args.scheduler) as engine, \
-            Progress(args.trials + resumed, f"tune {spec.study_name}") as bar, ctrl_c() as stop:
+            Progress(args.trials + resumed, f"tune {spec.study_name}") as bar, \
+            ctrl_c(graceful=True) as stop:
         try:
             base = baseline(spec, engine)
-            # stop: a Ctrl-C that Python dropped (see batch.ctrl_c) ends the study at the next
-            # finished run, its unfinished trials failed
+            # stop: the first Ctrl-C ends the study at the next finished run, its unfinished
+            # trials failed; an interrupt raised anywhere could land inside a storage write and
+            # leave SQLite's file locked against the clean-up (a second Ctrl-C still does)
             run_study(spec, engine, args.trials, on_trial=lambda _: bar.advance(), stop=stop,
                       study=study)
         except KeyboardInterrupt:
