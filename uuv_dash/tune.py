@@ -284,13 +284,12 @@ def run_study(spec: TuneSpec, engine: Engine, trials: int,
 
     study = study or open_study(spec)
     stop = stop or threading.Event()
-    running = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,))
-    resumed = [optuna.Trial(study, ft._trial_id) for ft in running]
+    state = optuna.trial.TrialState
+    existing = study.get_trials(deepcopy=False)
+    resumed = [optuna.Trial(study, ft._trial_id) for ft in existing if ft.state == state.RUNNING]
     # Trials numbered from here are this call's: the next new one, or a queued (WAITING) one that
     # ask() will start (the preset's values are queued when the study is created).
-    first_new = min([t.number for t in study.get_trials(
-        deepcopy=False, states=(optuna.trial.TrialState.WAITING,))]
-        + [len(study.get_trials(deepcopy=False))])
+    first_new = min([ft.number for ft in existing if ft.state == state.WAITING] + [len(existing)])
     finished: list[TrialResult] = []
     new = 0
     batch: list[optuna.Trial] = []
