@@ -396,12 +396,13 @@ def fill_force(fig: go.Figure, snap: Snapshot) -> go.Figure:
 
 PLOTS: dict[str, tuple[Callable[[], go.Figure], Callable[[Snapshot], Frame]]] = {
     "thrust": (new_thrust, thrust_frame),
-    "velocity": (new_velocity, velocity_frame),
     "jump": (new_jump, jump_frame),
+    "velocity": (new_velocity, velocity_frame),
     "error": (new_error, error_frame),
     "force": (new_force, force_frame),
 }
-"""Plot key -> (builder, frame of a snapshot), in display order."""
+"""Plot key -> (builder, frame of a snapshot), in display order (thrust and speed jump first:
+the two in view without scrolling)."""
 
 
 def thrust_figure(snap: Snapshot) -> go.Figure:

@@ -331,20 +331,13 @@ class SceneView:
         self.ghost.frame.visible = visible
         self.ghost_trail.set_visible(visible)
 
-    def camera_for(self, snap: Snapshot) -> tuple[Array, Array]:
-        """A (position, look_at) pair (display coordinates) framing the first minute of the path.
-
-        (All of a long run's path would make the vehicle a dot.) The path is sampled evenly
-        from t = 0 to the duration.
-        """
-        path = snap.reference_path
-        k = max(2, int(np.ceil(len(path) * min(1.0, 60.0 / snap.cfg.sim.duration))))
-        start = np.asarray(snap.cfg.initial_state.eta[:3])[None]
-        pts = to_display(np.vstack([path[:k], start]))
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        centre = (lo + hi) / 2.0
-        size = max(float(np.max(hi - lo)), 2.0)
-        return centre + np.array([-0.9, -1.3, 0.9]) * size, centre
+    @staticmethod
+    def framed_points(snap: Snapshot) -> Array:
+        """(n, 3) display points a framing camera must show: the whole reference path (sampled
+        evenly from t = 0 to the duration) and the vehicle where it is now."""
+        main = snap.main
+        vehicle = main.eta_now[:3] if main.steps else snap.cfg.initial_state.eta[:3]
+        return to_display(np.vstack([snap.reference_path, np.asarray(vehicle)[None]]))
 
     def update(self, snap: Snapshot) -> None:
         """Move everything to ``snap`` (a few small messages inside one atomic block)."""

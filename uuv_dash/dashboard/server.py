@@ -10,6 +10,7 @@ and one set of widgets; a browser that leaves changes nothing.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import threading
 import time
@@ -17,11 +18,12 @@ import traceback
 from collections import deque
 from pathlib import Path
 
+import numpy as np
 import plotly.graph_objects as go
 import viser
 
 from uuv_dash.config import RunConfig
-from uuv_dash.dashboard import loop_safe
+from uuv_dash.dashboard import camera, loop_safe
 from uuv_dash.dashboard.panels import Panels, notify
 from uuv_dash.dashboard.plots import PLOTS, fill
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
@@ -90,7 +92,7 @@ class Dashboard:
         """Recent plot refresh times in the render loop (frame, serialise, queue), ms."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._framed_reference: object = None
+        self._framed: tuple[int, int, object] | None = None
         self.render_errors = 0
         """Render-loop turns that raised (each distinct error is printed once)."""
 
@@ -110,15 +112,16 @@ class Dashboard:
         return self.server.get_port()
 
     def _build_plot_panel(self) -> None:
+        """The right panel: live plots in the first tab (in view at 1500 x 950 without
+        scrolling), the status with the whole-run preview table and the constraint activity in
+        the second."""
         gui = self.server.gui
         panel = gui.add_panel()
         snap = self.runner.snapshot()
-        with panel.add_tab("Status and plots", viser.Icon.CHART_LINE):
-            self.status = gui.add_markdown(status_markdown(snap))
-            self.tune.build_right(gui, snap.cfg.mpc.nc)
-            self.plots: dict[str, viser.GuiPlotlyHandle] = {}
-            self.live: dict[str, LivePlot] = {}
-            self.figures: dict[str, go.Figure] = {}
+        self.plots: dict[str, viser.GuiPlotlyHandle] = {}
+        self.live: dict[str, LivePlot] = {}
+        self.figures: dict[str, go.Figure] = {}
+        with panel.add_tab("Live plots", viser.Icon.CHART_LINE):
             for key, (new, frame) in PLOTS.items():
                 if self.plot_path == "stream":
                     live = LivePlot(gui, new(), aspect=PLOT_ASPECT[key], config=PLOT_CONFIG)
@@ -130,6 +133,9 @@ class Dashboard:
                     self.figures[key] = fig
                     self.plots[key] = gui.add_plotly(fig, aspect=PLOT_ASPECT[key],
                                                      config=PLOT_CONFIG)
+        with panel.add_tab("Status and preview", viser.Icon.TABLE):
+            self.status = gui.add_markdown(status_markdown(snap))
+            self.tune.build_right(gui, snap.cfg.mpc.nc)
         panel.dock_right()
         panel.set_width(480)
         self._plot_seq = {key: -1 for key in PLOTS}
@@ -165,9 +171,7 @@ class Dashboard:
     # --- render loop -----------------------------------------------------------------------------
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        position, look_at = self.scene.camera_for(self.runner.snapshot())
-        client.camera.position = position
-        client.camera.look_at = look_at
+        frame_camera(client, self.scene.framed_points(self.runner.snapshot()))
 
     def _render_loop(self) -> None:
         self._next_plot = time.monotonic()
@@ -227,14 +231,42 @@ class Dashboard:
         self._plot_seq[key] = snap.seq
 
     def _frame_cameras(self, snap: Snapshot) -> None:
-        """Point every camera at a new reference path (after a preset or config load)."""
-        ref = snap.cfg.reference
-        if self._framed_reference is None:
-            self._framed_reference = ref
-        if ref == self._framed_reference:
+        """Frame every camera on the whole path and the vehicle after a preset switch, a config
+        load or a new reference; otherwise leave the user's camera alone.
+
+        A load (preset, upload, trial) and a restarting edit both bump ``cfg_version`` and
+        ``run_id`` together; a replay from t = 0 (``Loop``) or a new comparison bumps only
+        ``run_id``, a hot edit only ``cfg_version``: neither moves the camera unless the
+        reference itself changed.
+        """
+        cfg = snap.cfg
+        key = (cfg.reference, cfg.sim.duration)
+        if self._framed is None:
+            self._framed = (snap.run_id, snap.cfg_version, key)
             return
-        self._framed_reference = ref
-        position, look_at = self.scene.camera_for(snap)
+        run_id, version, framed_key = self._framed
+        loaded = snap.run_id != run_id and snap.cfg_version != version
+        if not loaded and key == framed_key:
+            if snap.run_id != run_id or snap.cfg_version != version:
+                self._framed = (snap.run_id, snap.cfg_version, framed_key)
+            return
+        self._framed = (snap.run_id, snap.cfg_version, key)
+        points = self.scene.framed_points(snap)
         for client in list(self.server.get_clients().values()):
-            client.camera.position = position
-            client.camera.look_at = look_at
+            frame_camera(client, points)
+
+
+def frame_camera(client: viser.ClientHandle, points: np.ndarray) -> None:
+    """Point ``client``'s camera at ``points`` (display coordinates), with the field of view
+    and canvas aspect the page last reported (viser's defaults before it has)."""
+    try:
+        fov, aspect = float(client.camera.fov), float(client.camera.aspect)
+    except (AssertionError, ZeroDivisionError):  # no camera report from the page yet
+        fov, aspect = camera.DEFAULT_FOV, 1.0
+    if not (np.isfinite(fov) and np.isfinite(aspect)) or fov <= 0 or aspect <= 0:
+        fov, aspect = camera.DEFAULT_FOV, 1.0
+    position, look_at = camera.frame(points, fov, aspect)
+    with contextlib.suppress(Exception):  # a page that left meanwhile has no camera
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.position = position
+        client.camera.look_at = look_at

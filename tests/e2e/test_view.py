@@ -1,0 +1,133 @@
+"""The dashboard's view in real headless Chromium at 1500 x 950: the live plots in view without
+scrolling, the camera framing the path after a preset switch (and left alone otherwise).
+
+As in test_browser.py: a fresh in-process dashboard per test, conditions polled, never a fixed
+sleep; any page error fails the test.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from support import PATIENCE, holds, poll
+from test_browser import CHROMIUM, LOAD_MS, PRESETS, choose
+
+from uuv_dash import config
+from uuv_dash.dashboard import camera
+from uuv_dash.dashboard.files import load_preset
+from uuv_dash.dashboard.scene import to_display
+
+pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+pytestmark = [
+    pytest.mark.e2e,
+    pytest.mark.xdist_group("browser"),
+    pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
+]
+WIDE = {"width": 1500, "height": 950}
+POLYLINE_PRESETS = tuple(p.stem for p in sorted(PRESETS.glob("*.json"))
+                         if load_preset(PRESETS, p.stem).reference.kind == "waypoints")
+PLOT_RECT_JS = """(title) => {
+  // A live plot's box on the page, found by its title (plotly's or uPlot's).
+  for (const el of document.querySelectorAll('.js-plotly-plot, .uplot')) {
+    const t = el.querySelector('.gtitle, .u-title');
+    if (!t || !t.textContent.startsWith(title)) continue;
+    const r = el.getBoundingClientRect();
+    return {top: r.top, bottom: r.bottom, left: r.left, right: r.right,
+            width: r.width, height: r.height};
+  }
+  return null;
+}"""
+
+
+@pytest.fixture
+def dash() -> Iterator[Any]:
+    from uuv_dash.dashboard.server import Dashboard
+
+    cfg = config.with_values(load_preset(PRESETS, "spiral"), {"sim.duration": 600.0})
+    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
+                  scene_hz=10.0)
+    d.start()
+    yield d
+    d.stop()
+
+
+@pytest.fixture
+def page(browser: Any, dash: Any) -> Iterator[Any]:
+    context = browser.new_context(viewport=WIDE, accept_downloads=True)
+    context.set_default_timeout(PATIENCE * 1000)
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda err: errors.append(str(err)))
+    pg.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
+    pg.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
+    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
+    yield pg
+    context.close()
+    assert not errors, f"page errors: {errors}"
+
+
+def client_camera(dash: Any) -> Any:
+    return next(iter(dash.server.get_clients().values())).camera
+
+
+def test_live_plots_are_in_view_without_scrolling(page: Any, dash: Any) -> None:
+    for title in ("Normalised thrust", "Speed jump"):
+        rect = poll(f"the {title} plot drawn",
+                    lambda t=title: (r := page.evaluate(PLOT_RECT_JS, t)) and r["height"] > 100
+                    and r)
+        assert 0 <= rect["top"] and rect["bottom"] <= WIDE["height"], (title, rect)
+        assert 0 <= rect["left"] and rect["right"] <= WIDE["width"], (title, rect)
+    assert page.evaluate("() => window.scrollY") == 0
+
+
+def framed(dash: Any, points: np.ndarray) -> bool:
+    """The page's camera (as it reported it) looks at a point inside the path's box and shows
+    all of the box."""
+    cam = client_camera(dash)
+    try:
+        look_at, position = np.asarray(cam.look_at), np.asarray(cam.position)
+        fov, aspect = float(cam.fov), float(cam.aspect)
+    except (AssertionError, ZeroDivisionError):
+        return False
+    lo, hi = points.min(axis=0) - 1e-6, points.max(axis=0) + 1e-6
+    return bool(np.all(lo <= look_at) and np.all(look_at <= hi)
+                and camera.fits(camera.box_corners(points), position, look_at, fov, aspect))
+
+
+@pytest.mark.parametrize("preset", POLYLINE_PRESETS)
+def test_a_preset_switch_frames_the_whole_path(page: Any, dash: Any, preset: str) -> None:
+    assert POLYLINE_PRESETS  # polyline, polyline-current-step, sharp-turn
+    run_id = dash.runner.snapshot().run_id
+    choose(page, "Preset", preset)
+    snap = poll(f"the {preset} preset", lambda: (s := dash.runner.snapshot()).preset == preset
+                and s.run_id > run_id and s)
+    path = to_display(snap.reference_path)
+    poll(f"the camera to frame the {preset} path", lambda: framed(dash, path))
+
+
+def test_the_users_camera_is_kept_across_edits_and_replays(page: Any, dash: Any) -> None:
+    path = to_display(dash.runner.snapshot().reference_path)
+    poll("the first framing", lambda: framed(dash, path))
+    before = np.asarray(client_camera(dash).position).copy()
+    canvas = page.locator("canvas").first
+    box = canvas.bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx + 120, cy + 40, steps=8)
+    page.mouse.up()
+    moved = poll("the page to report the user's orbit",
+                 lambda: (p := np.asarray(client_camera(dash).position).copy()) is not None
+                 and np.linalg.norm(p - before) > 0.5 and (p,))[0]
+    dash.runner.propose({"mpc.q[0]": 31.0})  # a hot edit
+    poll("the edit applied", lambda: dash.runner.snapshot().cfg.mpc.q[0] == 31.0)
+    run_id = dash.runner.snapshot().run_id
+    dash.runner.reset()  # a reset (like a replay from t = 0) is not a new view either
+    poll("the reset", lambda: dash.runner.snapshot().run_id > run_id)
+    seq = dash.runner.snapshot().seq
+    poll("the render loop to see it", lambda: dash.runner.snapshot().seq > seq + 2)
+    holds("the user's camera kept",
+          lambda: np.allclose(client_camera(dash).position, moved, atol=1e-6), 1.0)
