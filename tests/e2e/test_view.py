@@ -78,8 +78,8 @@ def test_live_plots_are_in_view_without_scrolling(page: Any, dash: Any) -> None:
         rect = poll(f"the {title} plot drawn",
                     lambda t=title: (r := page.evaluate(PLOT_RECT_JS, t)) and r["height"] > 100
                     and r)
-        assert 0 <= rect["top"] and rect["bottom"] <= WIDE["height"], (title, rect)
-        assert 0 <= rect["left"] and rect["right"] <= WIDE["width"], (title, rect)
+        assert rect["top"] >= 0 and rect["bottom"] <= WIDE["height"], (title, rect)
+        assert rect["left"] >= 0 and rect["right"] <= WIDE["width"], (title, rect)
     assert page.evaluate("() => window.scrollY") == 0
 
 
