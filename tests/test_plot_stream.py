@@ -174,7 +174,7 @@ def test_unknown_plot_path_is_rejected_by_name() -> None:
     from uuv_dash.config import RunConfig
     from uuv_dash.dashboard.server import Dashboard
 
-    with pytest.raises(ValueError, match="plot_path must be one of stream, figure"):
+    with pytest.raises(ValueError, match="plot_path must be one of uplot, stream, figure"):
         Dashboard(RunConfig(), port=0, plot_path="svg")
 
 
@@ -189,7 +189,7 @@ def test_the_render_loop_refreshes_every_plot_together_in_one_atomic_batch() -> 
     from uuv_dash.config import RunConfig
     from uuv_dash.dashboard.server import PLOTS, Dashboard
 
-    dash = Dashboard(RunConfig(), port=0, playing=False)
+    dash = Dashboard(RunConfig(), port=0, playing=False, plot_path="stream")
     dash.runner.start()  # no render loop: the test turns it by hand
     try:
         poll("a first snapshot", lambda: dash.runner.snapshot().seq >= 0)

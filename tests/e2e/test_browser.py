@@ -94,10 +94,9 @@ def choose(page: Any, label: str, option: str) -> None:
 
 def test_page_shows_scene_plots_and_status(page: Any, dash: Any) -> None:
     poll("a 3D canvas", lambda: page.locator("canvas").count() >= 1)
-    poll("four plots", lambda: page.locator(".js-plotly-plot").count() >= 4)
-    poll("plot traces", lambda: page.locator(".js-plotly-plot .scatterlayer .trace").count() > 10)
+    poll("the live charts", lambda: page.locator(".uplot").count() >= len(dash.charts.handles))
     for title in ("Normalised thrust", "Velocity: command vs actual", "Speed jump",
-                  "Tracking error"):
+                  "Tracking error", "Force: demanded"):
         expect(page.get_by_text(title).first).to_be_attached()
     t0 = dash.runner.snapshot().t
     poll("sim time to advance", lambda: dash.runner.snapshot().t > t0 + 0.5)

@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 from support import PATIENCE, poll
 from test_browser import CHROMIUM, PRESETS, VIEWPORT, control_id
+from test_view import chart_lines
 
 from uuv_dash import config
 from uuv_dash.config import to_dict
@@ -67,7 +68,12 @@ def page(browser: Any, dash: Any) -> Iterator[Any]:
     context.close()
 
 
-def plot(page: Any, title: str, live: Any) -> dict[str, dict[str, Any]] | None:
+def plot(page: Any, title: str, dash: Any) -> dict[str, dict[str, Any]] | None:
+    """The lines of the page's live chart titled ``title``: label -> {n, finite, sum}."""
+    return chart_lines(page, dash, title)
+
+
+def plotly_plot(page: Any, title: str, live: Any) -> dict[str, dict[str, Any]] | None:
     """The traces of the page's plotly plot titled ``title``, by the keys of its stream
     ``live`` (the page has them in the stream's order): key -> {visible, n, nonzero}."""
     traces = page.evaluate(PLOT_JS, title)
@@ -119,10 +125,11 @@ def test_changing_r_u_changes_the_preview_table(page: Any, dash: Any) -> None:
     assert preview.cfg.mpc.r[0] == 2.0
     peak = abs(preview.metrics["peak_thrust_norm"][0])
     assert f"{peak:.3f}" in after
-    traces = poll("the dashed preview in the thrust plot",
-                  lambda: (p := plot(page, THRUST, dash.live["thrust"]))
-                  and p["preview T1"]["visible"] is not False and p["preview T1"]["n"] > 250 and p)
-    assert traces["baseline T1"]["visible"] is False
+    # The dashed preview over the whole live window (sampled at its times), no baseline yet.
+    lines = poll("the dashed preview in the thrust plot",
+                 lambda: (p := plot(page, THRUST, dash)) and p["T1 preview"]["n"] > 10
+                 and p["T1 preview"]["finite"] == p["T1 preview"]["n"] and p)
+    assert lines["T1 baseline"]["finite"] == 0
 
 
 def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Path) -> None:
@@ -143,10 +150,10 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Pat
     assert cells[2] == f"{abs(current.metrics['peak_thrust_norm'][0]):.3f}"
     assert cells[1] != cells[2]
     title = THRUST
-    poll("grey baseline traces in the page", lambda: (p := plot(page, title, dash.live["thrust"]))
-         and p["baseline T1"]["visible"] is not False and p["baseline T1"]["n"] > 250)
-    stream = dash.live["thrust"].stream
-    assert stream.trace("baseline T1")["y"] != stream.trace("preview T1")["y"]
+    lines = poll("grey baseline lines in the page",
+                 lambda: (p := plot(page, title, dash)) and p["T1 baseline"]["n"] > 10
+                 and p["T1 baseline"]["finite"] == p["T1 baseline"]["n"] and p)
+    assert lines["T1 baseline"]["sum"] != lines["T1 preview"]["sum"]
     with page.expect_download() as info:
         page.get_by_role("button", name="Export baseline", exact=True).click()
     path = tmp_path / "baseline.json"
@@ -155,8 +162,8 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Pat
     assert without_meta(config.loads(path.read_bytes())) == without_meta(pinned.cfg)
     page.get_by_role("button", name="Clear baseline", exact=True).click()
     poll("the baseline gone", lambda: dash.tune.baseline.get() is None)
-    poll("the baseline traces hidden", lambda: (p := plot(page, title, dash.live["thrust"]))
-         and p["baseline T1"]["visible"] is False)
+    poll("the baseline lines empty", lambda: (p := plot(page, title, dash))
+         and p["T1 baseline"]["finite"] == 0)
     poll("a single preview column", lambda: page.get_by_text("change", exact=True).count() == 0)
 
 
@@ -196,7 +203,7 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     dash.runner.pause()
     poll("the status line", lambda: page.get_by_text("tuning finished: 6 / 6 trials").count() >= 2)
     poll("points on the Pareto front in the page",
-         lambda: (p := plot(page, "Pareto front", dash.tune.pareto_plot))
+         lambda: (p := plotly_plot(page, "Pareto front", dash.tune.pareto_plot))
          and p["feasible"]["n"] + p["infeasible"]["n"] == 6 and p["front"]["n"] == len(st.front))
     assert page.get_by_text(re.compile(r"tuning finished: 6 / 6 trials")).count()
     # The last option: unless the front has one point, not the one the dropdown starts on.
@@ -236,7 +243,7 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
 
 def test_tight_rate_limits_make_constraint_activity_cells_active(page: Any, dash: Any) -> None:
     def activity() -> dict[str, dict[str, Any]] | None:
-        return plot(page, "Constraint activity", dash.tune.activity_plot)
+        return plotly_plot(page, "Constraint activity", dash.tune.activity_plot)
 
     poll("the Constraint activity plot", activity)
     dash.runner.pause()  # a software-rendered page scrolls the panel slowly while it plays

@@ -42,6 +42,31 @@ PLOT_RECT_JS = """(title) => {
 }"""
 
 
+CHART_JS = """(title) => {
+  // The uPlot chart titled ``title``: per series after x, its samples and finite samples.
+  const charts = Object.values((window.__viserTestpoints || {}).uplots || {});
+  for (const {chart} of charts) {
+    const t = chart.root.querySelector('.u-title');
+    if (!t || t.textContent !== title) continue;
+    return chart.data.slice(1).map(ys => ({n: ys.length,
+      finite: Array.from(ys).filter(Number.isFinite).length,
+      sum: Array.from(ys).filter(Number.isFinite).reduce((a, b) => a + b, 0)}));
+  }
+  return null;
+}"""
+
+
+def chart_lines(page: Any, dash: Any, title: str) -> dict[str, dict[str, Any]] | None:
+    """The page's uPlot chart titled ``title``, by the labels of the dashboard's own chart
+    spec (``Line.label``): label -> {n, finite, sum} as the page holds the data."""
+    assert dash.charts is not None
+    spec = next(c for c in dash.charts.charts if c.title == title)
+    got = page.evaluate(CHART_JS, title)
+    if got is None or len(got) != len(spec.lines):
+        return None
+    return {line.label: data for line, data in zip(spec.lines, got, strict=True)}
+
+
 @pytest.fixture
 def dash() -> Iterator[Any]:
     from uuv_dash.dashboard.server import Dashboard

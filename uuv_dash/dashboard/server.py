@@ -38,15 +38,20 @@ from uuv_dash.dashboard.tuning import (
     objective_functions,
     optuna_tuner,
 )
+from uuv_dash.dashboard.uplots import LiveCharts
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 # viser 1.1's client sizes a plot as height = width * aspect (its docstring says width/height).
 PLOT_ASPECT = {"thrust": 0.55, "velocity": 0.95, "jump": 0.8, "error": 0.6, "force": 0.8}
 PLOT_CONFIG = {"displayModeBar": False}
-PLOT_PATHS = ("stream", "figure")
-"""How plots reach the browser: ``stream`` sends each refresh's data into a figure serialised
-once (:mod:`~uuv_dash.dashboard.stream`); ``figure`` refills a ``go.Figure`` and lets viser
-validate and serialise all of it (the old way, kept as the benchmark's baseline)."""
+PLOT_PATHS = ("uplot", "stream", "figure")
+"""How the live plots reach the browser: ``uplot`` (the default) draws them on viser's uPlot
+charts and sends data only (:mod:`~uuv_dash.dashboard.uplots`), refreshed with the scene;
+``stream`` sends each refresh's data into a plotly figure serialised once
+(:mod:`~uuv_dash.dashboard.stream`); ``figure`` refills a ``go.Figure`` and lets viser validate
+and serialise all of it. The two plotly paths are kept as the benchmark's baselines."""
+PLOTLY_HZ = 5.0
+"""The plotly paths' default refresh rate (a plotly redraw costs the page 25-35 ms)."""
 
 
 class Dashboard:
@@ -58,7 +63,8 @@ class Dashboard:
         host, port: Where to listen (port 0: any free port, see :attr:`port`).
         comparison: Start with this baseline running beside the main controller.
         speed, playing: Initial pacing (see :class:`SimRunner`).
-        scene_hz, plot_hz: Render rates of the 3D scene and of each plot.
+        scene_hz, plot_hz: Render rates of the 3D scene and of each plot (default: with the
+            scene on the uPlot path, :data:`PLOTLY_HZ` on the plotly ones).
         plot_path: One of :data:`PLOT_PATHS`.
         loop: Replay the scenario from t = 0 at its end (the ``Loop`` checkbox).
         compile_first: Compile the numeric kernels in the simulation thread after the page is
@@ -70,7 +76,7 @@ class Dashboard:
     def __init__(self, cfg: RunConfig, *, preset: str = "", presets_dir: Path = Path("presets"),
                  host: str = "127.0.0.1", port: int = 8080, comparison: str | None = None,
                  speed: float | None = 1.0, playing: bool = True, scene_hz: float = 30.0,
-                 plot_hz: float = 5.0, plot_path: str = "stream", loop: bool = True,
+                 plot_hz: float | None = None, plot_path: str = "uplot", loop: bool = True,
                  compile_first: bool = False, tuner: Tuner | None = None) -> None:
         if plot_path not in PLOT_PATHS:
             raise ValueError(f"plot_path must be one of {', '.join(PLOT_PATHS)}, "
@@ -87,6 +93,8 @@ class Dashboard:
                                         brand_color=(20, 110, 180))
         self.server.gui.set_panel_label("UUV MPC-SMC dashboard")
         self.scene_period = 1.0 / scene_hz
+        if plot_hz is None:
+            plot_hz = scene_hz if plot_path == "uplot" else PLOTLY_HZ
         self.plot_period = 1.0 / plot_hz
         self.plot_ms: deque[float] = deque(maxlen=200)
         """Recent plot refresh times in the render loop (frame, serialise, queue), ms."""
@@ -104,7 +112,7 @@ class Dashboard:
         self.tune.build_left(self.server.gui)
         self._build_plot_panel()
         self.scene = SceneView(self.server, cfg)
-        self.tune.attach(self.live)
+        self.tune.attach(self.live)  # the plotly overlays (the uPlot charts draw their own)
         self.server.on_client_connect(self._on_connect)
 
     @property
@@ -121,8 +129,11 @@ class Dashboard:
         self.plots: dict[str, viser.GuiPlotlyHandle] = {}
         self.live: dict[str, LivePlot] = {}
         self.figures: dict[str, go.Figure] = {}
-        with panel.add_tab("Live plots", viser.Icon.CHART_LINE):
-            for key, (new, frame) in PLOTS.items():
+        self.charts: LiveCharts | None = None
+        with panel.add_tab("Live plots", viser.Icon.CHART_LINE) as tab:
+            if self.plot_path == "uplot":
+                self.charts = LiveCharts(gui, tab, snap)
+            for key, (new, frame) in PLOTS.items() if self.plot_path != "uplot" else ():
                 if self.plot_path == "stream":
                     live = LivePlot(gui, new(), aspect=PLOT_ASPECT[key], config=PLOT_CONFIG)
                     first = frame(snap)
@@ -206,7 +217,9 @@ class Dashboard:
             # every refresh, where one plot per turn let two refreshes of a plot meet in a frame
             # and lost one (docs/performance.md, "What limits the browser").
             with self.server.atomic():
-                for key in PLOTS:
+                if self.charts is not None:
+                    self._refresh_charts(snap)
+                for key in self.live or self.figures:
                     self._refresh_plot(key, snap)
             # Fixed cadence (not "now + interval") so slow turns do not lower the rate; after a
             # long stall, start afresh instead of bursting.
@@ -216,6 +229,14 @@ class Dashboard:
             text = status_markdown(snap)
             if text != self.status.content:
                 self.status.content = text
+
+    def _refresh_charts(self, snap: Snapshot) -> None:
+        assert self.charts is not None
+        t0 = time.perf_counter()
+        preview, base = self.tune.preview.latest(), self.tune.baseline.get()
+        if self.charts.refresh(snap, preview.run if preview is not None else None,
+                               base.run if base is not None else None):
+            self.plot_ms.append((time.perf_counter() - t0) * 1e3)
 
     def _refresh_plot(self, key: str, snap: Snapshot) -> None:
         if self._plot_seq[key] == snap.seq:
