@@ -114,3 +114,11 @@ def test_dash_serves_the_page(installed) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def test_the_installed_package_ships_its_vehicles(installed) -> None:
+    proc = run(installed, "-c", "from uuv_dash.vehicles import load_vehicle, shipped_vehicles; "
+                                "print(shipped_vehicles()); "
+                                "print(load_vehicle('bluerov2-heavy').n_thrusters)")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split("\n")[:2] == ["['bluerov2-heavy', 'falcon', 'rexrov']", "8"]
