@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
+import os
 import signal
 import time
 import warnings
@@ -48,6 +50,16 @@ def poll(what: str, pred: Callable[[], Any], timeout: float = PATIENCE, every: f
     if value:
         return value
     raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def extra(module: str) -> Any:
+    """Import ``module``, a dependency of the ``test`` extra that only some tests use (Dask's
+    ``distributed``, Playwright, ruff): skipped where it is missing, except under CI, which
+    installs the extra, so that a broken install fails there instead of hiding as a skip.
+    Never for the project's own modules or its core dependencies (import those plainly)."""
+    if os.environ.get("CI"):
+        return importlib.import_module(module)
+    return pytest.importorskip(module, reason=f"{module} (the test extra) is not installed")
 
 
 def holds(what: str, pred: Callable[[], Any], seconds: float, every: float = 0.005) -> None:

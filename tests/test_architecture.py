@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+from support import extra
 
 ROOT = Path(__file__).resolve().parent.parent
 CORE = ("config", "vehicle", "allocation", "reference", "mpc", "smc", "baselines", "sim",
@@ -25,8 +24,8 @@ def test_core_imports_neither_viser_nor_plotly() -> None:
     assert proc.stdout.strip() == ""
 
 
-@pytest.mark.skipif(shutil.which("ruff") is None, reason="ruff is not installed")
 def test_ruff_clean() -> None:
-    proc = subprocess.run(["ruff", "check", "."], cwd=ROOT, capture_output=True, text=True,
-                          timeout=600)
+    extra("ruff")  # this interpreter's ruff (the test extra), not whichever is on PATH
+    proc = subprocess.run([sys.executable, "-m", "ruff", "check", "."], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -14,13 +14,11 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from support import poll
+from support import extra, poll
 
 from uuv_dash import batch, config
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.sim import run_config
-
-pytest.importorskip("distributed")
 
 
 def _configs(spiral_cfg: config.RunConfig, n: int, duration: float = 30.0) -> list[str]:
@@ -50,6 +48,7 @@ def reference(jobs: list[batch.Job]) -> list[str]:
 
 @pytest.fixture(scope="module")
 def dask_engine() -> Iterator[batch.DaskEngine]:
+    extra("distributed")  # only the Dask tests need it (the `test` extra installs it)
     engine = batch.DaskEngine(workers=2)
     yield engine
     engine.close()

@@ -118,7 +118,6 @@ def test_pid_run_reports_no_command_metrics(tmp_path: Path) -> None:
 
 
 def test_default_controller_mpc_smc_runs(tmp_path: Path) -> None:
-    pytest.importorskip("uuv_dash.mpc")
     out = tmp_path / "mpc.csv"
     proc = run_cli("run", "presets/spiral.json", "--csv", str(out), "--set", "sim.duration=2")
     assert proc.returncode == 0, proc.stderr

@@ -14,7 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import viser
-from support import poll
+from support import PATIENCE, poll
 
 from uuv_dash import config as conf
 from uuv_dash.dashboard import plots
@@ -49,7 +49,7 @@ def panel() -> Iterator[tuple[Panels, SimRunner]]:
         yield Panels(server, runner, ROOT / "presets"), runner
     finally:
         if runner.alive:
-            runner.stop(2.0)
+            runner.stop(PATIENCE)
         server.stop()
 
 

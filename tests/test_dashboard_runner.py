@@ -96,20 +96,25 @@ def test_pause_freezes_sim_time(cfg: RunConfig) -> None:
 
 
 def test_pacing_follows_the_speed(cfg: RunConfig) -> None:
-    runner = SimRunner(cfg, speed=2.0)
+    # 600 s: at x2 the run cannot end (and pause) while a starved machine catches up.
+    runner = SimRunner(with_values(cfg, {"sim.duration": 600.0}), speed=2.0)
     start = time.monotonic()
     runner.start()
     try:
         snap = wait_for(runner, lambda s: s.t >= 3.0)
         wall = time.monotonic() - start
+        # Not slower than asked either: the spiral steps hundreds of times faster than real
+        # time, so the loop keeps x2 whenever the machine gives it the CPU. A starved moment
+        # lowers the measured rate (the runner drops a debt of more than 0.25 s), so this
+        # waits until the rate over the runner's 2 s window is back near x2, with the
+        # usual hang guard, instead of judging one moment (1.6: within a fifth of x2).
+        paced = wait_for(runner, lambda s: s.playing and s.t >= 4.0 and s.rtf > 1.6)
     finally:
-        runner.stop()
+        runner.stop(timeout=PATIENCE)
     # Never faster than asked, at any machine speed (one control period of slack).
     assert snap.t <= 2.0 * wall + 0.1
-    # Not slower than asked either: the spiral steps hundreds of times faster than real time,
-    # so even a machine 10x slower than a good day keeps x2 (the runner only falls behind, and
-    # drops the debt, after a stall of 0.25 s, which makes the measured rate lower, never higher).
-    assert 1.2 < snap.rtf < 2.2, snap.rtf
+    # Nor in the window: at most the 0.25 s of debt the runner makes up and one period more.
+    assert paced.rtf <= 2.0 + (2.0 * 0.25 + 0.1) / 2.0, paced.rtf
 
 
 def test_reset_restores_the_initial_state(paused: SimRunner, cfg: RunConfig) -> None:
@@ -125,13 +130,15 @@ def test_reset_restores_the_initial_state(paused: SimRunner, cfg: RunConfig) -> 
     np.testing.assert_allclose(after.main.eta[-1], first.eta, atol=1e-12)
 
 
-def test_stop_joins_within_a_second(cfg: RunConfig) -> None:
-    runner = SimRunner(cfg, speed=None)
+def test_stop_ends_a_loop_that_plays_at_full_speed(cfg: RunConfig) -> None:
+    # Looping at maximum speed, the loop never ends by itself: only stop() ends it.
+    runner = SimRunner(cfg, speed=None, loop=True)
     runner.start()
-    wait_for(runner, lambda s: s.main.steps > 3)
-    # stop() raises if the thread has not joined within its timeout. One step takes a
-    # millisecond or two, so a second holds on a machine far more than 10x slower.
-    runner.stop(timeout=1.0)
+    first = wait_for(runner, lambda s: s.main.steps > 3)
+    wait_for(runner, lambda s: s.run_id > first.run_id)  # it has looped at least once
+    # stop() raises if the thread has not joined within its timeout: here a hang guard far
+    # above the milliseconds one step takes, not a bound on how fast a machine is.
+    runner.stop(timeout=PATIENCE)
     assert not runner.alive
 
 

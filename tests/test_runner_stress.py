@@ -53,7 +53,7 @@ def runner() -> Iterator[SimRunner]:
     r.start()
     yield r
     if r.alive:
-        r.stop(5.0)
+        r.stop(PATIENCE)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -114,11 +114,15 @@ class Tally:
                 self.unexpected.append(problem)
 
 
-def chaos_worker(runner: SimRunner, seed: int, n: int, tally: Tally, pace: float) -> None:
-    """``n`` random actions, each after a random pause of up to ``pace`` seconds."""
+def chaos_worker(runner: SimRunner, seed: int, n: int, tally: Tally, pace: float,
+                 until: Callable[[], bool] = lambda: True, cap: int | None = None) -> None:
+    """``n`` random actions, each after a random pause of up to ``pace`` seconds; then more
+    until ``until()`` holds, at most ``cap`` in all (a hang guard: the caller checks)."""
     rng = random.Random(seed)
     fields = list(VALID)
-    for _ in range(n):
+    done = 0
+    while done < n or (not until() and done < (cap or n)):
+        done += 1
         time.sleep(rng.uniform(0.0, pace))
         with tally.lock:
             tally.attempted += 1
@@ -217,23 +221,32 @@ def monitor(runner: SimRunner, stop: threading.Event, watch: Watch) -> None:
 
 
 THREADS, ACTIONS, PACE = 6, 450, 0.03  # 2700 actions, offered at up to ~300 per second
+TIME_CHANGES, VERSIONS = 50, 100
+"""What the storm waits for the loop to show while it goes on: a quiet run sees several
+hundred of each within its first 2 700 actions."""
+CAP = 20 * ACTIONS
+"""The hang guard: a loop the storm froze makes no time change however long the storm lasts."""
 
 
 def test_thousands_of_random_actions_from_many_threads(runner: SimRunner) -> None:
     tally, watch, stop = Tally(), Watch(), threading.Event()
     mon = threading.Thread(target=monitor, args=(runner, stop, watch))
     mon.start()
+
+    def enough() -> bool:
+        return watch.t_changes >= TIME_CHANGES and len(watch.versions) >= VERSIONS
+
     workers = [threading.Thread(target=chaos_worker,
-                                args=(runner, 1000 + i, ACTIONS, tally, PACE))
+                                args=(runner, 1000 + i, ACTIONS, tally, PACE, enough, CAP))
                for i in range(THREADS)]
     start = time.monotonic()
     for w in workers:
         w.start()
     for w in workers:
-        w.join(10 * PATIENCE)
+        w.join(30 * PATIENCE)
     elapsed = time.monotonic() - start
     assert not any(w.is_alive() for w in workers), "a worker hung"
-    during = (watch.t_changes, watch.sim_time, watch.samples)
+    during = (watch.t_changes, watch.sim_time, watch.samples, len(watch.versions))
     # The loop still runs: back to a known state, then time must advance.
     runner.load_config(START, preset="spiral")
     runner.set_comparison(None)
@@ -243,7 +256,7 @@ def test_thousands_of_random_actions_from_many_threads(runner: SimRunner) -> Non
     t0 = runner.snapshot().t
     poll("time to advance after the storm", lambda: runner.snapshot().t > t0 + 1.0)
     stop.set()
-    mon.join(10)
+    mon.join(PATIENCE)
 
     o = tally.outcomes
     print(f"\nstress: {tally.attempted} actions in {elapsed:.1f} s from {THREADS} threads; "
@@ -251,16 +264,17 @@ def test_thousands_of_random_actions_from_many_threads(runner: SimRunner) -> Non
           f"config versions, {during[0]} time changes, {during[1]:.0f} s simulated")
     assert tally.unexpected == []
     assert watch.problems == []
-    assert sum(o.values()) == tally.attempted == THREADS * ACTIONS
+    assert sum(o.values()) == tally.attempted >= THREADS * ACTIONS
     assert o["proposal accepted"] > 800 and o["proposal rejected"] > 300
     assert o["command queued"] > 600 and o["preset switch queued"] > 50
     assert o["command refused"] > 20
     assert runner.alive
-    # Time advanced and configs changed *during* the storm, not only after it. The storm's
-    # pauses are wall time and its work is not, so a slower machine stretches it rather than
-    # squeezing the loop out; a quiet machine sees several hundred of each, these floors only
-    # tell a loop that kept going from one the storm froze.
-    assert during[0] >= 20 and len(watch.versions) >= 50
+    # Time advanced and configs changed *during* the storm, not only after it: the storm went
+    # on until the loop had shown both, whatever the machine's speed, and only a loop the
+    # storm froze reaches the hang guard (CAP actions per thread).
+    assert during[0] >= TIME_CHANGES and during[3] >= VERSIONS, (
+        f"after {tally.attempted} actions the loop had made {during[0]} time changes and "
+        f"{during[3]} config versions")
 
 
 OFFSET = 1000.0
@@ -357,7 +371,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
                      lambda: (s := r.snapshot()).cfg is r.latest_config() and s.cfg)
         stop.set()
         for t in (watcher, *cmds):
-            t.join(10)
+            t.join(PATIENCE)
         assert errors == []
         assert last == dict.fromkeys(OWNED, OFFSET + 150)
         assert r.alive and revalidates(final)
@@ -365,7 +379,7 @@ def test_every_accepted_change_is_applied_and_none_is_lost() -> None:
         assert {p: get_path(final, p) for p in OWNED} == last
     finally:
         stop.set()
-        r.stop(5.0)
+        r.stop(PATIENCE)
 
 
 def test_a_proposal_racing_the_apply_is_not_lost() -> None:
@@ -384,7 +398,7 @@ def test_a_proposal_racing_the_apply_is_not_lost() -> None:
                      and r.snapshot().cfg is c and c)
     finally:
         gate.proceed.set()
-        r.stop(5.0)
+        r.stop(PATIENCE)
     assert final.mpc.q[0] == 111.0, "the first change was lost"
 
 

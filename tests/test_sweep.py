@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import foreground_sigint, poll, run_cli
+from support import extra, foreground_sigint, poll, run_cli
 
 from uuv_dash import config, sweep
 
@@ -199,7 +199,7 @@ def _comparable(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def test_local_1_local_2_and_dask_give_identical_rows(tmp_path: Path) -> None:
-    pytest.importorskip("distributed")
+    extra("distributed")
     docs = []
     for name, engine in (("l1", ["--workers", "1"]), ("l2", ["--workers", "2"]),
                          ("dask", ["--engine", "dask", "--workers", "2"])):

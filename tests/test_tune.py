@@ -14,12 +14,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import optuna
 import pytest
 from support import foreground_sigint, poll, run_cli
 
 from uuv_dash import batch, config, tune
-
-optuna = pytest.importorskip("optuna")
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}

@@ -6,7 +6,7 @@ import threading
 from collections.abc import Callable
 
 import pytest
-from support import poll
+from support import PATIENCE, poll
 
 from uuv_dash import config
 from uuv_dash.dashboard.tuning import (
@@ -77,7 +77,7 @@ def test_start_progress_and_finish(request_: TuneRequest) -> None:
     assert "3 / 6 trials, ETA 6 s" in st.progress(now=st.started + 6.0)
     for _ in range(3):
         tuner.go.release()
-    job.join(10.0)
+    job.join(PATIENCE)
     st = job.state()
     assert st.state == FINISHED and len(st.trials) == 6 and st.ended >= st.started
     assert st.front == (0, 1, 4, 5)
@@ -96,12 +96,12 @@ def test_second_start_is_refused_with_a_reason(request_: TuneRequest) -> None:
     assert reason == "a tuning job is already running (1 / 6 trials done): stop it first"
     assert job.state().job == 1 and len(tuner.requests) == 1
     job.stop()
-    job.join(10.0)
+    job.join(PATIENCE)
     # once it has ended, a new start is accepted
     assert job.start(request_) == ""
     assert job.state().job == 2 and job.state().trials == ()
     job.stop()
-    job.join(10.0)
+    job.join(PATIENCE)
 
 
 def test_stop_cancels(request_: TuneRequest) -> None:
@@ -114,7 +114,7 @@ def test_stop_cancels(request_: TuneRequest) -> None:
     assert job.stop()
     assert job.state().state in (STOPPING, STOPPED)
     assert not job.stop()  # already stopping
-    job.join(10.0)
+    job.join(PATIENCE)
     st = job.state()
     assert st.state == STOPPED and tuner.stop_seen and len(st.trials) == 1
     assert st.progress() == "tuning stopped: 1 / 6 trials"
@@ -127,7 +127,7 @@ def test_a_failing_tuner_fails_the_job_and_says_why(request_: TuneRequest) -> No
 
     job = TuningJob(broken)
     job.start(request_)
-    job.join(10.0)
+    job.join(PATIENCE)
     st = job.state()
     assert st.state == FAILED and st.message == "RuntimeError: no worker could start"
     assert "failed" in st.progress() and "no worker could start" in st.progress()
@@ -144,7 +144,7 @@ def test_late_and_extra_reports_are_ignored(request_: TuneRequest) -> None:
 
     job = TuningJob(eager)
     job.start(request_)
-    job.join(10.0)
+    job.join(PATIENCE)
     assert len(job.state().trials) == 6
     captured[0](Trial(99, request_.base, (0.0, 0.0), True))  # after the job ended
     assert len(job.state().trials) == 6
