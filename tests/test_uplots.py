@@ -42,7 +42,8 @@ def test_thrust_takes_any_number_of_thrusters_with_the_saturation_lines(n: int) 
     for i in range(n):
         np.testing.assert_array_equal(got[f"T{i + 1}"], thrust[:, i])
         assert np.isnan(got[f"T{i + 1} (comparison)"]).all()  # no comparison: nothing drawn
-        assert np.isnan(got[f"T{i + 1} preview"]).all() and np.isnan(got[f"T{i + 1} baseline"]).all()
+        assert np.isnan(got[f"T{i + 1} preview"]).all()
+        assert np.isnan(got[f"T{i + 1} baseline"]).all()
     assert (got["saturation (+-1)"] == 1.0).all() and (got["-1 saturation"] == -1.0).all()
 
 
