@@ -35,9 +35,9 @@ from benchmarks import (  # noqa: E402
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
 TABLES = ("mpc_step", "peers", "closed_loop", "allocation", "dashboard_runner", "sweep",
-          "plot_stream")
+          "plot_stream", "preview_page")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
-BROWSER_TABLES = ("plot_stream",)
+BROWSER_TABLES = ("plot_stream", "preview_page")
 """Left out of ``--quick`` unless named in --tables: they start Chromium."""
 DEFAULT_OUT = ROOT / "benchmarks" / "results.json"
 
@@ -48,11 +48,11 @@ def _settings(quick: bool) -> dict[str, Any]:
         return {"call_stride": 15, "step_reps": 2, "peer_reps": 1, "closed_loop_reps": 1,
                 "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"],
                 "plot_window_s": 3.0, "plot_warmup_s": 1.0, "plot_reps": 1, "plot_pages": [1],
-                "sweep_runs": 4, "sweep_reps": 1}
+                "sweep_runs": 4, "sweep_reps": 1, "preview_samples": 3}
     return {"call_stride": 1, "step_reps": 5, "peer_reps": 1, "closed_loop_reps": 5,
             "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS),
             "plot_window_s": 15.0, "plot_warmup_s": 5.0, "plot_reps": 2, "plot_pages": [1, 2],
-            "sweep_runs": 16, "sweep_reps": 5}
+            "sweep_runs": 16, "sweep_reps": 5, "preview_samples": 12}
 
 
 def _log(text: str) -> None:
@@ -103,19 +103,33 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
     add("sweep throughput, dask 2 workers / local pool 2 workers (spiral)",
         sweep_ratios["dask2_over_local2"], ">=", 0.9)
 
-    def stream(pages: int, key: str) -> float | None:
-        got = [r[key] for r in results.get("plot_stream", []) if r["path"] == "stream"
+    def plots(path: str, pages: int, key: str) -> float | None:
+        got = [r[key] for r in results.get("plot_stream", []) if r["path"] == path
                and r["pages"] == pages and r.get("status") == "measured"]
         return float(np.median(got)) if got else None
 
-    add("live plots (stream), redraws/s of the slowest plot, 1 page",
-        stream(1, "redraws_min"), ">=", 5.0)
-    add("live plots (stream), redraws/s of the slowest plot, 2 pages",
-        stream(2, "redraws_min"), ">=", 2.5)
-    add("dashboard server at x1 with 2 pages (stream), CPU fraction of one core",
-        stream(2, "server_cpu"), "<", 0.25)
+    add("live plots (uplot), redraws/s of the slowest chart, 1 page",
+        plots("uplot", 1, "redraws_min"), ">=", 20.0)
+    add("live plots (uplot), redraws/s of the slowest chart, 2 pages",
+        plots("uplot", 2, "redraws_min"), ">=", 10.0)
+    ratio = next((r["browsers_cpu_ratio"] for r in results.get("plot_stream_ratios", [])
+                  if r["pages"] == 1), None)
+    add("browsers' CPU with 1 page, uplot / stream (plotly), same run", ratio, "<=", 0.5)
+    add("dashboard server at x1 with 2 pages (uplot), CPU fraction of one core",
+        plots("uplot", 2, "server_cpu"), "<", 0.25)
+    page = {r["plot path"]: r for r in results.get("preview_page", [])
+            if r.get("status") == "measured"}
+    uplot = page.get("uplot")
+    add("edit -> preview in the page (uplot), p50 s (goal on a quiet machine)",
+        uplot["p50 (ms)"] / 1e3 if uplot else None, "<=", 1.0)
+    add("edit -> preview in the page (uplot), p95 s (goal on a quiet machine)",
+        uplot["p95 (ms)"] / 1e3 if uplot else None, "<=", 1.5)
     return out
 
+
+PREVIEW_PAGE_COLUMNS = [(k, k) for k in (
+    "plot path", "preset", "samples", "p50 (ms)", "p95 (ms)", "max (ms)",
+    "load (1 min) before", "load (1 min) after", "status")]
 
 TARGET_COLUMNS = [("target", "target"), ("value", "measured"), ("op", ""),
                   ("threshold", "goal"), ("met", "met")]
@@ -142,10 +156,12 @@ def report(results: dict[str, Any]) -> str:
                 ("allocation", "Allocation methods, backstepping runs", allocation.COLUMNS),
                 ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
                 ("sweep", "Sweep engines on the spiral (whole runs)", sweep.COLUMNS),
-                ("plot_stream", "Live plots in Chromium, spiral at x1: old path (figure) vs "
-                 "fast path (stream)", plot_stream.COLUMNS),
-                ("plot_stream_ratios", "Live plots: stream / figure, same run",
+                ("plot_stream", "Live plots in Chromium, spiral at x1: plotly (stream) vs "
+                 "uPlot (uplot)", plot_stream.COLUMNS),
+                ("plot_stream_ratios", "Live plots: uplot / stream, same run",
                  plot_stream.RATIO_COLUMNS),
+                ("preview_page", "Edit -> whole-run preview in the page (Chromium, spiral): "
+                 "plotly vs uPlot live plots", PREVIEW_PAGE_COLUMNS),
                 ("targets", "Targets", TARGET_COLUMNS)]
     for key, title, columns in sections:
         rows = results.get(key)
@@ -210,6 +226,22 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
             settings["plot_window_s"], settings["plot_warmup_s"],
             pages=settings["plot_pages"], reps=settings["plot_reps"], log=_log)
         results["plot_stream_ratios"] = plot_stream.ratios(results["plot_stream"])
+    if "preview_page" in chosen:
+        from benchmarks.preview import page_latency
+
+        _log(f"preview_page: {settings['preview_samples']} edits of R u per plot path")
+        rows = []
+        for path in ("stream", "uplot"):
+            load = os.getloadavg()[0]
+            try:
+                row = page_latency("spiral", settings["preview_samples"], plot_path=path)
+                rows.append({"plot path": path, **row, "status": "measured",
+                             "load (1 min) before": load, "load (1 min) after":
+                             os.getloadavg()[0]})
+            except Exception as err:  # reported in the table; the other row still runs
+                rows.append({"plot path": path, "status": "skipped",
+                             "reason": f"{type(err).__name__}: {err}"})
+        results["preview_page"] = rows
     results["targets"] = targets(results)
     results["elapsed_s"] = time.perf_counter() - started
     return results

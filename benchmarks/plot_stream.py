@@ -49,7 +49,10 @@ import numpy as np
 from benchmarks.common import ROOT, preset, timed
 from benchmarks.runner_cpu import _Child
 
-PATHS = ("figure", "stream")
+PATHS = ("figure", "stream", "uplot")
+DEFAULT_ROWS = ("stream", "uplot")
+"""What ``python -m benchmarks`` measures: today's plotly path against the uPlot charts (the
+older ``figure`` path and the ``no redraw`` ceiling on request: ``--rows``)."""
 CEILING = "no redraw"
 """A third row kind: the stream path with the page's ``Plotly.react`` made a no-op once every
 plot has drawn. viser's client drains its message queue in the three.js frame loop (only a
@@ -58,12 +61,14 @@ batch of GUI messages alone on an empty queue is applied at once), and with the 
 page renders frames; this row's frame rate is that ceiling on this machine, plots costing
 nothing."""
 ROWS = (*PATHS, CEILING)
+BASE, NEW = "stream", "uplot"
+"""The ratio table's old and new path."""
 CHROMIUM = Path("/usr/bin/chromium")
 # As tests/e2e/test_browser.py: software rendering, nothing in the background.
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
-VIEWPORT = {"width": 1280, "height": 800}
+VIEWPORT = {"width": 1500, "height": 950}
 
 # Counts each plot's redraws and the page's animation frames; re-attaches to plot divs that
 # appear later (viser mounts them when the figure arrives).
@@ -97,18 +102,47 @@ COUNTER_JS = """() => {
       window.__last[title] = performance.now();
     });
   });
+  // uPlot charts (viser registers each one under __viserTestpoints.uplots; a chart rebuilt
+  // by the page is registered anew): a redraw is uPlot's "draw" hook, keyed by the chart's
+  // y label; the synchronous time of setData (data in, redraw done) is timed like react.
+  const attachUplot = () => Object.values((window.__viserTestpoints || {}).uplots || {})
+    .forEach(({chart}) => {
+      if (chart.__counted) return;
+      chart.__counted = true;
+      const key = 'uplot ' + ((chart.axes[1] && chart.axes[1].label) || '?');
+      window.__redraws[key] = window.__redraws[key] || 0;
+      chart.hooks.draw = (chart.hooks.draw || []).concat([() => {
+        window.__redraws[key]++;
+        window.__last[key] = performance.now();
+      }]);
+      const setData = chart.setData.bind(chart);
+      chart.setData = (...args) => {
+        const t0 = performance.now();
+        const out = setData(...args);
+        window.__react[0]++;
+        window.__react[1] += performance.now() - t0;
+        return out;
+      };
+    });
   wrap();
   attach();
-  setInterval(() => { wrap(); attach(); }, 250);
+  attachUplot();
+  setInterval(() => { wrap(); attach(); attachUplot(); }, 250);
 }"""
 READ_JS = ("() => [Object.assign({}, window.__redraws), window.__frames, "
            "window.__react.slice(), performance.now(), Object.assign({}, window.__last)]")
 STUB_JS = "() => { window.Plotly.react = () => Promise.resolve(); }"
 
 
-def live_titles() -> tuple[str, ...]:
-    """The titles of the live plots (the ones refreshed at ``plot_hz``), as their builders set
-    them; the Pareto front and the constraint activity redraw only when they change."""
+def live_titles(path: str = "stream") -> tuple[str, ...]:
+    """The keys the page counts the live plots' redraws by (the ones refreshed at ``plot_hz``):
+    the plotly titles as their builders set them, or ``uplot <y label>`` of each uPlot chart
+    (a plot is one chart per DOF there). The Pareto front and the constraint activity redraw
+    only when they change."""
+    if path == "uplot":
+        from uuv_dash.dashboard.uplots import live_charts
+
+        return tuple(f"uplot {c.ylabel}" for c in live_charts(5))
     from uuv_dash.dashboard.plots import PLOTS
 
     return tuple(new().layout.title.text for new, _ in PLOTS.values())
@@ -143,7 +177,7 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
     import psutil
 
     row: dict[str, Any] = {"path": path, "pages": pages, "rep": rep, "window_s": window_s}
-    titles = live_titles()
+    titles = live_titles(path)
     child_path = "stream" if path == CEILING else path
     cmd = [sys.executable, "-m", "benchmarks.plot_stream", "--child", child_path]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -219,18 +253,21 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
 
 
 def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: int = 1,
-        log: Callable[[str], None] = print) -> list[dict[str, Any]]:
-    """The ``plot_stream`` table: both paths, alternating, for each page count."""
+        log: Callable[[str], None] = print, kinds: Sequence[str] = DEFAULT_ROWS
+        ) -> list[dict[str, Any]]:
+    """The ``plot_stream`` table: the row kinds ``kinds`` (of :data:`ROWS`), alternating, for
+    each page count."""
+    kinds = tuple(k for k in ROWS if k in kinds)
     base = {"window_s": window_s}
     try:
         import psutil  # noqa: F401
         from playwright.sync_api import sync_playwright
     except ImportError as err:
         return [{**base, "path": p, "pages": n, "status": "skipped",
-                 "reason": f"not installed: {err.name}"} for n in pages for p in ROWS]
+                 "reason": f"not installed: {err.name}"} for n in pages for p in kinds]
     if not CHROMIUM.exists():
         return [{**base, "path": p, "pages": n, "status": "skipped",
-                 "reason": f"no Chromium at {CHROMIUM}"} for n in pages for p in ROWS]
+                 "reason": f"no Chromium at {CHROMIUM}"} for n in pages for p in kinds]
     rows = []
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True,
@@ -239,7 +276,7 @@ def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: i
             for rep in range(reps):
                 for i, n in enumerate(pages):
                     # Which path goes first alternates, per page count and across page counts.
-                    order = ROWS if (rep + i) % 2 == 0 else ROWS[::-1]
+                    order = kinds if (rep + i) % 2 == 0 else kinds[::-1]
                     for path in order:
                         log(f"plot_stream: {path}, {n} page(s), rep {rep + 1}/{reps}")
                         rows.append(measure(path, n, browser, window_s, warmup_s, rep))
@@ -249,11 +286,11 @@ def run(window_s: float, warmup_s: float, pages: Sequence[int] = (1, 2), reps: i
 
 
 def ratios(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per page count: stream / figure medians over the repetitions (same run)."""
+    """Per page count: uplot / stream medians over the repetitions (same run)."""
     out = []
     for n in sorted({r["pages"] for r in rows}):
         got = {p: [r for r in rows if r["pages"] == n and r["path"] == p
-                   and r["status"] == "measured"] for p in PATHS}
+                   and r["status"] == "measured"] for p in (BASE, NEW)}
         if not all(got.values()):
             continue
 
@@ -262,11 +299,12 @@ def ratios(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
         def ratio(key: str) -> float:
             # A path whose slowest plot never redrew in the window has no ratio (nan).
-            base = med("figure", key)
-            return med("stream", key) / base if base > 0 else None
+            base = med(BASE, key)
+            return med(NEW, key) / base if base > 0 else None
 
         out.append({"pages": n, "redraws_ratio": ratio("redraws_min"),
                     "server_cpu_ratio": ratio("server_cpu"),
+                    "browsers_cpu_ratio": ratio("browsers_cpu"),
                     "refresh_ms_ratio": ratio("refresh_median_ms")})
     return out
 
@@ -274,14 +312,16 @@ def ratios(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 COLUMNS = [("path", "plot path"), ("pages", "pages"), ("rep", "rep"),
            ("redraws_min", "redraws/s, slowest plot"), ("redraws_mean", "redraws/s, mean"),
            ("counted_min", "redraws in the window / s, slowest plot"),
-           ("page_fps", "page frames/s"), ("react_ms", "Plotly.react ms"),
-           ("react_share", "page time in Plotly.react"), ("server_cpu", "server CPU (of one core)"),
+           ("page_fps", "page frames/s"), ("react_ms", "redraw call ms"),
+           ("react_share", "page time in redraw calls"), ("server_cpu", "server CPU (of one core)"),
            ("browsers_cpu", "browsers CPU (cores)"), ("refresh_median_ms", "refresh median ms"),
            ("refresh_p95_ms", "refresh p95 ms"), ("refreshes_per_s", "refreshes/s/plot"),
            ("scene_per_s", "scene updates/s"), ("achieved_speed", "speed"), ("status", "status")]
-RATIO_COLUMNS = [("pages", "pages"), ("redraws_ratio", "redraws/s (slowest plot), stream/figure"),
-                 ("server_cpu_ratio", "server CPU, stream/figure"),
-                 ("refresh_ms_ratio", "refresh median ms, stream/figure")]
+RATIO_COLUMNS = [("pages", "pages"),
+                 ("redraws_ratio", f"redraws/s (slowest plot), {NEW}/{BASE}"),
+                 ("server_cpu_ratio", f"server CPU, {NEW}/{BASE}"),
+                 ("browsers_cpu_ratio", f"browsers CPU, {NEW}/{BASE}"),
+                 ("refresh_ms_ratio", f"refresh median ms, {NEW}/{BASE}")]
 
 
 # --- the child --------------------------------------------------------------------------------

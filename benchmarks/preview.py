@@ -161,8 +161,9 @@ WATCH_JS = """(id) => {
 }"""
 
 
-def page_latency(name: str, samples: int) -> dict[str, object]:
-    """An edit of ``R u`` -> the page's preview table changed, ``samples`` times (Chromium)."""
+def page_latency(name: str, samples: int, plot_path: str = "uplot") -> dict[str, object]:
+    """An edit of ``R u`` -> the page's preview table changed, ``samples`` times (Chromium),
+    with the live plots on ``plot_path`` (``uplot``, or plotly's ``stream``)."""
     import re
     from pathlib import Path
 
@@ -170,19 +171,24 @@ def page_latency(name: str, samples: int) -> dict[str, object]:
 
     from uuv_dash.dashboard.server import Dashboard
 
+    # The dashboard's defaults (scene 30 Hz), as a user gets it.
     dash = Dashboard(preset(name), preset=name, presets_dir=Path("presets"), port=0,
-                     scene_hz=10.0)
+                     plot_path=plot_path)
     dash.start()
     out = []
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
                                         args=["--no-sandbox", "--disable-gpu"])
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page = browser.new_page(viewport={"width": 1500, "height": 950})
             page.goto(f"http://127.0.0.1:{dash.port}")
+            # The table is in the right panel's second tab (only the front tab is in the page).
+            page.get_by_role("tab", name="Status and preview").click(timeout=120_000)
             table = page.locator("table").filter(has_text="peak abs thrust T1").first
             table.wait_for(timeout=120_000)
-            label = page.locator("label").filter(has_text=re.compile(r"^R u$")).first
+            page.get_by_text("MPC exact values", exact=True).first.click()
+            label = page.locator("label").filter(has_text=re.compile(r"^R u =$")).first
+            label.wait_for(timeout=120_000)
             box = page.locator(f'[id="{label.get_attribute("for")}"]')
             # Timed in the page's own clock: the edit (the box's first input event; viser sends
             # the value as it is typed) -> the first DOM change that leaves the table's rows
@@ -199,8 +205,8 @@ def page_latency(name: str, samples: int) -> dict[str, object]:
     finally:
         dash.stop()
     ms = np.asarray(out) * 1e3
-    return {"preset": name, "samples": samples, "p50 (ms)": f"{np.percentile(ms, 50):.0f}",
-            "p95 (ms)": f"{np.percentile(ms, 95):.0f}", "max (ms)": f"{ms.max():.0f}"}
+    return {"preset": name, "samples": samples, "p50 (ms)": round(float(np.percentile(ms, 50))),
+            "p95 (ms)": round(float(np.percentile(ms, 95))), "max (ms)": round(float(ms.max()))}
 
 
 def main() -> None:

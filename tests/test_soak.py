@@ -56,8 +56,8 @@ TIMEOUT_MS = int(PATIENCE * 1000) // 4
 """One random gesture (an element can re-render under the pointer: then the page could not)."""
 LOAD_MS = int(3 * PATIENCE * 1000)
 """The first load of a page: plotly, the scene and every widget in software WebGL."""
-WEIGHTS = (("Q x", "mpc.q[0]"), ("Q y", "mpc.q[1]"), ("Q psi", "mpc.q[3]"),
-           ("R u", "mpc.r[0]"), ("R v", "mpc.r[1]"), ("R r", "mpc.r[3]"))
+WEIGHTS = (("Q x =", "mpc.q[0]"), ("Q y =", "mpc.q[1]"), ("Q psi =", "mpc.q[3]"),
+           ("R u =", "mpc.r[0]"), ("R v =", "mpc.r[1]"), ("R r =", "mpc.r[3]"))
 """Number boxes of the MPC folder whose every positive value is legal: the checked edits."""
 
 
@@ -193,8 +193,13 @@ class Tuner:
         poll("the dashboard to settle before a checked edit", lambda: settled(dash))
         label, path = self.rng.choice(WEIGHTS)
         box = self.page.get_by_label(label, exact=True)
-        if not box.is_visible():  # the random tuning may have closed the folder
-            self.page.get_by_text("MPC", exact=True).first.click()
+        if not box.is_visible():  # the random tuning may have closed the folders
+            exact = self.page.get_by_text("MPC exact values", exact=True).first
+            if not exact.is_visible():
+                self.page.get_by_text("MPC", exact=True).first.click()
+                exact.wait_for(state="visible")
+            if not box.is_visible():
+                exact.click()
             box.wait_for(state="visible")
         current = get_path(runner.latest_config(), path)
         value = current

@@ -31,8 +31,10 @@ def dash() -> Iterator[Any]:
     from uuv_dash.dashboard.server import Dashboard
 
     cfg = config.load(str(PRESETS / "spiral.json"))
+    # The plotly stream path: its overlays are TuneUi's (the uPlot charts draw their own,
+    # tests/test_uplots.py).
     d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, port=0, playing=False,
-                  tuner=fake_tuner)
+                  tuner=fake_tuner, plot_path="stream")
     d.runner.start()  # no render loop: the test ticks the tuning tools itself
     yield d
     d.stop()

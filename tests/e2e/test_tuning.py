@@ -86,19 +86,15 @@ def open_folder(page: Any, name: str) -> None:
     page.get_by_text(name, exact=True).first.click()
 
 
+def show_tab(page: Any, name: str) -> None:
+    """Bring a tab of the right panel to the front (only the front one is in the page)."""
+    page.get_by_role("tab", name=name).click()
+
+
 def fill_number(page: Any, label: str, value: float) -> None:
     box = page.locator(f'[id="{control_id(page, label)}"]')
     box.fill(f"{value:g}")
     box.press("Enter")
-
-
-def fill_pair(page: Any, label: str, lo: float, hi: float) -> None:
-    # the label names the first box; both sit side by side in the row's container
-    boxes = page.locator(f'[id="{control_id(page, label)}"]').locator(
-        "xpath=ancestor::div[contains(@class, 'mantine-NumberInput-root')]/..").locator("input")
-    for i, value in enumerate((lo, hi)):
-        boxes.nth(i).fill(f"{value:g}")
-        boxes.nth(i).press("Enter")
 
 
 def table_text(page: Any) -> str:
@@ -114,9 +110,11 @@ def without_meta(cfg: config.RunConfig) -> dict[str, Any]:
 
 
 def test_changing_r_u_changes_the_preview_table(page: Any, dash: Any) -> None:
+    show_tab(page, "Status and preview")
     poll("the first preview", lambda: page.get_by_text("peak abs thrust T1").count())
     before = table_text(page)
-    fill_number(page, "R u", 2.0)
+    open_folder(page, "MPC exact values")
+    fill_number(page, "R u =", 2.0)
     poll("R u = 2 to be accepted", lambda: dash.runner.latest_config().mpc.r[0] == 2.0)
     after = poll("the table to show the new preview",
                  lambda: (text := table_text(page)) != before and not dash.tune.preview.pending
@@ -125,6 +123,7 @@ def test_changing_r_u_changes_the_preview_table(page: Any, dash: Any) -> None:
     assert preview.cfg.mpc.r[0] == 2.0
     peak = abs(preview.metrics["peak_thrust_norm"][0])
     assert f"{peak:.3f}" in after
+    show_tab(page, "Live plots")
     # The dashed preview over the whole live window (sampled at its times), no baseline yet.
     lines = poll("the dashed preview in the thrust plot",
                  lambda: (p := plot(page, THRUST, dash)) and p["T1 preview"]["n"] > 10
@@ -133,11 +132,13 @@ def test_changing_r_u_changes_the_preview_table(page: Any, dash: Any) -> None:
 
 
 def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Path) -> None:
+    show_tab(page, "Status and preview")
     poll("the first preview", lambda: page.get_by_text("peak abs thrust T1").count())
     page.get_by_role("button", name="Pin baseline", exact=True).click()
     pinned = poll("a baseline", dash.tune.baseline.get)
     assert pinned.cfg.mpc.r[0] == 20.0
-    fill_number(page, "R u", 1.0)
+    open_folder(page, "MPC exact values")
+    fill_number(page, "R u =", 1.0)
     poll("the preview of R u = 1", lambda: (p := dash.tune.preview.latest()) is not None
          and p.cfg.mpc.r[0] == 1.0)
     poll("baseline / current / change columns",
@@ -149,6 +150,7 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Pat
     assert cells[1] == f"{abs(base.metrics['peak_thrust_norm'][0]):.3f}"
     assert cells[2] == f"{abs(current.metrics['peak_thrust_norm'][0]):.3f}"
     assert cells[1] != cells[2]
+    show_tab(page, "Live plots")
     title = THRUST
     lines = poll("grey baseline lines in the page",
                  lambda: (p := plot(page, title, dash)) and p["T1 baseline"]["n"] > 10
@@ -164,6 +166,7 @@ def test_pin_baseline_then_change_then_clear(page: Any, dash: Any, tmp_path: Pat
     poll("the baseline gone", lambda: dash.tune.baseline.get() is None)
     poll("the baseline lines empty", lambda: (p := plot(page, title, dash))
          and p["T1 baseline"]["finite"] == 0)
+    show_tab(page, "Status and preview")
     poll("a single preview column", lambda: page.get_by_text("change", exact=True).count() == 0)
 
 
@@ -245,12 +248,15 @@ def test_tight_rate_limits_make_constraint_activity_cells_active(page: Any, dash
     def activity() -> dict[str, dict[str, Any]] | None:
         return plotly_plot(page, "Constraint activity", dash.tune.activity_plot)
 
+    show_tab(page, "Status and preview")
     poll("the Constraint activity plot", activity)
     dash.runner.pause()  # a software-rendered page scrolls the panel slowly while it plays
     open_folder(page, "Limits")
-    page.get_by_text("du min/max").first.wait_for()
+    open_folder(page, "Limits exact values")
+    page.get_by_text("du min =").first.wait_for()
     dash.runner.play()
-    fill_pair(page, "du min/max", -0.05, 0.05)
+    fill_number(page, "du min =", -0.05)
+    fill_number(page, "du max =", 0.05)
     poll("du limited to +-0.05", lambda: (lim := dash.runner.snapshot().cfg.limits)
          .dnu_min[0] == -0.05 and lim.dnu_max[0] == 0.05)
     dash.runner.reset()  # from the start, where the spiral asks for the largest speed change

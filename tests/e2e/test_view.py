@@ -1,5 +1,8 @@
-"""The dashboard's view in real headless Chromium at 1500 x 950: the live plots in view without
-scrolling, the camera framing the path after a preset switch (and left alone otherwise).
+"""The dashboard's view and tuning controls in real headless Chromium at 1500 x 950: the live
+plots in view without scrolling, the camera framing the path after a preset switch (and left
+alone otherwise); every slider the card names moves its field (the exported config changes), a
+drag is coalesced into a bounded number of proposals with the last value applied and
+previewed, an imported value beyond a slider's range survives.
 
 As in test_browser.py: a fresh in-process dashboard per test, conditions polled, never a fixed
 sleep; any page error fails the test.
@@ -7,15 +10,20 @@ sleep; any page error fails the test.
 
 from __future__ import annotations
 
+import json
+import math
+import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from support import PATIENCE, holds, poll
-from test_browser import CHROMIUM, LOAD_MS, PRESETS, choose
+from test_browser import CHROMIUM, LOAD_MS, PRESETS, choose, choose_file
 
 from uuv_dash import config
+from uuv_dash.config import get_path
 from uuv_dash.dashboard import camera
 from uuv_dash.dashboard.files import load_preset
 from uuv_dash.dashboard.scene import to_display
@@ -156,3 +164,127 @@ def test_the_users_camera_is_kept_across_edits_and_replays(page: Any, dash: Any)
     poll("the render loop to see it", lambda: dash.runner.snapshot().seq > seq + 2)
     holds("the user's camera kept",
           lambda: np.allclose(client_camera(dash).position, moved, atol=1e-6), 1.0)
+
+
+# --- sliders ---------------------------------------------------------------------------------
+
+DOFS = ("u", "v", "w", "r")
+CARD_FIELDS = (
+    [("MPC", f"Q {p}", f"mpc.q[{i}]") for i, p in enumerate(("x", "y", "z", "psi"))]
+    + [("MPC", f"R {d}", f"mpc.r[{i}]") for i, d in enumerate(DOFS)]
+    + [("SMC", f"{name} {d}", f"smc.{field}[{i}]")
+       for field, name in (("lam", "Lambda"), ("k", "K"), ("gamma", "Gamma"))
+       for i, d in enumerate(DOFS)]
+    + [("Limits", f"{p}{d} {end}", f"limits.{p}nu_{end}[{i}]")
+       for p in ("", "d") for i, d in enumerate(DOFS) for end in ("min", "max")])
+"""(folder, label, path) of every slider the card asks for: weights, SMC gains, velocity and
+increment limits."""
+
+
+def binding(dash: Any, path: str) -> Any:
+    """The dashboard's slider binding of ``path``."""
+    return next(b for b in dash.panels.bindings if b.paths == (path,) and b.throttled)
+
+
+def thumb(page: Any, dash: Any, path: str) -> Any:
+    return page.locator(f'[id="{binding(dash, path).handle._impl.uuid}"] [role=slider]')
+
+
+def open_folders(page: Any, *names: str) -> None:
+    for name in names:
+        page.get_by_text(name, exact=True).first.click()
+
+
+def export(page: Any, tmp_path: Path, name: str) -> config.RunConfig:
+    with page.expect_download() as info:
+        page.get_by_role("button", name="Export config", exact=True).click()
+    path = tmp_path / name
+    info.value.save_as(path)
+    return config.loads(path.read_bytes())
+
+
+def test_every_card_slider_exists_and_moves_its_field(page: Any, dash: Any,
+                                                      tmp_path: Path) -> None:
+    before = dash.runner.latest_config()
+    dash.runner.pause()  # a software-rendered page acts faster without the run drawing
+    open_folders(page, "SMC", "Limits")
+    for _, label, path in CARD_FIELDS:
+        b = binding(dash, path)
+        assert b.handle.label in (label, f"{label} (log)")
+        key = "ArrowLeft" if b.handle.value >= b.handle.max else "ArrowRight"
+        t = thumb(page, dash, path)
+        t.focus()
+        page.keyboard.press(key)
+    poll("every field changed in the running config",
+         lambda: all(get_path(dash.runner.latest_config(), p) != get_path(before, p)
+                     for _, _, p in CARD_FIELDS))
+    exported = export(page, tmp_path, "moved.json")
+    for _, label, path in CARD_FIELDS:
+        old, new = get_path(before, path), get_path(exported, path)
+        assert new != old, label
+        # One step of the slider: a small move (a log slider's step is 10**0.01 = 1.023 x).
+        assert abs(new - old) <= 0.05 * max(abs(old), 1.0) + 0.11, (label, old, new)
+
+
+def test_a_drag_is_a_few_proposals_and_the_last_value_is_applied_and_previewed(
+        page: Any, dash: Any) -> None:
+    path = "mpc.r[0]"
+    b = binding(dash, path)
+    received: list[float] = []
+    record = dash.panels._record
+    dash.panels._record = lambda bb, client: (  # type: ignore[method-assign]
+        received.append(bb.handle.value) if bb is b and client is not None else None,
+        record(bb, client))
+    box = thumb(page, dash, path).bounding_box()
+    track = page.locator(f'[id="{b.handle._impl.uuid}"]').bounding_box()
+    y = box["y"] + box["height"] / 2
+    x0, x1 = track["x"] + 0.2 * track["width"], track["x"] + 0.8 * track["width"]
+    proposals0 = dash.panels.proposals
+    start = time.monotonic()
+    page.mouse.move(box["x"] + box["width"] / 2, y)
+    page.mouse.down()
+    page.mouse.move(x0, y, steps=10)
+    page.mouse.move(x1, y, steps=60)
+    page.mouse.up()
+    poll("the drag's values to arrive", lambda: len(received) >= 10)
+    final = poll("the slider's last value", lambda: (v := b.handle.value) == received[-1] and v)
+    value = b.from_position(final)
+    poll("the last value running", lambda: dash.runner.latest_config().mpc.r[0] == value)
+    elapsed = time.monotonic() - start
+    proposals = dash.panels.proposals - proposals0
+    # At most one proposal per throttle period while it moved, and the last: bounded by the
+    # drag's own duration (a slow page makes it longer, never the bound wrong).
+    assert 1 <= proposals <= 2 + math.ceil(elapsed / dash.panels.throttle_s), (proposals,
+                                                                               elapsed)
+    assert proposals < len(received)  # coalesced: the page sent more than was proposed
+    poll("the preview of the last value",
+         lambda: (p := dash.tune.preview.latest()) is not None and p.cfg.mpc.r[0] == value
+         and not dash.tune.preview.pending)
+
+
+def test_an_imported_value_beyond_the_sliders_survives(page: Any, dash: Any,
+                                                       tmp_path: Path) -> None:
+    cfg = load_preset(PRESETS, "spiral")
+    r_lo, r_hi = binding(dash, "mpc.r[0]").handle.min, binding(dash, "mpc.r[0]").handle.max
+    big_r = float(f"{10 ** (r_hi + 1):.6g}")  # a decade beyond the slider's end
+    u_max = float(binding(dash, "limits.nu_max[0]").handle.max) + 1.5
+    data = json.loads(config.dumps(cfg))
+    data["mpc"]["r"][0] = big_r
+    data["limits"]["nu_max"][0] = u_max
+    choose_file(page, "Import config", {"name": "wide.json", "mimeType": "application/json",
+                                        "buffer": json.dumps(data).encode()})
+    poll("the imported config running",
+         lambda: (c := dash.runner.latest_config()).mpc.r[0] == big_r
+         and c.limits.nu_max[0] == u_max)
+    r, u = binding(dash, "mpc.r[0]"), binding(dash, "limits.nu_max[0]")
+    poll("the sliders widened to show the values",
+         lambda: r.handle.max >= math.log10(big_r) - 1e-9 and u.handle.max >= u_max
+         and abs(r.handle.value - math.log10(big_r)) < 1e-9 and u.handle.value == u_max)
+    assert r.handle.min == r_lo
+    # Another slider moved: the imported values are kept (nothing clips them).
+    t = thumb(page, dash, "mpc.q[0]")
+    t.focus()
+    page.keyboard.press("ArrowRight")
+    poll("the other edit", lambda: dash.runner.latest_config().mpc.q[0] != cfg.mpc.q[0])
+    exported = export(page, tmp_path, "kept.json")
+    assert exported.mpc.r[0] == big_r and exported.limits.nu_max[0] == u_max

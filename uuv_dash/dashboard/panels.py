@@ -4,12 +4,15 @@ Who does what (see ``runner.py`` for the simulation side):
 
 * A widget callback (viser's thread pool) only records the new value with its client and a
   timestamp (:meth:`Panels._record`). Run buttons and dropdowns queue a runner command.
-* The render loop calls :meth:`Panels.tick` at ~30 Hz. An edit that has been quiet for
-  ``settle_s`` is committed: proposed to the runner, which validates it against the whole config
-  first. Sliders send every intermediate value while dragged, so this is "commit on release"
-  and coalesces a drag into one change. A rejected edit (e.g. Nc > Np) raises a notification
-  with the ConfigError text to the client who made it, and the widget is set back to the
-  running value here, in the render thread (the simulation thread never writes widgets).
+* The render loop calls :meth:`Panels.tick` at ~30 Hz and commits edits: proposes them to the
+  runner, which validates each against the whole config first. A slider sends every value
+  while dragged: its first value is committed at once and then the newest one at most every
+  ``throttle_s`` (0.25 s), so a drag is a few proposals a second, never a flood, the preview
+  follows it, and the value it is released at is always applied. A number box sends every
+  keystroke: its value is committed once it has been quiet for ``settle_s``. A rejected edit
+  (e.g. Nc > Np) raises a notification with the ConfigError text to the client who made it,
+  and the widget is set back to the running value here, in the render thread (the
+  simulation thread never writes widgets).
 * When the config changes for any other reason (another browser, a preset, an upload), ``tick``
   shows the new values in every widget that has no edit in flight.
 
@@ -20,6 +23,7 @@ those are ignored, so showing a value never proposes it back.
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -32,7 +36,7 @@ import viser
 from uuv_dash.config import CONTROLLERS, N_THRUSTERS, ConfigError, RunConfig
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
-from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, pair, slider
+from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, slider, tuned_slider
 
 DOF_LABELS = ("u", "v", "w", "r")
 POSE_LABELS = ("x", "y", "z", "psi")
@@ -64,10 +68,18 @@ class Panels:
     """Builds the control panel on ``server.gui`` (shared by every browser) and runs its edits."""
 
     def __init__(self, server: viser.ViserServer, runner: SimRunner, presets_dir: Path,
-                 settle_s: float = 0.3) -> None:
+                 settle_s: float = 0.2, throttle_s: float = 0.25) -> None:
         self.server, self.runner = server, runner
         self.presets_dir = presets_dir
         self.settle_s = settle_s
+        self.throttle_s = throttle_s
+        self._committed: dict[str, float] = {}
+        """Field key -> when a slider's value was last proposed (render-loop clock)."""
+        self.proposals = 0
+        """Edits proposed to the runner so far (accepted or not)."""
+        self.on_edit: Callable[[], None] | None = None
+        """Called (from viser's callback pool) when a slider starts moving: wakes the render
+        loop, so its first value is proposed at once."""
         self.bindings: list[Binding] = []
         self._edits: dict[str, _Edit] = {}
         self._reverts: set[str] = set()
@@ -148,25 +160,34 @@ class Panels:
     def _build_mpc(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
         self._bind(slider(gui, "Np", "mpc.np", cfg, step=1))
         self._bind(slider(gui, "Nc", "mpc.nc", cfg, step=1))
-        for i, name in enumerate(POSE_LABELS):
-            self._bind(number(gui, f"Q {name}", f"mpc.q[{i}]", cfg, step=1.0, precision=6))
-        for i, name in enumerate(DOF_LABELS):
-            self._bind(number(gui, f"R {name}", f"mpc.r[{i}]", cfg, step=0.1, precision=9))
+        self._build_tuned(gui, cfg, "MPC", [(f"Q {name}", f"mpc.q[{i}]", 1.0, 6)
+                                     for i, name in enumerate(POSE_LABELS)]
+                          + [(f"R {name}", f"mpc.r[{i}]", 0.1, 9)
+                             for i, name in enumerate(DOF_LABELS)])
 
     def _build_smc(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
-        for field, label, step in (("lam", "Lambda", 0.1), ("k", "K", 10.0),
-                                   ("gamma", "Gamma", 1.0)):
-            for i, dof in enumerate(DOF_LABELS):
-                self._bind(number(gui, f"{label} {dof}", f"smc.{field}[{i}]", cfg, step=step,
-                                  precision=4))
+        self._build_tuned(gui, cfg, "SMC", [(f"{label} {dof}", f"smc.{field}[{i}]", step, 4)
+                                     for field, label, step in (("lam", "Lambda", 0.1),
+                                                                ("k", "K", 10.0),
+                                                                ("gamma", "Gamma", 1.0))
+                                     for i, dof in enumerate(DOF_LABELS)])
 
     def _build_limits(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
-        for i, dof in enumerate(DOF_LABELS):
-            self._bind(pair(gui, f"{dof} min/max", f"limits.nu_min[{i}]", f"limits.nu_max[{i}]",
-                            cfg, step=0.05))
-        for i, dof in enumerate(DOF_LABELS):
-            self._bind(pair(gui, f"d{dof} min/max", f"limits.dnu_min[{i}]",
-                            f"limits.dnu_max[{i}]", cfg, step=0.01))
+        self._build_tuned(gui, cfg, "Limits", [
+            (f"{d}{dof} {end}", f"limits.{d}nu_{end}[{i}]", step, 4)
+            for d, step in (("", 0.05), ("d", 0.01)) for i, dof in enumerate(DOF_LABELS)
+            for end in ("min", "max")])
+
+    def _build_tuned(self, gui: viser.GuiApi, cfg: RunConfig, group: str,
+                     fields: list[tuple[str, str, float, int]]) -> None:
+        """A slider per field (its typical range, log where it spans decades), then the
+        exact values as number boxes (``label =``) in a folder of their own."""
+        for label, path, _, _ in fields:
+            self._bind(tuned_slider(gui, label, path, cfg))
+        with gui.add_folder(f"{group} exact values", expand_by_default=False):
+            for label, path, step, precision in fields:
+                self._bind(number(gui, f"{label} =", path, cfg, step=step,
+                                  precision=precision))
 
     def _build_plant(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
         for i, axis in enumerate(("x", "y", "z")):
@@ -213,7 +234,10 @@ class Panels:
         if client is None:  # our own programmatic write
             return
         with self._lock:
+            first = binding.key not in self._edits
             self._edits[binding.key] = _Edit(binding, client, time.monotonic())
+        if first and binding.throttled and self.on_edit is not None:
+            self.on_edit()  # a slider's first value is due now; the rest wait their period
 
     def _on_loop(self, event: viser.GuiEvent) -> None:
         if event.client is not None:
@@ -286,13 +310,13 @@ class Panels:
         """Commit settled edits, revert rejected ones, show config changes (render thread)."""
         now = time.monotonic() if now is None else now
         with self._lock:
-            settled = [e for e in self._edits.values() if now - e.stamp >= self.settle_s]
+            settled = [e for e in self._edits.values() if self._due(e, now)]
             for e in settled:
                 del self._edits[e.binding.key]
             in_flight = set(self._edits)
             reverts, self._reverts = self._reverts, set()
         for edit in sorted(settled, key=lambda e: e.stamp):
-            self._commit(edit, reverts)
+            self._commit(edit, reverts, now)
         cfg = self.runner.latest_config()
         if cfg is not self._shown_cfg or reverts:
             for b in self.bindings:
@@ -307,7 +331,18 @@ class Panels:
             self._shown_state = state
             self._show_run_state(snap)
 
-    def _commit(self, edit: _Edit, reverts: set[str]) -> None:
+    def _due(self, edit: _Edit, now: float) -> bool:
+        """A slider's value goes out at once, then at most every ``throttle_s`` while it
+        moves (the newest value each time, so the last one of a drag is always applied); a
+        typed value once it has been quiet for ``settle_s`` (a box sends every keystroke)."""
+        if not edit.binding.throttled:
+            return now - edit.stamp >= self.settle_s
+        return now - self._committed.get(edit.binding.key, -math.inf) >= self.throttle_s
+
+    def _commit(self, edit: _Edit, reverts: set[str], now: float) -> None:
+        if edit.binding.throttled:
+            self._committed[edit.binding.key] = now
+        self.proposals += 1
         try:
             self.runner.propose(edit.binding.proposal(edit.binding.handle.value))
         except ConfigError as err:

@@ -113,6 +113,9 @@ class PreviewWorker:
         self._stopping = False
         self.cancelled_runs = 0
         """Runs abandoned because a newer config came in (for tests and the benchmark)."""
+        self.on_publish: Callable[[], None] | None = None
+        """Called (from the worker thread) after a result is published: the dashboard wakes its
+        render loop with it, so a result is drawn at once rather than at the next turn."""
         self._thread = threading.Thread(target=self._loop, name="uuv-preview", daemon=True)
         self._thread.start()
 
@@ -201,7 +204,8 @@ class PreviewWorker:
         if self._superseded(generation):  # finished, but a newer config came in meanwhile
             self.cancelled_runs += 1
             return
-        self.offer(result)
+        if self.offer(result) and self.on_publish is not None:
+            self.on_publish()
 
 
 # --- the metrics table --------------------------------------------------------------------------

@@ -99,6 +99,8 @@ class Dashboard:
         self.plot_ms: deque[float] = deque(maxlen=200)
         """Recent plot refresh times in the render loop (frame, serialise, queue), ms."""
         self._stop = threading.Event()
+        self._wake = threading.Event()
+        """Set to start the next render-loop turn at once: a published preview, a new edit."""
         self._thread: threading.Thread | None = None
         self._framed: tuple[int, int, object] | None = None
         self.render_errors = 0
@@ -112,6 +114,8 @@ class Dashboard:
         self.tune.build_left(self.server.gui)
         self._build_plot_panel()
         self.scene = SceneView(self.server, cfg)
+        self.tune.preview.on_publish = self._wake.set
+        self.panels.on_edit = self._wake.set
         self.tune.attach(self.live)  # the plotly overlays (the uPlot charts draw their own)
         self.server.on_client_connect(self._on_connect)
 
@@ -173,6 +177,7 @@ class Dashboard:
     def stop(self) -> None:
         """Stop the render loop, the simulation thread and the server."""
         self._stop.set()
+        self._wake.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(2.0)
         self.tune.stop_all()
@@ -197,7 +202,10 @@ class Dashboard:
                 if repr(err) != last_error:
                     last_error = repr(err)
                     traceback.print_exc(file=sys.stderr)
-            self._stop.wait(max(0.0, self.scene_period - (time.monotonic() - start)))
+            # Woken early by a published preview or an edit, so neither waits for the next
+            # turn (up to a scene period: 100 ms at 10 Hz) on its way to the page.
+            self._wake.wait(max(0.0, self.scene_period - (time.monotonic() - start)))
+            self._wake.clear()
 
     def _tick(self, start: float) -> None:
         """One render-loop turn: edits, notices, scene, the plots at ``plot_hz``, the status."""

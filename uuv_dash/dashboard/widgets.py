@@ -7,6 +7,7 @@ the widget's value and ``{path: value}`` proposals.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +23,9 @@ class Binding:
     paths: tuple[str, ...]
     handle: Any
     cast: type = float
+    throttled: bool = False
+    """A slider: committed while it moves, at most every ``Panels.throttle_s`` (else once
+    the value has settled)."""
 
     @property
     def key(self) -> str:
@@ -63,7 +67,7 @@ def slider(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig, step: float
     lo_, hi_ = cast(min(lo, value)), cast(max(hi, value))  # an imported value may be outside
     handle = gui.add_slider(label, min=lo_, max=hi_, step=cast(step), initial_value=value,
                             hint=_hint(path))
-    return Binding((path,), handle, cast)
+    return Binding((path,), handle, cast, throttled=True)
 
 
 def number(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig, step: float,
@@ -77,17 +81,6 @@ def number(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig, step: float
     return Binding((path,), handle, float)
 
 
-def pair(gui: viser.GuiApi, label: str, lo_path: str, hi_path: str, cfg: RunConfig,
-         step: float) -> Binding:
-    """A (min, max) pair input editing two fields at once."""
-    meta = path_meta(lo_path)
-    handle = gui.add_vector2(label, (float(get_path(cfg, lo_path)),
-                                     float(get_path(cfg, hi_path))),
-                             min=(meta["lo"], meta["lo"]), max=(meta["hi"], meta["hi"]),
-                             step=step, hint=f"{lo_path}, {hi_path} [{meta.get('unit', '')}]")
-    return Binding((lo_path, hi_path), handle, float)
-
-
 def dropdown(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig) -> Binding:
     """A dropdown of the field's choices."""
     meta = path_meta(path)
@@ -99,3 +92,83 @@ def dropdown(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig) -> Bindin
 def checkbox(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig) -> Binding:
     handle = gui.add_checkbox(label, bool(get_path(cfg, path)), hint=_hint(path))
     return Binding((path,), handle, bool)
+
+
+@dataclass
+class Mapped(Binding):
+    """A slider over a field's typical range, linear or logarithmic (``log``: the slider's value
+    is log10 of the field's). A value beyond the slider's ends (an imported config) widens the
+    slider to show it; it is never clipped."""
+
+    log: bool = False
+    digits: int = 4
+    """Significant digits of a value proposed from a log slider's position."""
+
+    def to_position(self, value: float) -> float:
+        if not self.log:
+            return float(value)
+        return math.log10(value) if value > 0 else float(self.handle.min)
+
+    def from_position(self, position: float) -> float:
+        if not self.log:
+            return float(position)
+        return float(f"{10.0 ** float(position):.{self.digits}g}")
+
+    def read(self, cfg: RunConfig) -> Any:
+        return self.to_position(float(get_path(cfg, self.paths[0])))
+
+    def proposal(self, value: Any) -> dict[str, Any]:
+        return {self.paths[0]: self.from_position(value)}
+
+    def show(self, cfg: RunConfig) -> None:
+        position = self.read(cfg)
+        if position < self.handle.min:
+            self.handle.min = position
+        if position > self.handle.max:
+            self.handle.max = position
+        if self.handle.value != position:
+            self.handle.value = position
+
+
+def typical(path: str) -> tuple[float, float, bool]:
+    """(lo, hi, log) of a field's slider: its ``typical`` range where the schema gives one
+    (the validation range is often far too wide to slide through), else its validation range;
+    logarithmic where the field says ``log`` and the range is positive."""
+    meta = path_meta(path)
+    lo, hi = meta.get("typical") or (meta["lo"], meta["hi"])
+    return float(lo), float(hi), bool(meta.get("log")) and lo > 0
+
+
+def _nice_step(span: float, n: int = 200) -> float:
+    """A 1-2-5 step giving about ``n`` steps over ``span``."""
+    raw = span / n
+    base = 10.0 ** math.floor(math.log10(raw))
+    return next(m * base for m in (1.0, 2.0, 5.0, 10.0) if m * base >= raw)
+
+
+def _label(x: float) -> str:
+    return f"{x:g}"
+
+
+def tuned_slider(gui: viser.GuiApi, label: str, path: str, cfg: RunConfig) -> Mapped:
+    """A slider over the field's typical range (:func:`typical`), with the ends labelled in the
+    field's own units (decades for a log slider). Pair it with :func:`number` for the exact
+    value."""
+    lo, hi, log = typical(path)
+    value = float(get_path(cfg, path))
+    if log:
+        p_lo, p_hi, step = math.log10(lo), math.log10(hi), 0.01
+        decades = range(math.ceil(p_lo), math.floor(p_hi) + 1)
+        marks: tuple[Any, ...] = tuple((float(d), _label(10.0 ** d)) for d in decades)
+        position = math.log10(value) if value > 0 else p_lo
+        extra = "slider: log10 of the value (marks in the field's units)"
+    else:
+        p_lo, p_hi, step = lo, hi, _nice_step(hi - lo)
+        marks = ((lo, _label(lo)), (hi, _label(hi)))
+        position = value
+        extra = "slider over the typical range"
+    p_lo, p_hi = min(p_lo, position), max(p_hi, position)  # an imported value may be outside
+    handle = gui.add_slider(f"{label} (log)" if log else label, min=p_lo, max=p_hi, step=step,
+                            initial_value=position, marks=marks,
+                            hint=_hint(path, f"{extra}; exact value: '{label} ='"))
+    return Mapped((path,), handle, float, throttled=True, log=log)
