@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from benchmarks.common import preset
-from uuv_dash import batch, config
+from uuv_dash import config
+from uuv_dash.studies import batch
 
 COLUMNS = [("engine", "engine"), ("workers", "workers"), ("runs", "runs"),
            ("throughput_median", "runs/s (median)"), ("speedup_vs_local_1", "vs local x1"),

@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-CORE = ("config", "vehicle", "allocation", "reference", "mpc", "smc", "baselines", "sim",
-        "metrics", "cli", "files", "reproduce", "batch", "sweep", "tune", "calibrate")
+CORE = ("config", "vehicle", "allocation", "reference", "mpc", "smc", "baselines", "period",
+        "sim", "metrics", "cli", "files", "paper.reproduce", "studies.batch", "studies.sweep",
+        "studies.tune", "paper.calibrate")
 
 
 def test_core_imports_neither_viser_nor_plotly() -> None:

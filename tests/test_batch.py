@@ -16,9 +16,10 @@ from typing import Any
 import pytest
 from support import poll
 
-from uuv_dash import batch, config
+from uuv_dash import config
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.sim import run_config
+from uuv_dash.studies import batch
 
 pytest.importorskip("distributed")
 

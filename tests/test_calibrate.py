@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from uuv_dash import calibrate as cal
 from uuv_dash import config as cfgmod
 from uuv_dash.cli import main as cli_main
-from uuv_dash.reproduce import PAPER_TABLES, SCENARIOS
+from uuv_dash.paper import calibrate as cal
+from uuv_dash.paper.reproduce import PAPER_TABLES, SCENARIOS
 
 ROOT = Path(__file__).resolve().parent.parent
 CALIBRATED = sorted((ROOT / "presets" / "calibrated").rglob("*.json"))

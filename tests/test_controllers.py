@@ -20,7 +20,7 @@ from uuv_dash import config, controllers
 from uuv_dash.controllers import CONTROLLERS, PLUGINS_ENV, OuterResult, make_controller
 from uuv_dash.dashboard.runner import SimRunner
 from uuv_dash.metrics import metrics
-from uuv_dash.reproduce import run_all
+from uuv_dash.paper.reproduce import run_all
 from uuv_dash.sim import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]

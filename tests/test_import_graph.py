@@ -77,7 +77,7 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 def test_the_parser_sees_the_known_edges() -> None:
     assert "uuv_dash.config" in GRAPH["uuv_dash.mpc"]
     assert "uuv_dash.controllers" in GRAPH["uuv_dash.config"]
-    assert "uuv_dash.report" in GRAPH["uuv_dash.reproduce"]  # imported inside a function
+    assert "uuv_dash.paper.report" in GRAPH["uuv_dash.paper.reproduce"]  # inside a function
     assert "uuv_dash.dashboard.app" in GRAPH["uuv_dash.cli"]  # likewise
     assert "uuv_dash.dashboard.files" in GRAPH["uuv_dash.dashboard.panels"]
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]

@@ -7,8 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from uuv_dash.report import FIGURES
-from uuv_dash.reproduce import PAPER_TABLES, SCENARIOS
+from uuv_dash.paper.report import FIGURES
+from uuv_dash.paper.reproduce import PAPER_TABLES, SCENARIOS
 
 ROOT = Path(__file__).resolve().parent.parent
 

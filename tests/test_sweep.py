@@ -16,7 +16,8 @@ from typing import Any
 import pytest
 from support import foreground_sigint, poll, run_cli
 
-from uuv_dash import config, sweep
+from uuv_dash import config
+from uuv_dash.studies import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -173,7 +174,7 @@ def test_sample_of_an_integer_field_gives_integers(spiral_cfg: config.RunConfig)
 
 
 def test_html_layout_follows_the_number_of_fields() -> None:
-    from uuv_dash.report_tune import sweep_figures
+    from uuv_dash.studies.report_tune import sweep_figures
 
     def rows(fields: list[str]) -> list[dict[str, Any]]:
         return [{"run": i, **{f: float(i % (k + 2)) for k, f in enumerate(fields)},

@@ -17,7 +17,8 @@ from typing import Any
 import pytest
 from support import foreground_sigint, poll, run_cli
 
-from uuv_dash import batch, config, tune
+from uuv_dash import config
+from uuv_dash.studies import batch, tune
 
 optuna = pytest.importorskip("optuna")
 

@@ -18,9 +18,9 @@ from uuv_dash.controllers import PluginError
 from uuv_dash.dashboard.runner import SPEEDS  # the runner imports neither viser nor plotly
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
+from uuv_dash.paper.reproduce import reproduce
 from uuv_dash.presets import load_preset
 from uuv_dash.records import CSV_COLUMNS, records_csv
-from uuv_dash.reproduce import reproduce
 from uuv_dash.sim import Simulation
 
 __all__ = ["CSV_COLUMNS", "build_parser", "main", "records_csv"]
@@ -103,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--json", metavar="OUT", help="write {config, metrics} as JSON")
     run.add_argument("--csv", metavar="OUT", help="write one row per control sample")
     run.set_defaults(func=cmd_run)
-    from uuv_dash import calibrate
+    from uuv_dash.paper import calibrate
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's tables, figures and claims")
     rep.add_argument("--out", default="reproduction", help="output folder")
@@ -125,7 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="real-time multiplier")
     dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
     dash.set_defaults(func=cmd_dash)
-    from uuv_dash import sweep, tune  # their options and commands live in their modules
+    from uuv_dash.studies import sweep, tune  # their options and commands live in their modules
 
     sweep.add_parser(sub)
     tune.add_parser(sub)

@@ -8,7 +8,7 @@ measured and recorded). ``Simulation.step`` advances one control period T = ``mp
   with nu_c ramped across the period (``smc.command_hold == "ramp"``) or held;
 * ``pid``: a force-level PID at every inner step (it has no velocity command: nu_cmd is NaN).
 
-The inner steps of a period run as one compiled kernel, ``period_kernel``, which calls the
+The inner steps of a period run as one compiled kernel, ``period.period_kernel``, which calls the
 pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_with_faults``, ``rk4_step``: the
 same code their array APIs wrap); with the ``qp`` allocation the same steps run from Python
 (PIQP is called from Python; docs/plant.md). The outer controller, the noise draw and the
@@ -22,9 +22,8 @@ from __future__ import annotations
 import bisect
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +33,15 @@ from uuv_dash.changes import Change, classify
 from uuv_dash.config import N_THRUSTERS, RunConfig, for_controller
 from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
 from uuv_dash.events import disturbance, efficiencies
-from uuv_dash.jit import floats, kernel, prune_stale_caches
+from uuv_dash.jit import floats, prune_stale_caches
+from uuv_dash.period import (
+    PeriodInput,
+    PeriodParams,
+    PeriodState,
+    _period_steps,
+    period_kernel,
+    thrust_summary,
+)
 from uuv_dash.reference import make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
@@ -44,97 +51,6 @@ Array = np.ndarray
 
 class DivergedError(RuntimeError):
     """The plant state became non-finite; the run cannot go on (reset recovers)."""
-
-
-class PeriodState(NamedTuple):
-    """The state :func:`period_kernel` advances over one control period; vectors (4,)."""
-
-    eta: Array
-    """True pose (m, rad), earth frame."""
-    nu: Array
-    """True velocity (m/s, rad/s), body frame."""
-    sigma1: Array
-    """SMC integrators and adaptive estimate (``smc.SmcState``), kept as given under the PID."""
-    sigma2: Array
-    tau_est: Array
-    integral: Array
-    """The PID's integral of the pose error, kept as given under the SMC."""
-    saturated: bool
-    """Anti-windup flag of the last inner step: a demanded thrust was past f_max."""
-
-
-class PeriodInput(NamedTuple):
-    """What one period's inner steps see besides the state; vectors (4,)."""
-
-    eta_m: Array
-    """Pose and velocity the controllers measure at the first inner step."""
-    nu_m: Array
-    eta_noise: Array
-    """(n_inner, 4) measurement noise of the inner steps (row i for step i; row 0 is already in
-    eta_m), or (0, 4) for none; likewise ``nu_noise``."""
-    nu_noise: Array
-    ref_eta: Array
-    """(n_inner, 4) reference pose and its rate at each inner step (PID), else (0, 4)."""
-    ref_eta_dot: Array
-    prev_cmd: Array
-    """The previous period's velocity command, the increment to this one and this one."""
-    dnu: Array
-    cmd: Array
-    current: Array
-    """(n_inner, 3) earth-frame current (m/s) at each inner step (``Simulation._plant_rows``)."""
-    tau_d: Array
-    """(n_inner, 4) body-frame force disturbance at each inner step."""
-    B_pinv: Array
-    """(n_inner, 5, 4) the allocation's pseudo-inverse at each inner step: of the thruster
-    efficiencies it knows (docs/plant.md)."""
-    efficiency: Array
-    """(n_inner, 5) the thrusters' efficiencies (0 dead .. 1 healthy) the plant applies."""
-
-
-class PeriodParams(NamedTuple):
-    """The constants of the inner loop, built once per config (``Simulation._build``)."""
-
-    n_inner: int
-    dt: float
-    """Inner step (s)."""
-    pid: bool
-    """True: the force-level PID runs the inner steps, else the adaptive SMC."""
-    ramp: bool
-    """SMC command ramped across the period (True) or held."""
-    feedforward: bool
-    smc_gains: Array
-    """(7, 4) ``AdaptiveSmc.gains``."""
-    pid_gains: Array
-    """(3, 4) kp, ki, kd (zeros under the SMC)."""
-    plant: Array
-    """(3, 4) ``VehicleModel.coefficients`` of the true plant."""
-    B: Array
-    """(4, 5) allocation matrix and f_max (N) the thrust limit."""
-    f_max: float
-    saturate: bool
-    scaled: bool
-    """The ``scaled`` allocation (B^+ tau shrunk as one vector) rather than per-thruster
-    clipping; the ``qp`` one runs the inner steps in Python (``Simulation._period_qp``)."""
-
-
-class PeriodOutput(NamedTuple):
-    """What :func:`period_kernel` returns: fresh arrays, the inputs are not changed."""
-
-    state: PeriodState
-    s: Array
-    """(4,) the SMC's surface after the last inner step (zeros under the PID)."""
-    tau_sum: Array
-    """(4,) sum of the demanded tau over the inner steps."""
-    peak: Array
-    """(5,) signed peak of the normalised thrust demand."""
-    sat_steps: Array
-    """(5,) inner steps with |demand| > 1."""
-    tau_delivered_sum: Array
-    """(4,) sum of the delivered force B (e * f) over the inner steps."""
-    tau_error_sq: Array
-    """(4,) sum over the inner steps of (delivered - demanded tau)^2."""
-    delivered_peak: Array
-    """(5,) signed peak of the delivered normalised thrust e_i f_i / f_max."""
 
 
 @dataclass(frozen=True)
@@ -513,116 +429,6 @@ _ZEROS = np.zeros(4)
 _PID_OFF = np.zeros((3, 4))
 _NO_LIMITS = np.zeros((2, 4), dtype=bool)
 _NO_LIMITS.setflags(write=False)  # shared by every record without an outer controller
-
-
-def signed_peak(values: Array) -> Array:
-    """Per column of ``values`` (n, m) the entry of largest magnitude (the first of equal ones),
-    0 where all are 0 or there are no rows; NaN entries are passed over."""
-    return thrust_summary(floats(values))[0]
-
-
-@kernel
-def thrust_summary(values: Array) -> tuple[Array, Array]:
-    """(:func:`signed_peak`, count of entries with |value| > 1) per column of ``values``
-    (n, m), shapes (m,) and (m,) int: for normalised thrust, the peak and the saturated steps."""
-    peak, count = np.zeros(values.shape[1]), np.zeros(values.shape[1], np.int64)
-    mag = np.zeros(values.shape[1])  # of the peak so far; a NaN never compares greater
-    for i in range(values.shape[0]):
-        for j in range(values.shape[1]):
-            m = abs(values[i, j])
-            if m > mag[j]:
-                mag[j], peak[j] = m, values[i, j]
-            if m > 1.0:
-                count[j] += 1
-    return peak, count
-
-
-def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
-                  steps: Callable[..., tuple[Any, ...]] | None = None) -> PeriodOutput:
-    """The ``n_inner`` inner steps of ``dt`` (s) of one control period: controller ->
-    allocation -> RK4 plant at each, in that order, from ``state`` (the true plant state and
-    the controllers' integrators before the period) to the returned one; the inputs are not
-    changed.
-
-    Controller: the adaptive SMC (:func:`~uuv_dash.smc.smc_law`, eqs. 20-26) tracking nu_c
-    ramped from ``prev_cmd`` by ``dnu`` across the period (``ramp``, with the ramp's rate as
-    nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
-    (:func:`~uuv_dash.baselines.pid_force`) on the reference rows. The controllers see the
-    measured eta_m, nu_m at the first inner step and the true state plus that step's noise row
-    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_with_faults`
-    with that step's pseudo-inverse and thruster efficiencies; clipped at f_max if
-    ``saturate``, or shrunk as one vector if also ``scaled``) and the plant
-    (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, with that step's current and force
-    disturbance). While a demanded thrust is past f_max (saturation on), the next step's SMC
-    integrators hold (anti-windup). ``steps`` replaces the compiled steps (the qp allocation's
-    Python loop, :meth:`Simulation._period_qp`, which takes the same fields).
-
-    The one place where the bundles meet the compiled code's positional parameters: numba's
-    dispatcher types a named tuple in Python, at ~13 us a call against ~4 us for the same
-    arrays as separate arguments (docs/performance.md), so the kernel takes the fields in the
-    bundles' order under the fields' names (tests/test_sim.py checks both).
-    """
-    out = (steps or _period_steps)(*state, *inputs, *params)
-    return PeriodOutput(PeriodState(*out[:7]), *out[7:])
-
-
-@kernel
-def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
-                  integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
-                  eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
-                  prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
-                  B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
-                  ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
-                  plant: Array, B: Array, f_max: float, saturate: bool, scaled: bool,
-                  ) -> tuple[Array, Array, Array, Array, Array, Array, bool, Array, Array,
-                             Array, Array, Array, Array, Array]:
-    """:func:`period_kernel` on the fields of its bundles; returns those of PeriodState, then
-    the rest of PeriodOutput's."""
-    eta, nu, integral = eta.copy(), nu.copy(), integral.copy()  # the state is advanced in these
-    sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
-    s, tau_sum, delivered_sum, error_sq = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
-    nu_c = cmd.copy()  # the held command, or the ramp's value at each step
-    rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
-    tau, tau_applied = np.empty(4), np.empty(4)
-    measured_eta, measured_nu = np.empty(4), np.empty(4)  # the later steps' noisy measurements
-    f, f_applied, demands = np.empty(5), np.empty(5), np.empty((n_inner, 5))
-    delivered = np.empty((n_inner, 5))
-    for i in range(n_inner):
-        if i > 0:  # measured from the state the step before left
-            eta_m, nu_m = eta, nu
-            if eta_noise.shape[0]:
-                for j in range(4):
-                    measured_eta[j] = eta[j] + eta_noise[i, j]
-                eta_m = measured_eta
-            if nu_noise.shape[0]:
-                for j in range(4):
-                    measured_nu[j] = nu[j] + nu_noise[i, j]
-                nu_m = measured_nu
-        if pid:
-            pid_force(pid_gains, integral, ref_eta[i], ref_eta_dot[i], eta_m, nu_m, dt, tau)
-        else:
-            if ramp:
-                for j in range(4):
-                    nu_c[j] = prev_cmd[j] + (i + 1) / n_inner * dnu[j]
-            smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, nu_c, rate, nu_m, dt,
-                    saturated, tau, s)
-        allocate_with_faults(tau, B, B_pinv[i], efficiency[i], f_max, saturate, scaled, f,
-                             f_applied, tau_applied, demands[i])
-        tau_sum += tau
-        for j in range(4):
-            delivered_sum[j] += tau_applied[j]
-            error_sq[j] += (tau_applied[j] - tau[j]) ** 2
-        for k in range(5):
-            delivered[i, k] = efficiency[i, k] * f_applied[k] / f_max
-        over = False
-        for k in range(5):
-            if abs(demands[i, k]) > 1.0:
-                over = True
-        saturated = saturate and over
-        rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
-    peak, sat_steps = thrust_summary(demands)
-    return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps,
-            delivered_sum, error_sq, thrust_summary(delivered)[0])
 
 
 def _limits_active(plan: OuterResult) -> Array:

@@ -61,7 +61,7 @@ class Dashboard:
         loop: Replay the scenario from t = 0 at its end (the ``Loop`` checkbox).
         compile_first: Compile the numeric kernels in the simulation thread after the page is
             served (the status says so meanwhile), instead of before.
-        tuner: The search behind ``Start tuning`` (default: ``uuv_dash.tune`` on the local
+        tuner: The search behind ``Start tuning`` (default: ``uuv_dash.studies.tune`` on the local
             process pool).
     """
 

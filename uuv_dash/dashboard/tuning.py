@@ -2,7 +2,7 @@
 
 :class:`TuningJob` owns the lifecycle (start, progress with an ETA, stop, the refusal of a second
 start while one runs); the search itself is an injected :data:`Tuner` callable, so the job is
-tested with a stand-in and driven by ``uuv_dash.tune`` in the app. The tuner runs in the job's
+tested with a stand-in and driven by ``studies.tune`` in the app. The tuner runs in the job's
 own thread and reports each finished trial through a callback; the live simulation thread is
 never involved. Readers (the render loop, any browser) take an immutable :class:`JobState`.
 """
@@ -117,9 +117,9 @@ class JobState:
 
 
 def front_indices(trials: Sequence[Trial]) -> tuple[int, ...]:
-    """Indices of the Pareto-optimal feasible trials (``uuv_dash.tune.pareto_front``: no other
+    """Indices of the Pareto-optimal feasible trials (``studies.tune.pareto_front``: no other
     feasible trial is as good in every objective and better in one), in trial order."""
-    from uuv_dash.tune import pareto_front
+    from uuv_dash.studies.tune import pareto_front
 
     on_front = {id(t) for t in pareto_front(trials)}  # type: ignore[arg-type]
     return tuple(i for i, t in enumerate(trials) if id(t) in on_front)
@@ -198,7 +198,7 @@ class TuningJob:
                                        ended=time.monotonic())
 
 
-# --- the real search: uuv_dash.tune on the local process pool ------------------------------------
+# --- the real search: uuv_dash.studies.tune on the local process pool ----------------------------
 
 GROUPS: dict[str, tuple[str, ...]] = {
     "MPC weights": ("mpc.q", "mpc.r"),
@@ -217,14 +217,14 @@ OBJECTIVES = {"RMS error after 5 s": "rms_position_error_after_5s_m",
               "peak thrust": "peak_thrust_norm",
               "final error": "final_position_error_m",
               "max speed jump": "max_abs_dnu_cmd"}
-"""Objective label -> the metric ``uuv_dash.tune.objective`` minimises."""
+"""Objective label -> the metric ``uuv_dash.studies.tune.objective`` minimises."""
 DEFAULT_OBJECTIVES = ("RMS error after 5 s", "peak thrust")
 
 
 def _ranges(base: RunConfig, groups: Sequence[str]) -> list[Any]:
-    """The search ranges of ``groups`` around ``base`` (``uuv_dash.tune.search_ranges``)."""
-    from uuv_dash.sweep import Range
-    from uuv_dash.tune import search_ranges
+    """The search ranges of ``groups`` around ``base`` (``uuv_dash.studies.tune.search_ranges``)."""
+    from uuv_dash.studies.sweep import Range
+    from uuv_dash.studies.tune import search_ranges
 
     params = [p for g in groups for p in GROUPS[g]]
     narrowed = []
@@ -242,12 +242,12 @@ def _ranges(base: RunConfig, groups: Sequence[str]) -> list[Any]:
 
 def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
                  stop: threading.Event, preset: str = "live") -> None:
-    """:data:`Tuner` on ``uuv_dash.tune``: a seeded multi-objective Optuna study of the
+    """:data:`Tuner` on ``uuv_dash.studies.tune``: a seeded multi-objective Optuna study of the
     request's groups around its base config, ``request.workers`` runs at a time on the local
-    process pool (``uuv_dash.batch``); the first trial is the base config itself."""
+    process pool (``uuv_dash.studies.batch``); the first trial is the base config itself."""
     from uuv_dash import config as cfgmod
-    from uuv_dash.batch import make_engine
-    from uuv_dash.tune import TuneSpec, run_study
+    from uuv_dash.studies.batch import make_engine
+    from uuv_dash.studies.tune import TuneSpec, run_study
 
     spec = TuneSpec(presets=((preset, cfgmod.dumps(request.base)),),
                     params=tuple(_ranges(request.base, request.groups)),
@@ -264,7 +264,7 @@ def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
 
 def objective_functions() -> dict[str, Callable[[Mapping[str, Any]], float]]:
     """Objective label -> its value for one run's metrics (the Pareto plot's markers)."""
-    from uuv_dash.tune import objective
+    from uuv_dash.studies.tune import objective
 
     return {label: (lambda m, name=name: objective(name, dict(m)))
             for label, name in OBJECTIVES.items()}

@@ -20,9 +20,9 @@ from uuv_dash import config as cfgmod
 from uuv_dash.controllers import CONTROLLERS
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
+from uuv_dash.paper.runs import Claim, Run
 from uuv_dash.presets import load_preset
 from uuv_dash.records import records_csv
-from uuv_dash.runs import Claim, Run
 from uuv_dash.sim import Simulation
 
 __all__ = ["PAPER_CONTROLLERS", "PAPER_TABLES", "SCENARIOS", "Claim", "Run", "claims",
@@ -140,7 +140,7 @@ def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None) 
     claims to hold."""
     # Here, not at the top: the report is the one module besides the dashboard that imports
     # plotly, and the core (this module included) must load without it.
-    from uuv_dash.report import build_report
+    from uuv_dash.paper.report import build_report
 
     duration = 8.0 if quick else None
     fitted: list[Run] = []

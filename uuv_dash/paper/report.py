@@ -16,7 +16,7 @@ from plotly.subplots import make_subplots
 
 from uuv_dash import config as cfgmod
 from uuv_dash.metrics import position_errors, stack
-from uuv_dash.runs import Claim, Run
+from uuv_dash.paper.runs import Claim, Run
 
 COLOURS = {"mpc-smc": "#1f77b4", "backstepping": "#d62728", "pid": "#2ca02c"}
 DASH = {"mpc-smc": "dash", "backstepping": "solid", "pid": "dashdot"}  # the paper's styles

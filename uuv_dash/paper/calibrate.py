@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.batch import Engine, Job, LocalEngine, evaluate
 from uuv_dash.files import write_atomic
+from uuv_dash.paper.reproduce import PAPER_TABLES, SCENARIOS, TABLE_METRIC, Claim, Run, claims
 from uuv_dash.presets import PRESET_DIR, load_preset
-from uuv_dash.reproduce import PAPER_TABLES, SCENARIOS, TABLE_METRIC, Claim, Run, claims
+from uuv_dash.studies.batch import Engine, Job, LocalEngine, evaluate
 
 if TYPE_CHECKING:
     import optuna

@@ -6,7 +6,7 @@
 Every config is built and validated before any work starts, so bad input exits 2 with one line
 naming the field and writes nothing.
 
-The runs go to an engine (``uuv_dash.batch``); each finished run is a row: its index, the varied
+The runs go to an engine (``studies.batch``); each finished run is a row: its index, the varied
 values, the run's status (and error), every metric flattened (``peak_thrust_norm[2]``,
 ``solve_time_ms.p95``) and its wall time. Rows are written as CSV, JSON and an HTML report, each
 atomically; Ctrl-C stops the workers, writes the rows finished so far and exits 130.
@@ -28,9 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.batch import ENGINES, Engine, Job, ctrl_c, make_engine
 from uuv_dash.files import write_atomic
 from uuv_dash.presets import preset_names, preset_path
+from uuv_dash.studies.batch import ENGINES, Engine, Job, ctrl_c, make_engine
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -393,6 +393,6 @@ def write_outputs(args: argparse.Namespace, rows: list[dict[str, Any]], p: Plan,
     if args.json:
         write_atomic(args.json, rows_json(rows, p, complete))
     if args.html:
-        from uuv_dash.report_tune import sweep_html
+        from uuv_dash.studies.report_tune import sweep_html
 
         write_atomic(args.html, sweep_html(rows, p.fields, p.preset))

@@ -1,6 +1,6 @@
 """``python -m uuv_dash tune PRESET[,PRESET...]``: multi-objective tuning of gains on Optuna.
 
-The driver owns the study (ask-and-tell); the runs go to an engine (``uuv_dash.batch``), a
+The driver owns the study (ask-and-tell); the runs go to an engine (``uuv_dash.studies.batch``), a
 batch of ``engine.workers`` trials at a time, told back in trial order, so a seeded study is
 the same whatever the order in which runs finish. Each trial runs on every preset, and each
 objective (minimised) takes the worst preset. The hard requirements are Optuna constraints
@@ -33,9 +33,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.batch import Engine, Job, ctrl_c, make_engine
 from uuv_dash.files import write_atomic
-from uuv_dash.sweep import (
+from uuv_dash.studies.batch import Engine, Job, ctrl_c, make_engine
+from uuv_dash.studies.sweep import (
     EXIT_BAD_INPUT,
     EXIT_INTERRUPTED,
     BadInputError,
@@ -461,7 +461,7 @@ def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
                        "configs": {p: config_name(r.number, p) for p in r.configs},
                        "metrics": r.metrics} for r in front]}
     write_atomic(out / "pareto.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    from uuv_dash.report_tune import tune_html
+    from uuv_dash.studies.report_tune import tune_html
 
     write_atomic(out / "report.html", tune_html(spec, results, front, base))
 
