@@ -76,7 +76,8 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_parser_sees_the_known_edges() -> None:
     assert "uuv_dash.config" in GRAPH["uuv_dash.mpc"]
-    assert "uuv_dash.controllers" in GRAPH["uuv_dash.config"]
+    assert "uuv_dash.controllers" in GRAPH["uuv_dash.config.schema"]
+    assert "uuv_dash.config.schema" in GRAPH["uuv_dash.config"]
     assert "uuv_dash.paper.report" in GRAPH["uuv_dash.paper.reproduce"]  # inside a function
     assert "uuv_dash.dashboard.app" in GRAPH["uuv_dash.cli"]  # likewise
     assert "uuv_dash.dashboard.files" in GRAPH["uuv_dash.dashboard.panels"]
@@ -100,7 +101,10 @@ def test_a_cycle_through_a_function_level_import_is_found(tmp_path: Path) -> Non
 
 def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
     assert GRAPH["uuv_dash.controllers"] == set()  # config reads its names
-    assert GRAPH["uuv_dash.config"] == {"uuv_dash.controllers"}
+    config = {n for n in MODULES if n.startswith("uuv_dash.config")}
+    for name in config:  # the config package reads only itself and the registry's names
+        assert GRAPH[name] <= config | {"uuv_dash.controllers"}, name
+    assert GRAPH["uuv_dash.config.fields"] == set()
     core = {n for n in MODULES if not n.startswith("uuv_dash.dashboard")}
     for name in core - {"uuv_dash.cli"}:  # the command line starts the dashboard
         assert not {m for m in GRAPH[name] if m.startswith("uuv_dash.dashboard")}, name
