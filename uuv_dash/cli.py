@@ -19,7 +19,7 @@ from uuv_dash.dashboard.runner import SPEEDS  # the runner imports neither viser
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.presets import load_preset
-from uuv_dash.records import CSV_COLUMNS, records_csv
+from uuv_dash.records import CSV_COLUMNS, arrays_csv, records_csv
 from uuv_dash.reproduce import reproduce
 from uuv_dash.sim import Simulation
 
@@ -64,6 +64,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     sim = Simulation(cfg)
     records = sim.run()
     m = metrics(records, cfg)
+    if args.record:
+        from uuv_dash.recording.writer import record_run
+
+        record_run(args.record, cfg, records, json_safe(m), timings=not args.reproducible)
     title = cfg.name or args.preset
     print(f"{title}: {cfg.controller}, {m['duration_s']:.1f} s simulated")
     print(format_metrics(m))
@@ -76,6 +80,26 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"error: the simulation diverged at t = {sim.t:.2f} s (non-finite plant state)",
               file=sys.stderr)
         return EXIT_DIVERGED
+    return 0
+
+
+def cmd_read(args: argparse.Namespace) -> int:
+    from uuv_dash.recording.reader import RecordingError, read_recording
+
+    try:
+        rec = read_recording(args.recording)
+    except (RecordingError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    t = rec.arrays["t"]
+    end = f"{t[-1]:.2f}" if len(t) else "0"
+    changes = len(rec.configs) - 1
+    print(f"{args.recording}: {len(rec)} control periods to t = {end} s, {changes} live "
+          f"change(s), metrics {'at the end' if rec.metrics is not None else 'missing'}")
+    if args.csv:
+        write_atomic(args.csv, arrays_csv(rec.arrays))
+    if args.config:
+        write_atomic(args.config, json.dumps(rec.config, indent=2) + "\n")
     return 0
 
 
@@ -102,7 +126,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override one field, e.g. --set mpc.np=20 (repeatable)")
     run.add_argument("--json", metavar="OUT", help="write {config, metrics} as JSON")
     run.add_argument("--csv", metavar="OUT", help="write one row per control sample")
+    run.add_argument("--record", metavar="OUT.mcap",
+                     help="write the run as an MCAP recording (Foxglove, PlotJuggler, Rerun)")
+    run.add_argument("--reproducible", action="store_true",
+                     help="leave the measured solver times out of the recording, so that the "
+                          "same run gives the same bytes")
     run.set_defaults(func=cmd_run)
+    read = sub.add_parser("read", help="read a recording back: summary, CSV, config, metrics")
+    read.add_argument("recording", help="an MCAP file written by --record")
+    read.add_argument("--csv", metavar="OUT", help="write its rows as `run --csv` writes them")
+    read.add_argument("--config", metavar="OUT", help="write its start config as JSON")
+    read.set_defaults(func=cmd_read)
     from uuv_dash import calibrate
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's tables, figures and claims")

@@ -25,6 +25,7 @@ from uuv_dash.config import RunConfig, ThrusterConfig, path_meta
 from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.runner import Snapshot
 from uuv_dash.events import efficiency_at
+from uuv_dash.recording.scene import thruster_layout
 
 Array = np.ndarray
 HULL = (1.0, 0.6, 0.5)
@@ -76,15 +77,9 @@ def fault_colors(colors: Array, efficiency: Array) -> Array:
 
 
 def thruster_geometry(cfg: ThrusterConfig) -> tuple[Array, Array]:
-    """Body-frame positions (5, 3) and unit force directions (5, 3) of T1..T5 (allocation.py)."""
-    a = np.deg2rad(cfg.alpha_deg)
-    c, s = np.cos(a), np.sin(a)
-    lx, ly = cfg.lx, cfg.ly
-    pos = np.array([[lx, -ly, 0.0], [lx, ly, 0.0], [-lx, ly, 0.0], [-lx, -ly, 0.0],
-                    [0.0, 0.0, 0.0]])
-    direction = np.array([[c, s, 0.0], [c, -s, 0.0], [c, s, 0.0], [c, -s, 0.0],
-                          [0.0, 0.0, 1.0]])
-    return pos, direction
+    """Body-frame positions (5, 3) and unit force directions (5, 3) of T1..T5 (allocation.py):
+    the ones a recording draws."""
+    return thruster_layout(cfg)
 
 
 def thruster_arrows(cfg: ThrusterConfig, thrust: Array) -> Array:
