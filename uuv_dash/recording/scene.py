@@ -18,6 +18,7 @@ import numpy as np
 
 from uuv_dash.config import ThrusterConfig
 from uuv_dash.recording import foxglove as fg
+from uuv_dash.vehicles import falcon_units
 
 Array = np.ndarray
 HULL = (1.0, 0.6, 0.5)
@@ -30,16 +31,11 @@ LAYOUT_FILE = "foxglove-layout.json"
 
 
 def thruster_layout(cfg: ThrusterConfig) -> tuple[Array, Array]:
-    """Body-frame positions (n, 3) and unit force directions (n, 3) of the thrusters (the
-    FALCON's four vectored horizontal ones at (+-lx, +-ly) and one vertical, allocation.py)."""
-    a = math.radians(cfg.alpha_deg)
-    c, s = math.cos(a), math.sin(a)
-    lx, ly = cfg.lx, cfg.ly
-    pos = np.array([[lx, -ly, 0.0], [lx, ly, 0.0], [-lx, ly, 0.0], [-lx, -ly, 0.0],
-                    [0.0, 0.0, 0.0]])
-    direction = np.array([[c, s, 0.0], [c, -s, 0.0], [c, s, 0.0], [c, -s, 0.0],
-                          [0.0, 0.0, 1.0]])
-    return pos, direction
+    """Body-frame positions (n, 3) and unit force directions (n, 3) of the thrusters, from the
+    vehicle's thruster units (``uuv_dash.vehicles``)."""
+    units = falcon_units(cfg.alpha_deg, cfg.lx, cfg.ly, cfg.f_max)
+    return (np.array([u.position for u in units], dtype=float),
+            np.array([u.direction for u in units], dtype=float))
 
 
 def _turn_from_x(d: Array) -> dict[str, float]:
