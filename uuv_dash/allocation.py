@@ -26,6 +26,7 @@ import piqp
 
 from uuv_dash.config import ThrusterConfig
 from uuv_dash.jit import floats, kernel
+from uuv_dash.vehicles import DOF4, ThrusterUnit, control_rows, falcon_units, thrust_matrix6
 
 Array = np.ndarray
 
@@ -44,13 +45,28 @@ def thrust_matrix(cfg: ThrusterConfig) -> Array:
 
 
 class Thrusters:
-    """Pseudo-inverse allocation with optional saturation of the applied thrust."""
+    """A vehicle's thrusters as the allocation sees them.
 
-    def __init__(self, cfg: ThrusterConfig) -> None:
+    ``units`` (``thrusters.units``, ``uuv_dash.vehicles``) default to the FALCON layout that
+    ``cfg``'s ``alpha_deg``, ``lx``, ``ly`` and ``f_max`` generate. ``B6`` (6, N) is the full
+    thrust matrix, ``B`` (m, N) its rows the allocation matches (:func:`control_rows`; for the
+    FALCON the 4 x 5 :func:`thrust_matrix` bit for bit), ``slots`` (4,) the rows of X, Y, Z, N
+    in ``B``, ``B_pinv`` (N, m), ``f_lo`` and ``f_hi`` (N,) the limits (N)."""
+
+    def __init__(self, cfg: ThrusterConfig, units: tuple[ThrusterUnit, ...] | None = None
+                 ) -> None:
         self.cfg = cfg
-        self.B = floats(thrust_matrix(cfg))
+        self.units = falcon_units(cfg.alpha_deg, cfg.lx, cfg.ly, cfg.f_max) if units is None \
+            else units
+        self.n = len(self.units)
+        self.B6 = floats(thrust_matrix6(self.units))
+        self.rows = control_rows(self.B6)
+        self.B = floats(self.B6[list(self.rows)])
+        self.slots = np.array([self.rows.index(r) for r in DOF4], dtype=np.int64)
         self.B_pinv = floats(np.linalg.pinv(self.B))
-        self.f_max = cfg.f_max
+        self.f_lo = floats([u.f_min for u in self.units])
+        self.f_hi = floats([u.f_max for u in self.units])
+        self.f_max = float(max(self.f_hi.max(), -self.f_lo.min()))
 
 
 @kernel
@@ -134,6 +150,55 @@ def allocate_with_faults(tau: Array, B: Array, B_pinv: Array, efficiency: Array,
         tau_delivered[j] = acc
 
 
+@kernel
+def normalised_thrust(f: float, f_lo: float, f_hi: float) -> float:
+    """f / f_max forward and f / |f_min| in reverse (N -> 1 at the limit of its direction)."""
+    return f / f_hi if f >= 0.0 or f != f else f / -f_lo
+
+
+@kernel
+def allocate_units(tau: Array, slots: Array, B: Array, B_pinv: Array, efficiency: Array,
+                   f_lo: Array, f_hi: Array, saturate: bool, scaled: bool, f: Array,
+                   f_cmd: Array, tau_delivered: Array, norm: Array) -> None:
+    """:func:`allocate_with_faults` for any N thrusters with limits [f_lo_i, f_hi_i] (N).
+
+    ``B`` (m, N) holds the rows the allocation matches (``uuv_dash.vehicles.control_rows``:
+    X, Y, Z, N and, where the thrusters make them, K and M), ``B_pinv`` (N, m) its (known-
+    efficiency) pseudo-inverse; ``slots`` (4,) int are the rows of X, Y, Z, N in them. The
+    demand f = B_pinv [tau in its slots, 0 for K and M] (N,): roll and pitch moments held at
+    zero. norm = :func:`normalised_thrust` of f; the command f_cmd is f clipped to the limits
+    or, with ``scaled``, f / max(1, max|norm|); tau_delivered (4,) = the X, Y, Z, N rows of
+    B (efficiency * f_cmd). For the FALCON (m = 4, slots 0..3, +-f_max) every float equals
+    :func:`allocate_with_faults`'s: the sums run in the same order.
+    """
+    n = B.shape[1]
+    peak = 0.0
+    for i in range(n):
+        acc = B_pinv[i, slots[0]] * tau[0]
+        for j in range(1, 4):
+            acc += B_pinv[i, slots[j]] * tau[j]
+        f[i] = acc
+        norm[i] = normalised_thrust(acc, f_lo[i], f_hi[i])
+        peak = max(peak, abs(norm[i]))
+    shrink = peak if saturate and scaled and peak > 1.0 else 1.0
+    for i in range(n):
+        x = f[i] / shrink if shrink != 1.0 else f[i]
+        if saturate and not scaled:  # a NaN demand stays NaN
+            x = f_hi[i] if x > f_hi[i] else f_lo[i] if x < f_lo[i] else x
+        f_cmd[i] = x
+    healthy = True
+    for i in range(n):
+        healthy = healthy and efficiency[i] == 1.0
+    if healthy and not saturate:  # B B^+ = I on full-rank rows: tau passes through
+        tau_delivered[:] = tau
+        return
+    for j in range(4):
+        acc = 0.0
+        for i in range(n):
+            acc += B[slots[j], i] * (efficiency[i] * f_cmd[i])
+        tau_delivered[j] = acc
+
+
 QP_EPS = 1e-10
 """epsilon of the qp allocation, in thrusts normalised by f_max and weights by max(W): a
 tie-break between the thrusts that deliver the same force (B has a null space), small enough
@@ -164,17 +229,23 @@ class QpAllocator:
     ``counts`` says how often each path ran (``pinv``, ``warm``, ``piqp``, ``unpolished``).
     """
 
-    def __init__(self, B: Array, f_max: float, weights: Array, eps: float = QP_EPS) -> None:
+    def __init__(self, B: Array, f_max: float | Array, weights: Array, eps: float = QP_EPS,
+                 f_min: Array | None = None) -> None:
         self.B = np.asarray(B, dtype=float)
-        self.f_max = float(f_max)
+        self.m, self.n = self.B.shape
+        hi = np.broadcast_to(np.asarray(f_max, dtype=float), (self.n,))
+        lo = -hi if f_min is None else np.broadcast_to(np.asarray(f_min, dtype=float), (self.n,))
+        # one scale for every thruster: with +-f_max limits the bounds are exactly +-1
+        self.f_max = float(max(hi.max(), -lo.min()))
+        self.f_hi, self.f_lo = hi.copy(), lo.copy()
         w = np.asarray(weights, dtype=float)
         self.w = w / w.max()
         self.eps = float(eps)
         self.counts = {"pinv": 0, "warm": 0, "piqp": 0, "unpolished": 0}
-        self._active = np.zeros(5, dtype=np.int64)
+        self._active = np.zeros(self.n, dtype=np.int64)
         self._solver: Any = None
-        self._lo, self._hi = -np.ones(5), np.ones(5)
-        self.set_efficiency(np.ones(5))
+        self._lo, self._hi = lo / self.f_max, hi / self.f_max
+        self.set_efficiency(np.ones(self.n))
 
     def set_efficiency(self, efficiency: Array) -> None:
         """Adopt the efficiencies (5,) the allocation knows (all ones when unaware)."""
@@ -182,21 +253,21 @@ class QpAllocator:
         self.efficiency = e.copy()
         self.Bk = self.B * e[None, :]
         self.WB = self.w[:, None] * self.Bk
-        if np.linalg.matrix_rank(self.Bk) == 4:  # then the weighted one is the same matrix
+        if np.linalg.matrix_rank(self.Bk) == self.m:  # then the weighted one is the same
             self.M = known_pinv(self.B, e)
         else:  # min-norm W-weighted least squares: the limit of the QP as eps -> 0
             self.M = np.linalg.pinv(self.WB) * self.w[None, :]
             self.M[e == 0.0] = 0.0
-        self.P = self.WB.T @ self.WB + self.eps * np.eye(5)
+        self.P = self.WB.T @ self.WB + self.eps * np.eye(self.n)
         self._operators: dict[bytes, Array] = {}
         if self._solver is not None:
             self._solver.update(P=np.asfortranarray(self.P))
 
     def solve(self, tau: Array) -> Array:
-        """The command u (5,), N, for the generalised force tau (4,)."""
+        """The command u (N,), N, for the generalised force tau (m,)."""
         tau = np.asarray(tau, dtype=float)
         u = self.M @ tau
-        if np.all(np.abs(u) <= self.f_max):
+        if np.all((u <= self.f_hi) & (u >= self.f_lo)):
             self.counts["pinv"] += 1
             self._active[:] = 0
             return u
@@ -209,12 +280,12 @@ class QpAllocator:
             return got * self.f_max
         x = self._piqp(c)
         self.counts["piqp"] += 1
-        active = np.where(x >= 1.0 - 1e-6, 1, np.where(x <= -1.0 + 1e-6, -1, 0))
+        active = np.where(x >= self._hi - 1e-6, 1, np.where(x <= self._lo + 1e-6, -1, 0))
         got = self._polish(wt, c, active.astype(np.int64))
         if got is None:
             self.counts["unpolished"] += 1
             self._active[:] = active
-            return np.clip(x, -1.0, 1.0) * self.f_max
+            return np.clip(x, self._lo, self._hi) * self.f_max
         return got * self.f_max
 
     def _piqp(self, c: Array) -> Array:
@@ -228,7 +299,7 @@ class QpAllocator:
             self._solver.update(c=c)
         self._solver.solve()  # a failed solve still leaves its last iterate, checked below
         x = np.asarray(self._solver.result.x, dtype=float)
-        return x if np.all(np.isfinite(x)) else np.zeros(5)
+        return x if np.all(np.isfinite(x)) else np.zeros(self.n)
 
     def _reduced(self, active: Array, free: Array, n_free: int) -> Array:
         """K (n_free, 4) with x_F = K r minimising ||W(B_F x_F) - r||^2 + eps ||x_F||^2 for the
@@ -239,7 +310,7 @@ class QpAllocator:
         K = self._operators.get(key)
         if K is None:
             A = np.vstack((self.WB[:, free], np.sqrt(self.eps) * np.eye(n_free)))
-            K = self._operators[key] = np.linalg.pinv(A)[:, :4]
+            K = self._operators[key] = np.linalg.pinv(A)[:, :self.m]
         return K
 
     def _polish(self, wt: Array, c: Array, active: Array) -> Array | None:
@@ -255,12 +326,12 @@ class QpAllocator:
         """
         active = active.copy()
         for _ in range(POLISH_ROUNDS):
-            x = active.astype(float)
+            x = np.where(active > 0, self._hi, np.where(active < 0, self._lo, 0.0))
             free = active == 0
             n_free = int(free.sum())
             if n_free:
                 x[free] = self._reduced(active, free, n_free) @ (wt - self.WB[:, ~free] @ x[~free])
-            over = np.where(free, np.abs(x) - 1.0, 0.0)
+            over = np.where(free, np.maximum(x - self._hi, self._lo - x), 0.0)
             if over.max() > BOUND_TOL:
                 i = int(over.argmax())
                 active[i] = 1 if x[i] > 0 else -1

@@ -20,7 +20,7 @@ D(nu_r) nu_r = (D_lin + D_quad |nu_r|) nu_r per DOF.
 
 A thruster's direction is normalised on loading (a direction within 1e-12 of unit length is
 kept as written, so a generated layout keeps its trigonometric values bit for bit). Its force
-f lies in [f_min, f_max] with f_min <= 0 < f_max (a reverse thrust smaller than the forward one
+f lies in [f_min, f_max] with f_min < 0 < f_max (a reverse thrust smaller than the forward one
 is common); ``time_constant`` T > 0 is a first-order lag f_dot = (f_cmd - f) / T, 0 none.
 
 Errors are :class:`VehicleError` with the dotted field path (``vehicle.mass``,
@@ -281,8 +281,8 @@ def unit_from_dict(path: str, doc: Any) -> ThrusterUnit:
         raise VehicleError(f"{path}.f_max", f"must be positive, got {f_max}")
     if f_min > f_max:
         raise VehicleError(f"{path}.f_min", f"must not exceed f_max ({f_min} > {f_max})")
-    if f_min > 0.0:
-        raise VehicleError(f"{path}.f_min", f"must be <= 0 (reverse thrust), got {f_min}")
+    if f_min >= 0.0:
+        raise VehicleError(f"{path}.f_min", f"must be negative (the reverse thrust), got {f_min}")
     tc = _number(f"{path}.time_constant", doc.get("time_constant", 0.0))
     if tc < 0.0:
         raise VehicleError(f"{path}.time_constant", f"must be >= 0, got {tc}")
