@@ -53,6 +53,7 @@ def spec(
     unit: str = "",
     help: str = "",
     log: bool = False,
+    typical: tuple[float, float] | None = None,
     omit_default: bool = False,
 ) -> Any:
     """A dataclass field with validation metadata (bounds are inclusive unless ``open_lo``).
@@ -60,9 +61,15 @@ def spec(
     ``log`` marks a weight or gain whose useful values span decades: searches (``tune``,
     ``sweep --sample``) draw it on a log scale. ``omit_default``: ``to_dict`` leaves the
     field out while it holds its default, so that documents written before the field existed
-    stay in canonical form."""
+    stay in canonical form. ``typical``: the (lo, hi) a user usually explores, inside the
+    bounds; the dashboard's slider spans it where the bounds are far too wide to slide
+    through (a value beyond it stays legal and is shown, not clipped)."""
+    if typical is not None and not ((lo is None or lo <= typical[0]) and typical[0] < typical[1]
+                                    and (hi is None or typical[1] <= hi)):
+        raise ValueError(f"typical range {typical} must lie within [{lo}, {hi}]")
     meta = {"lo": lo, "hi": hi, "open_lo": open_lo, "choices": choices, "length": length,
-            "unit": unit, "help": help, "log": log, "omit_default": omit_default}
+            "unit": unit, "help": help, "log": log, "typical": typical,
+            "omit_default": omit_default}
     if dataclasses.is_dataclass(default):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)

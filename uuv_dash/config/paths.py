@@ -95,7 +95,8 @@ def _type_name(tp: Any) -> str:
 
 
 _NO_META: dict[str, Any] = {"lo": None, "hi": None, "open_lo": False, "choices": None,
-                            "length": None, "unit": "", "help": "", "log": False}
+                            "length": None, "unit": "", "help": "", "log": False,
+                            "typical": None}
 
 
 def leaf_paths(cfg: Any, prefix: str = "") -> list[str]:

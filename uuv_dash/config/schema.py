@@ -141,9 +141,9 @@ class MpcConfig(Section):
     np: int = spec(10, lo=1, hi=100, help="prediction horizon Np (samples)")
     nc: int = spec(5, lo=1, hi=100, help="control horizon Nc (free increments)")
     q: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.0, hi=1e8, help="weights on x, y, z, psi",
-                   log=True)
+                   log=True, typical=(0.01, 1e3))
     r: Vec4 = spec((20.0, 20.0, 10.0, 5.0), lo=1e-9, hi=1e8, help="weight on du, dv, dw, dr",
-                   log=True)
+                   log=True, typical=(0.01, 1e4))
     sample_time: float = spec(0.1, lo=0.005, hi=2.0, unit="s", help="control period T")
 
     def _consistency(self) -> None:
@@ -155,11 +155,12 @@ class MpcConfig(Section):
 class SmcConfig(Section):
     """Adaptive sliding-mode velocity loop (eqs. 20-26; implementable form in docs/paper.md)."""
 
-    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda", log=True)
+    lam: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=1e3, unit="1/s", help="Lambda", log=True,
+                   typical=(0.05, 50.0))
     k: Vec4 = spec((90.0, 110.0, 130.0, 9.0), lo=0.0, hi=1e7, help="K, N/(m/s), Nm/(rad/s)",
-                   log=True)
+                   log=True, typical=(0.1, 1e4))
     gamma: Vec4 = spec((22.5, 27.5, 32.5, 2.25), lo=0.0, hi=1e7, help="adaptation Gamma",
-                       log=True)
+                       log=True, typical=(0.01, 1e3))
     feedforward: bool = spec(True, help="use the command's rate nu_c_dot in tau_eq")
     command_hold: str = spec("ramp", choices=("ramp", "step"),
                              help="ramp: interpolate nu_c across the period; step: hold it")
@@ -169,10 +170,14 @@ class SmcConfig(Section):
 class LimitsConfig(Section):
     """Velocity command limits of Table 1: absolute (nu) and per-sample change (dnu); u, v, w, r."""
 
-    nu_min: Vec4 = spec((-3.0, -2.0, -2.0, -2.0), lo=-50.0, hi=50.0, unit="m/s, rad/s")
-    nu_max: Vec4 = spec((3.0, 2.0, 2.0, 2.0), lo=-50.0, hi=50.0, unit="m/s, rad/s")
-    dnu_min: Vec4 = spec((-0.5, -0.25, -0.25, -0.25), lo=-50.0, hi=50.0, help="per sample")
-    dnu_max: Vec4 = spec((0.5, 0.25, 0.25, 0.25), lo=-50.0, hi=50.0, help="per sample")
+    nu_min: Vec4 = spec((-3.0, -2.0, -2.0, -2.0), lo=-50.0, hi=50.0, unit="m/s, rad/s",
+                        typical=(-5.0, 0.0))
+    nu_max: Vec4 = spec((3.0, 2.0, 2.0, 2.0), lo=-50.0, hi=50.0, unit="m/s, rad/s",
+                        typical=(0.0, 5.0))
+    dnu_min: Vec4 = spec((-0.5, -0.25, -0.25, -0.25), lo=-50.0, hi=50.0, help="per sample",
+                         typical=(-2.0, -0.01))
+    dnu_max: Vec4 = spec((0.5, 0.25, 0.25, 0.25), lo=-50.0, hi=50.0, help="per sample",
+                         typical=(0.01, 2.0))
 
     def _consistency(self) -> None:
         for i in range(4):
