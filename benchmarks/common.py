@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import importlib
 import os
 import platform
 import sys
@@ -25,6 +26,16 @@ from uuv_dash.sim import Simulation
 
 Array = np.ndarray
 ROOT = Path(__file__).resolve().parents[1]
+TESTS = ROOT / "tests"
+
+
+def from_tests(name: str) -> Any:
+    """A helper module of tests/, e.g. ``pagewatch``: every page a benchmark opens is watched
+    for JavaScript errors from before its first navigation, exactly as the tests' pages are,
+    and a page error fails the benchmark."""
+    if str(TESTS) not in sys.path:
+        sys.path.insert(0, str(TESTS))
+    return importlib.import_module(name)
 PRESETS = ("spiral", "polyline")
 """The paper's two scenarios (Sec. IV.1 and IV.2)."""
 

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import ROOT, preset, timed
+from benchmarks.common import ROOT, from_tests, preset, timed
 from benchmarks.runner_cpu import _Child
 
 PATHS = ("figure", "stream")
@@ -148,13 +148,14 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
     cmd = [sys.executable, "-m", "benchmarks.plot_stream", "--child", child_path]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     contexts: list[Any] = []
+    page_errors = from_tests("pagewatch").PageErrors()
     with tempfile.TemporaryFile("w+") as err:
         child = _Child(cmd, err, env)
         try:
             port = json.loads(child.ask("stats"))["port"]
             tabs = []
             for _ in range(pages):
-                ctx = browser.new_context(viewport=VIEWPORT)
+                ctx = page_errors.watch(browser.new_context(viewport=VIEWPORT))
                 contexts.append(ctx)
                 tab = ctx.new_page()
                 tab.goto(f"http://127.0.0.1:{port}")
@@ -180,6 +181,7 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
             s1 = json.loads(child.ask("stats"))
             w1, c1, b1 = time.perf_counter(), _cpu_s([server]), _cpu_s(chrome)
             wall = w1 - w0
+            page_errors.flush()
         except Exception as err_:  # reported in the table; the other rows still run
             child.kill()
             return {**row, "status": "skipped", "reason": f"{type(err_).__name__}: {err_}"}
@@ -187,6 +189,7 @@ def measure(path: str, pages: int, browser: Any, window_s: float, warmup_s: floa
             for ctx in contexts:
                 ctx.close()
         child.stop()
+    page_errors.check(f"the pages of the {path} row")  # a page error fails the benchmark
     spans = [(b[3] - a[3]) / 1e3 for a, b in zip(r0, r1, strict=True)]  # s, per page
     # A count over a fixed window is off by up to one redraw at each edge (+-0.07/s over 15 s,
     # whatever the page does); the redraws after the last one before the window, over the time

@@ -27,7 +27,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-from benchmarks.common import machine_info, preset, table
+from benchmarks.common import from_tests, machine_info, preset, table
 from uuv_dash import config
 from uuv_dash.dashboard.preview import PreviewWorker, whole_run
 from uuv_dash.sim import Simulation, compile_kernels
@@ -178,7 +178,9 @@ def page_latency(name: str, samples: int) -> dict[str, object]:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
                                         args=["--no-sandbox", "--disable-gpu"])
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page_errors = from_tests("pagewatch").PageErrors()
+            page = page_errors.watch(browser.new_context(
+                viewport={"width": 1280, "height": 800})).new_page()
             page.goto(f"http://127.0.0.1:{dash.port}")
             table = page.locator("table").filter(has_text="peak abs thrust T1").first
             table.wait_for(timeout=120_000)
@@ -195,6 +197,7 @@ def page_latency(name: str, samples: int) -> dict[str, object]:
                 box.press("Enter")
                 page.wait_for_function("() => window.__t1 !== null", timeout=120_000)
                 out.append(page.evaluate("() => (window.__t1 - window.__t0) / 1e3"))
+            page_errors.check(f"the {name} page")  # a page error fails the benchmark
             browser.close()
     finally:
         dash.stop()

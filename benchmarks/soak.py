@@ -21,6 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _soak_module():  # type: ignore[no-untyped-def]
+    if str(ROOT / "tests") not in sys.path:  # its helpers: support, pagewatch
+        sys.path.insert(0, str(ROOT / "tests"))
     spec = importlib.util.spec_from_file_location("soak_test", ROOT / "tests" / "test_soak.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

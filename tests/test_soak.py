@@ -42,15 +42,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import PATIENCE, poll
+from pagewatch import CHROMIUM, PageErrors, launch
+from support import PATIENCE, extra, poll
 
 from uuv_dash.config import get_path
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
-CHROMIUM = Path("/usr/bin/chromium")
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]
 MB = 1024 * 1024
 TIMEOUT_MS = int(PATIENCE * 1000) // 4
 """One random gesture (an element can re-render under the pointer: then the page could not)."""
@@ -142,8 +140,6 @@ class Tuner:
         self.done: Counter[str] = Counter()
         self.checked: list[tuple[str, float]] = []
         """Edits this page waited for until they were running: (path, value)."""
-        self.page_errors: list[str] = []
-        page.on("pageerror", lambda exc: self.page_errors.append(str(exc)))
 
     def _pick(self, selector: str) -> Any | None:
         items = self.page.locator(f"{selector} >> visible=true")
@@ -290,10 +286,14 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
     result: dict[str, Any] = {}
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=ARGS)
+            browser = launch(p)
             tuners = []
+            # Every page is watched from before its first navigation: an error while it
+            # loads counts as much as one while it tunes.
+            page_errors = PageErrors()
             for i in range(clients):
-                ctx = browser.new_context(viewport={"width": 1000, "height": 700})
+                ctx = page_errors.watch(browser.new_context(viewport={"width": 1000,
+                                                                      "height": 700}))
                 ctx.set_default_timeout(PATIENCE * 1000)
                 page = ctx.new_page()
                 page.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
@@ -330,6 +330,7 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
             # Whatever was sent must now be worked off: committed edits, applied commands.
             poll("the dashboard to settle after the tuning", lambda: settled(dash))
             sample(time.monotonic() - start)
+            page_errors.flush()
             result = {
                 "duration_s": time.monotonic() - start, "clients": clients,
                 "warmup_s": warmup_s, "samples": samples, "calibrations": calibrations,
@@ -339,7 +340,7 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
                 "checked_per_page": [len(t.checked) for t in tuners],
                 "accepted": ledger.accepted, "refused": list(ledger.refused),
                 "commands": dict(ledger.commands), "settled": settled(dash),
-                "page_errors": [e for t in tuners for e in t.page_errors],
+                "page_errors": list(page_errors.errors),
                 "config_versions": dash.runner.snapshot().cfg_version - versions0,
                 "clients_at_end": len(dash.server.get_clients()),
                 "pages_open": sum(not t.page.is_closed() for t in tuners),
@@ -432,7 +433,7 @@ needs_browser = pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium a
 @pytest.mark.e2e
 @pytest.mark.xdist_group("browser")  # never beside the browser tests (see tests/e2e)
 def test_soak_short() -> None:
-    pytest.importorskip("playwright.sync_api")
+    extra("playwright.sync_api")
     # Nothing timed: how many random actions fit in 45 s is the machine's business.
     r = run_soak(45.0, warmup_s=10.0, rates=False)
     s = summarize(r)
@@ -445,7 +446,7 @@ def test_soak_short() -> None:
 @pytest.mark.slow
 @pytest.mark.xdist_group("browser")
 def test_soak_long() -> None:
-    pytest.importorskip("playwright.sync_api")
+    extra("playwright.sync_api")
     seconds = float(os.environ.get("SOAK_SECONDS", "600"))
     r = run_soak(seconds, log=print)
     s = summarize(r)

@@ -21,23 +21,21 @@ from typing import Any
 
 import numpy as np
 import pytest
-from support import PATIENCE, holds, poll
+from pagewatch import CHROMIUM
+from support import PATIENCE, extra, holds, poll
 
 from uuv_dash import config
 from uuv_dash.dashboard.files import load_preset
 
-CHROMIUM = Path("/usr/bin/chromium")
 ROOT = Path(__file__).resolve().parents[2]
 PRESETS = ROOT / "presets"
 ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
 VIEWPORT = {"width": 1280, "height": 800}
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 if os.environ.get("CI") and not CHROMIUM.exists():
     # CI installs Chromium (.ci/run): a missing browser there is a broken setup, not a skip.
     raise RuntimeError(f"CI is set but there is no Chromium at {CHROMIUM}")
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+sync_api = extra("playwright.sync_api")
 expect = sync_api.expect
 PlaywrightTimeout = sync_api.TimeoutError
 expect.set_options(timeout=PATIENCE * 1000)
@@ -67,17 +65,21 @@ def dash() -> Iterator[Any]:
     d.stop()
 
 
-@pytest.fixture
-def page(browser: Any, dash: Any) -> Iterator[Any]:
-    context = browser.new_context(viewport=VIEWPORT,
-                                  accept_downloads=True)
+def open_page(contexts: Any, dash: Any, **options: Any) -> Any:
+    """A new page (in a new watched context) on ``dash``, once its controls are there."""
+    context = contexts(viewport=VIEWPORT, **options)
     context.set_default_timeout(PATIENCE * 1000)
     pg = context.new_page()
     pg.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
     pg.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
+    return pg
+
+
+@pytest.fixture
+def page(contexts: Any, dash: Any) -> Any:
+    pg = open_page(contexts, dash, accept_downloads=True)
     poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
-    yield pg
-    context.close()
+    return pg
 
 
 def control_id(page: Any, label: str) -> str:
@@ -196,15 +198,12 @@ def test_malformed_upload_is_rejected_and_the_sim_keeps_running(page: Any, dash:
 
 
 def test_two_browsers_share_the_run_and_one_leaving_changes_nothing(
-        page: Any, dash: Any, browser: Any) -> None:
+        page: Any, dash: Any, contexts: Any) -> None:
     # Paused while the second page loads: two pages of software WebGL would crawl.
     dash.runner.pause()
     before = poll("a pause", lambda: not (s := dash.runner.snapshot()).playing and s)
-    other = browser.new_context(viewport=VIEWPORT)
-    other.set_default_timeout(PATIENCE * 1000)
-    second = other.new_page()
-    second.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
-    second.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
+    second = open_page(contexts, dash)
+    other = second.context
     poll("two browsers", lambda: len(dash.server.get_clients()) == 2)
     second.get_by_role("button", name="Step", exact=True).click()
     stepped = poll("the second browser's step",

@@ -13,14 +13,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support import PATIENCE, poll
-from test_browser import CHROMIUM, PRESETS, VIEWPORT, control_id
+from pagewatch import CHROMIUM
+from support import PATIENCE, extra, poll
+from test_browser import PRESETS, control_id, open_page
 
 from uuv_dash import config
 from uuv_dash.config import to_dict
 from uuv_dash.dashboard.files import load_preset
 
-pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+extra("playwright.sync_api")
 pytestmark = [
     pytest.mark.e2e,
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
@@ -56,15 +57,10 @@ def dash() -> Iterator[Any]:
 
 
 @pytest.fixture
-def page(browser: Any, dash: Any) -> Iterator[Any]:
-    context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)
-    context.set_default_timeout(90_000)  # a software-rendered page under load is slow to act
-    pg = context.new_page()
-    pg.goto(f"http://127.0.0.1:{dash.port}")
-    pg.get_by_text("Np", exact=True).first.wait_for(timeout=60_000)
-    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1, timeout=120.0)
-    yield pg
-    context.close()
+def page(contexts: Any, dash: Any) -> Any:
+    pg = open_page(contexts, dash, accept_downloads=True)
+    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
+    return pg
 
 
 def plot(page: Any, title: str, live: Any) -> dict[str, dict[str, Any]] | None:

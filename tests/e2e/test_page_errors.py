@@ -1,0 +1,196 @@
+"""No JavaScript error in the dashboard's pages: at load, and over a whole session.
+
+Every browser test fails on a page error (tests/e2e/conftest.py); the tests here make sure
+there is something to fail on: that the watch catches an error thrown while a page loads, that
+the plots' first draws at load raise none (they did, on every load, before the draw guard of
+``uuv_dash.dashboard.plotly_page``: docs/reliability.md, F17), and that a session touching
+every folder, every preset, a tuning job and a second page logs none either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+import viser
+from pagewatch import CHROMIUM, PageErrors
+from support import PATIENCE, extra, poll
+from test_browser import LOAD_MS, PRESETS, choose, open_page
+from test_tuning import fill_number, open_folder, plot
+
+from uuv_dash.dashboard.files import list_presets, load_preset
+
+extra("playwright.sync_api")
+pytestmark = [
+    pytest.mark.e2e,
+    pytest.mark.xdist_group("browser"),
+    pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
+]
+
+DRAWN_JS = """(n) => {
+  const plots = [...document.querySelectorAll('.js-plotly-plot')];
+  return plots.length === n && plots.every(gd => gd.isConnected && gd._fullLayout
+                                               && gd._fullData && gd._fullData.length > 0);
+}"""
+"""Every plot of the page drawn where it stays: as many plot divs as the server made, each
+with plotly's drawn state (a div purged or cut short has none)."""
+
+
+@pytest.fixture
+def dash() -> Iterator[Any]:
+    from uuv_dash.dashboard.server import Dashboard
+
+    # The paper's 30 s spiral: what the tuning job's trials simulate in full.
+    d = Dashboard(load_preset(PRESETS, "spiral"), preset="spiral", presets_dir=PRESETS,
+                  host="127.0.0.1", port=0, scene_hz=10.0)
+    d.start()
+    yield d
+    d.stop()
+
+
+def plot_count(dash: Any) -> int:
+    """The plotly plots the dashboard made: its live plots, the Pareto front and the
+    constraint activity."""
+    return len(dash.plots) + (dash.tune.pareto_plot is not None) + \
+        (dash.tune.activity_plot is not None)
+
+
+def wait_drawn(page: Any, dash: Any) -> None:
+    page.wait_for_function(DRAWN_JS, arg=plot_count(dash), timeout=LOAD_MS)
+
+
+def folders(dash: Any) -> list[str]:
+    """The labels of every folder of the dashboard's GUI, in creation order."""
+    return [h.label for h in dash.server.gui._container_handle_from_uuid.values()
+            if isinstance(h, viser.GuiFolderHandle) and h.label]
+
+
+FOLDER_OPEN_JS = """(label) => {
+  // A folder is its label's Paper followed by a Collapse holding its contents; a closed
+  // Collapse is hidden (display: none once its transition has ended).
+  const el = [...document.querySelectorAll('div')].find(d => d.firstChild
+      && d.firstChild.nodeType === 3 && d.firstChild.textContent === label
+      && d.nextElementSibling);
+  if (!el) return null;
+  const body = el.nextElementSibling;
+  return getComputedStyle(body).display !== 'none' && body.getBoundingClientRect().height > 0;
+}"""
+
+
+def toggle_folder(page: Any, label: str, to_open: bool) -> None:
+    state = page.evaluate(FOLDER_OPEN_JS, label)
+    assert state is not None, f"no folder {label!r} in the page"
+    if state != to_open:
+        open_folder(page, label)
+    page.wait_for_function(f"(l) => ({FOLDER_OPEN_JS})(l) === {str(to_open).lower()}",
+                           arg=label)
+
+
+def test_the_watch_catches_an_error_thrown_while_the_page_loads(
+        contexts: Any, dash: Any, page_errors: PageErrors) -> None:
+    context = contexts()
+    # Thrown during the page's load, before any test code could attach a listener to it.
+    context.add_init_script("""
+      window.addEventListener('DOMContentLoaded', () => {
+        console.error('injected console error');
+        setTimeout(() => { throw new Error('injected fault at load'); }, 0);
+        Promise.reject(new Error('injected rejection'));
+      });""")
+    pg = context.new_page()
+    pg.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
+    poll("the three injected errors", lambda: (page_errors.flush(), len(page_errors.errors))[1]
+         >= 3)
+    seen = "\n".join(page_errors.errors)
+    assert "injected fault at load" in seen and "injected rejection" in seen
+    assert "console.error" in seen and "injected console error" in seen
+    with pytest.raises(AssertionError, match="3 JavaScript error"):
+        page_errors.check()
+    page_errors.clear()  # caused on purpose: the test itself passes
+
+
+PURGE_DURING_DRAW_JS = """() => {
+  // What viser's dock does to a plot at load: draw, detach and purge within one task.
+  const gd = document.createElement('div');
+  document.body.appendChild(gd);
+  window.__probe = gd;
+  Plotly.newPlot(gd, [{y: [1, 3, 2]}], {title: {text: 'probe'}, yaxis: {automargin: true}});
+  gd.remove();
+  Plotly.purge(gd);
+  return gd._fullLayout !== undefined;  // the purge waits for the pending draw
+}"""
+
+
+def test_a_plot_purged_while_its_first_draw_is_pending_raises_nothing(
+        contexts: Any, dash: Any, page_errors: PageErrors) -> None:
+    page = open_page(contexts, dash)
+    page.wait_for_function("() => window.Plotly && window.Plotly.__uuvDrawGuard",
+                           timeout=LOAD_MS)
+    assert page.evaluate(PURGE_DURING_DRAW_JS) is True
+    # ...and purges once the draw is done: plotly's state leaves the div.
+    page.wait_for_function("() => window.__probe._fullLayout === undefined && !window.__probe.data")
+    page_errors.check("the purged probe plot")
+
+
+def test_three_page_loads_draw_every_plot_without_a_page_error(
+        contexts: Any, dash: Any, page_errors: PageErrors) -> None:
+    page = open_page(contexts, dash)
+    for load in range(3):
+        if load:
+            page.reload(timeout=LOAD_MS)  # while the simulation runs
+        wait_drawn(page, dash)
+        assert dash.runner.snapshot().playing
+        page_errors.check(f"page load {load + 1}")
+
+
+def test_a_session_of_every_folder_preset_tuning_job_and_a_second_page_has_no_page_error(
+        contexts: Any, dash: Any, page_errors: PageErrors) -> None:
+    page = open_page(contexts, dash)
+    for load in range(3):
+        if load:
+            page.reload(timeout=LOAD_MS)
+            page.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
+        wait_drawn(page, dash)
+    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
+
+    names = folders(dash)
+    assert {"MPC", "Limits", "Tune", "Baseline"} <= set(names)
+    for label in names:  # open and close, leaving each as it was
+        was_open = page.evaluate(FOLDER_OPEN_JS, label)
+        toggle_folder(page, label, not was_open)
+        toggle_folder(page, label, was_open)
+    page_errors.check("the folder toggles")
+
+    others = [n for n in list_presets(PRESETS) if n != "spiral"]
+    assert others
+    for name in [*others, "spiral"]:
+        run_id = dash.runner.snapshot().run_id
+        choose(page, "Preset", name)
+        poll(f"the {name} preset running", lambda name=name, run_id=run_id:
+             (s := dash.runner.snapshot()).preset == name and s.run_id > run_id)
+    wait_drawn(page, dash)
+    page_errors.check("the preset switches")
+
+    dash.runner.pause()  # the page acts faster without a playing scene to render
+    toggle_folder(page, "Tune", True)
+    fill_number(page, "Trials", 6)
+    fill_number(page, "Workers", 1)
+    poll("6 trials, 1 worker", lambda: dash.tune.trials.value == 6
+         and dash.tune.workers.value == 1)
+    page.get_by_role("button", name="Start tuning", exact=True).click()
+    poll("the job to start", lambda: dash.tune.job.state().job == 1)
+    dash.runner.play()  # the simulation keeps running beside the tuner
+    poll("6 finished trials", lambda: (s := dash.tune.job.state()).state == "finished"
+         and len(s.trials) == 6, timeout=10 * PATIENCE)
+    poll("the Pareto front's 6 points in the page",
+         lambda: (p := plot(page, "Pareto front", dash.tune.pareto_plot))
+         and p["feasible"]["n"] + p["infeasible"]["n"] == 6)
+    page_errors.check("the tuning job")
+
+    second = open_page(contexts, dash)
+    wait_drawn(second, dash)
+    poll("two browsers", lambda: len(dash.server.get_clients()) == 2)
+    second.context.close()
+    poll("one browser left", lambda: len(dash.server.get_clients()) == 1)
+    wait_drawn(page, dash)
+    # (every error of either page, to the end, is checked once more after the test body)
