@@ -21,7 +21,7 @@ import plotly.graph_objects as go
 import viser
 
 from uuv_dash.config import RunConfig
-from uuv_dash.dashboard import loop_safe
+from uuv_dash.dashboard import loop_safe, plotly_page
 from uuv_dash.dashboard.panels import Panels, notify
 from uuv_dash.dashboard.plots import PLOTS, fill
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
@@ -81,6 +81,7 @@ class Dashboard:
                                 playing=playing, loop=loop, compile_first=compile_first)
         loop_safe.install()  # before the server builds its message buffers
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        plotly_page.install(self.server)  # before the first plot: see plotly_page
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,
                                         brand_color=(20, 110, 180))
         self.server.gui.set_panel_label("UUV MPC-SMC dashboard")
@@ -112,6 +113,11 @@ class Dashboard:
     def _build_plot_panel(self) -> None:
         gui = self.server.gui
         panel = gui.add_panel()
+        # Placed before it is filled: a page places a panel docked from the start only if its
+        # dock command came first; otherwise the page floats it, draws its plots and then
+        # moves it, re-mounting every plot in it (docs/reliability.md, F17).
+        panel.dock_right()
+        panel.set_width(480)
         snap = self.runner.snapshot()
         with panel.add_tab("Status and plots", viser.Icon.CHART_LINE):
             self.status = gui.add_markdown(status_markdown(snap))
@@ -130,8 +136,6 @@ class Dashboard:
                     self.figures[key] = fig
                     self.plots[key] = gui.add_plotly(fig, aspect=PLOT_ASPECT[key],
                                                      config=PLOT_CONFIG)
-        panel.dock_right()
-        panel.set_width(480)
         self._plot_seq = {key: -1 for key in PLOTS}
 
     # --- lifecycle -------------------------------------------------------------------------------
