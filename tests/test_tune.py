@@ -18,7 +18,8 @@ import optuna
 import pytest
 from support import foreground_sigint, poll, run_cli
 
-from uuv_dash import batch, config, tune
+from uuv_dash import config
+from uuv_dash.studies import batch, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
