@@ -105,7 +105,9 @@ def test_state_messages_carry_the_csv_values_at_sim_log_times(
         assert msg["speed_jump_max"] == float(np.max(np.abs(rec.dnu_cmd)))
         assert msg["solver"]["status"] == row["status"] == "solved"
         assert msg["solver"]["time_ms"] == float(row["solve_time_ms"])
-        assert len(msg["predicted"]) == spiral_recording["cfg"].mpc.np + 1
+        assert set(msg) == {"t", "eta", "eta_d", "nu", "nu_d", "nu_cmd", "speed_jump",
+                            "speed_jump_max", "tau", "tau_delivered", "thrusters",
+                            "thrust_max", "solver", "limits", "smc"}
 
 
 def test_pose_and_scene_are_foxglove_messages_in_a_z_up_world(
@@ -146,8 +148,12 @@ def test_read_back_equals_the_runs_csv_exactly(spiral_recording: dict[str, Any])
     rec = read_recording(spiral_recording["path"])
     assert arrays_csv(rec.arrays) == records_csv(spiral_recording["records"])
     assert len(rec) == 40 and rec.metrics == spiral_recording["metrics"]
-    np.testing.assert_array_equal(rec.arrays["predicted"][-1],
-                                  spiral_recording["records"][-1].predicted)
+    records = spiral_recording["records"]
+    for name in ("nu_d", "dnu_cmd", "tau_delivered", "thrust_delivered", "efficiency", "s",
+                 "tau_est"):
+        np.testing.assert_array_equal(rec.arrays[name], [getattr(r, name) for r in records])
+    np.testing.assert_array_equal(rec.arrays["sat_steps"], [r.sat_steps for r in records])
+    np.testing.assert_array_equal(rec.arrays["iterations"], [r.iterations for r in records])
 
 
 @pytest.mark.parametrize("controller", ["pid", "backstepping"])
@@ -160,7 +166,7 @@ def test_round_trip_of_the_baselines(controller: str, spiral_cfg: config.RunConf
     assert arrays_csv(rec.arrays) == records_csv(records)
     if controller == "pid":  # no velocity command: NaN, written as null
         assert np.isnan(rec.arrays["nu_cmd"]).all()
-    assert rec.metrics is None and rec.arrays["predicted"][0] is None
+    assert rec.metrics is None
 
 
 def test_two_recordings_of_the_same_run_are_byte_identical(spiral_cfg: config.RunConfig,
@@ -246,7 +252,8 @@ def test_live_changes_are_recorded_with_their_class(spiral_cfg: config.RunConfig
         [(0.0, "start"), (0.5, classes[0]), (1.0, classes[1])]
     assert classes[0] == "hot"
     assert back.configs[2].config["mpc"]["np"] == 8
-    assert len(back.arrays["predicted"][-1]) == 9
+    last = messages(tmp_path / "live.mcap")["/scene"][-1][1]["entities"][1]
+    assert len(last["lines"][0]["points"]) == 9  # the new horizon's Np + 1
 
 
 def test_the_shipped_foxglove_layout(root: Path) -> None:
@@ -260,3 +267,19 @@ def test_the_shipped_foxglove_layout(root: Path) -> None:
     assert all(p["value"].startswith("/uuv/state.speed_jump.")
                for p in panels["Plot!jump"]["paths"])
     assert len(json.loads(layout_json(8))["configById"]["Plot!thrust"]["paths"]) == 8
+
+
+def test_non_finite_numbers_survive_as_strict_json(spiral_recording: dict[str, Any],
+                                                   tmp_path: Path) -> None:
+    """A diverged plant: NaN is null and infinity a string, and both read back."""
+    import dataclasses
+
+    records = list(spiral_recording["records"][:3])
+    records[-1] = dataclasses.replace(records[-1], eta=np.array([np.inf, np.nan, -np.inf, 1.0]),
+                                      thrust=np.full(5, np.nan), status="diverged")
+    record_run(tmp_path / "d.mcap", spiral_recording["cfg"], records)
+    got = messages(tmp_path / "d.mcap")  # json.loads in strict mode would choke on NaN
+    last = got["/uuv/state"][-1][1]
+    assert last["eta"] == {"x": "inf", "y": None, "z": "-inf", "psi": 1.0}
+    assert got["/tf"][-1][1]["translation"]["x"] is None
+    assert arrays_csv(read_recording(tmp_path / "d.mcap").arrays) == records_csv(records)

@@ -33,7 +33,7 @@ def csv_columns(n_thrusters: int = 5) -> list[str]:
 
 CSV_COLUMNS = csv_columns()
 ARRAY_FIELDS = ("t", "eta", "eta_d", "nu", "nu_cmd", "tau", "thrust", "limits_active",
-                "solve_time_s", "status")
+                "solve_time_ms", "status")
 """The record fields the CSV is made of."""
 
 
@@ -47,7 +47,7 @@ def record_arrays(records: Sequence[StepRecord]) -> dict[str, Any]:
     out["t"] = np.array([r.t for r in records], dtype=float)
     out["limits_active"] = np.array([r.limits_active for r in records], dtype=bool
                                     ).reshape(len(records), 2, 4)
-    out["solve_time_s"] = np.array([r.solve_time_s for r in records], dtype=float)
+    out["solve_time_ms"] = np.array([r.solve_time_s * 1e3 for r in records], dtype=float)
     out["status"] = [r.status for r in records]
     return out
 
@@ -61,10 +61,10 @@ def arrays_csv(arrays: dict[str, Any]) -> str:
     nums = np.column_stack([arrays["t"], arrays["eta"], arrays["eta_d"], arrays["nu"],
                             arrays["nu_cmd"], arrays["tau"], arrays["thrust"]])
     limits = arrays["limits_active"].reshape(len(nums), 8).astype(int)
-    for row, lim, solve, status in zip(nums, limits, arrays["solve_time_s"], arrays["status"],
-                                       strict=True):
+    for row, lim, solve, status in zip(nums, limits, arrays["solve_time_ms"],
+                                       arrays["status"], strict=True):
         writer.writerow([repr(float(v)) for v in row] + [int(a) for a in lim]
-                        + [repr(float(solve) * 1e3), status])
+                        + [repr(float(solve)), status])
     return buf.getvalue()
 
 

@@ -14,6 +14,7 @@ starboard, down); ``world -> vehicle`` is the pose, one transform per control pe
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -88,8 +89,8 @@ def vehicle_rotation(psi: float) -> tuple[float, float, float, float]:
     return _qmul(_Q_ENU_NED, (0.0, 0.0, math.sin(psi / 2.0), math.cos(psi / 2.0)))
 
 
-def xyz(p: Array) -> dict[str, float]:
-    return {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
+def xyz(p: Array) -> dict[str, float | None]:
+    return {k: (float(v) if math.isfinite(v) else None) for k, v in zip("xyz", p, strict=True)}
 
 
 def frame_transform(ns: int, eta: Array) -> dict[str, Any]:
@@ -98,6 +99,22 @@ def frame_transform(ns: int, eta: Array) -> dict[str, Any]:
     return {"timestamp": stamp(ns), "parent_frame_id": WORLD, "child_frame_id": VEHICLE,
             "translation": xyz(enu(np.asarray(eta[:3]))),
             "rotation": {"x": x, "y": y, "z": z, "w": w}}
+
+
+_TF_HEAD = ('{{"timestamp":{{"sec":{},"nsec":{}}},"parent_frame_id":"' + WORLD
+            + '","child_frame_id":"' + VEHICLE + '",')
+_TF_TEMPLATE = (_TF_HEAD + '"translation":{{"x":{!r},"y":{!r},"z":{!r}}},'
+                '"rotation":{{"x":{!r},"y":{!r},"z":{!r},"w":{!r}}}}}')
+
+
+def frame_transform_json(ns: int, eta: Array) -> bytes:
+    """:func:`frame_transform` as JSON bytes, written straight from a template (a recording
+    writes one every control period)."""
+    x, y, z, psi = (float(v) for v in eta)
+    if not all(map(math.isfinite, (x, y, z, psi))):  # a diverged plant: strict JSON's null
+        return json.dumps(frame_transform(ns, eta), separators=(",", ":")).encode()
+    return _TF_TEMPLATE.format(ns // 1_000_000_000, ns % 1_000_000_000, y, x, -z,
+                               *vehicle_rotation(psi)).encode()
 
 
 IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},

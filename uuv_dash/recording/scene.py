@@ -48,40 +48,95 @@ def _turn_from_x(d: Array) -> dict[str, float]:
     return dict(zip("xyzw", map(float, q), strict=True))
 
 
-def thrust_rgb(t: float) -> tuple[float, float, float]:
-    """Green below 0.6 of the limit, amber at 0.85, red from 1 (as the dashboard draws)."""
-    m = abs(t) if math.isfinite(t) else 0.0
-    if m <= 0.6:
-        return (0.16, 0.71, 0.27)
-    if m < 1.0:
-        return (1.0, 0.67, 0.0) if m < 0.85 else (1.0, 0.35, 0.0)
-    return (0.86, 0.12, 0.12)
+THRUST_RGB = ((0.16, 0.71, 0.27), (1.0, 0.67, 0.0), (1.0, 0.35, 0.0), (0.86, 0.12, 0.12))
+"""Green up to 0.6 of the limit, amber below 0.85, orange below 1, red from 1."""
 
 
-def vehicle_entity(ns: int, pos: Array, direction: Array, thrust: Array) -> dict[str, Any]:
-    """The hull and the thrusters' arrows for normalised demands ``thrust`` (n,)."""
-    hull = {"pose": fg.IDENTITY, "size": dict(zip("xyz", HULL, strict=True)),
-            "color": fg.color(HULL_YELLOW, 0.35)}
-    arrows = []
-    for p, d, t in zip(pos, direction, np.asarray(thrust, dtype=float), strict=True):
-        t = t if math.isfinite(t) else 0.0
-        length = min(max(abs(t) * ARROW_PER_UNIT, ARROW_MIN), ARROW_MAX)
-        arrows.append({"pose": {"position": fg.xyz(p),
-                                "orientation": _turn_from_x(d if t >= 0 else -d)},
-                       "shaft_length": 0.75 * length, "shaft_diameter": 0.03,
-                       "head_length": 0.25 * length, "head_diameter": 0.07,
-                       "color": fg.color(thrust_rgb(t))})
-    return fg.entity(ns, fg.VEHICLE, "vehicle", cubes=[hull], arrows=arrows)
+def thrust_level(m: float) -> int:
+    """The index in ``THRUST_RGB`` of |normalised thrust| ``m``."""
+    return 0 if m <= 0.6 else 1 if m < 0.85 else 2 if m < 1.0 else 3
 
 
-def reference_entity(ns: int, path_ned: Array) -> dict[str, Any]:
-    return fg.entity(ns, fg.WORLD, "reference",
-                     lines=[fg.line(fg.enu(path_ned), REF_GREY, 0.02)])
+def _dumps(value: Any) -> str:
+    return json.dumps(value, separators=(",", ":"))
 
 
-def prediction_entity(ns: int, predicted: Array | None) -> dict[str, Any]:
-    pts = [] if predicted is None else fg.enu(np.asarray(predicted)[:, :3])
-    return fg.entity(ns, fg.WORLD, "prediction", lines=[fg.line(pts, PRED_ORANGE, 0.03)])
+def _entity_json(ns: int, frame: str, ident: str, **primitives: str) -> str:
+    """:func:`foxglove.entity` as JSON text, with ``primitives`` given as JSON arrays' text."""
+    doc = fg.entity(ns, frame, ident, **{k: [] for k in primitives})
+    text = _dumps(doc)
+    for kind, body in primitives.items():
+        text = text.replace(f'"{kind}":[]', f'"{kind}":{body}', 1)
+    return text
+
+
+class VehicleDrawing:
+    """The ``vehicle`` entity of one vehicle: the hull as a translucent box and one arrow per
+    thruster along its force, its length |T| * ``ARROW_PER_UNIT`` (within ``ARROW_MIN``,
+    ``ARROW_MAX``, to the millimetre) and its colour by |T|. The parts that do not change are
+    written once, as JSON text: a recording writes this entity every control period."""
+
+    def __init__(self, pos: Array, direction: Array) -> None:
+        self.n = len(pos)
+        hull = {"pose": fg.IDENTITY, "size": dict(zip("xyz", HULL, strict=True)),
+                "color": fg.color(HULL_YELLOW, 0.35)}
+        self._cubes = _dumps([hull])
+        self._poses = [[_dumps({"position": fg.xyz(p), "orientation": _turn_from_x(sign * d)})
+                        for sign in (1.0, -1.0)] for p, d in zip(pos, direction, strict=True)]
+        self._colors = [_dumps(fg.color(rgb)) for rgb in THRUST_RGB]
+
+    def entity_json(self, ns: int, thrust: Array) -> str:
+        """The entity for normalised demands ``thrust`` (n,), as JSON text."""
+        arrows = []
+        for poses, t in zip(self._poses, thrust.tolist(), strict=True):
+            t = t if math.isfinite(t) else 0.0
+            m = abs(t)
+            length = round(min(max(m * ARROW_PER_UNIT, ARROW_MIN), ARROW_MAX), 3)
+            arrows.append(f'{{"pose":{poses[t < 0]},"shaft_length":{0.75 * length!r},'
+                          f'"shaft_diameter":0.03,"head_length":{0.25 * length!r},'
+                          f'"head_diameter":0.07,"color":{self._colors[thrust_level(m)]}}}')
+        return _entity_json(ns, fg.VEHICLE, "vehicle", cubes=self._cubes,
+                            arrows="[" + ",".join(arrows) + "]")
+
+
+_POINT = '{{"x":{!r},"y":{!r},"z":{!r}}}'
+
+
+def points_json(p: Array) -> str:
+    """Positions (n, 3) as a JSON array of {x, y, z}."""
+    return "[" + ",".join(map(_POINT.format, *p.T.tolist())) + "]"
+
+
+def line_json(points_enu: Array, rgb: tuple[float, float, float], thickness: float) -> str:
+    """A line strip (``foxglove.line``) as JSON text."""
+    return _dumps([fg.line([], rgb, thickness)]).replace('"points":[]',
+                                                        f'"points":{points_json(points_enu)}', 1)
+
+
+def reference_entity(ns: int, path_ned: Array) -> str:
+    return _entity_json(ns, fg.WORLD, "reference",
+                        lines=line_json(fg.enu(path_ned), REF_GREY, 0.02))
+
+
+_PREDICTION = _entity_json(0, fg.WORLD, "prediction", lines=line_json(
+    np.zeros((0, 3)), PRED_ORANGE, 0.03)).replace('"sec":0,"nsec":0', '"sec":%d,"nsec":%d', 1)
+_PREDICTION_HEAD, _PREDICTION_TAIL = _PREDICTION.split('"points":[]')
+
+
+def prediction_entity(ns: int, predicted: Array | None) -> str:
+    """The ``prediction`` entity: the MPC's predicted positions (Np + 1, 3+) NED, or none."""
+    head = _PREDICTION_HEAD % (ns // 1_000_000_000, ns % 1_000_000_000)
+    if predicted is None:
+        return head + '"points":[]' + _PREDICTION_TAIL
+    pts = fg.enu(np.asarray(predicted, dtype=float)[:, :3])
+    if not np.isfinite(pts).all():
+        return head + '"points":[]' + _PREDICTION_TAIL
+    return head + '"points":' + points_json(pts) + _PREDICTION_TAIL
+
+
+def scene_update(*entities: str) -> bytes:
+    """A foxglove.SceneUpdate message of entities given as JSON text."""
+    return ('{"deletions":[],"entities":[' + ",".join(entities) + "]}").encode()
 
 
 def _plot(title: str, paths: list[tuple[str, str]]) -> dict[str, Any]:

@@ -10,6 +10,7 @@ and "-inf" (a plot skips both).
 
 from __future__ import annotations
 
+import json
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -47,43 +48,71 @@ def unnum(v: float | str | None) -> float:
     return math.nan if v is None else float(v)
 
 
-def _vec(values: Array, names: tuple[str, ...]) -> dict[str, Any]:
-    return {n: num(v) for n, v in zip(names, values, strict=True)}
+_SLOT = "\x00slot\x00"
 
 
-def encode(r: Period, f_max: float, timings: bool = True) -> dict[str, Any]:
-    """The ``/uuv/state`` message of one period; ``timings=False`` leaves the wall-clock
-    solver and step times out (null), so that two runs of one config give the same bytes."""
-    msg: dict[str, Any] = {"t": num(r.t)}
-    for name, comps in VECTORS.items():
-        msg[name] = _vec(getattr(r, _FIELD.get(name, name)), comps)
-    dnu = np.abs(np.asarray(r.dnu_cmd, dtype=float))
-    msg["speed_jump_max"] = num(np.max(dnu)) if not np.isnan(dnu).all() else None
-    thr = []
-    for i in range(len(r.thrust)):
-        one = {k: num(getattr(r, f)[i]) for k, f in THRUSTER_FIELDS.items()}
-        one["demanded_N"] = num(r.thrust[i] * f_max)
-        one["delivered_N"] = num(r.thrust_delivered[i] * f_max)
-        thr.append(one)
-    msg["thrusters"] = thr
-    msg["thrust_max"] = num(np.max(np.abs(r.thrust)))
-    msg["solver"] = {"status": r.status, "iterations": int(r.iterations),
-                     "time_ms": num(r.solve_time_s * 1e3) if timings else None,
-                     "step_time_ms": num(r.step_time_s * 1e3) if timings else None}
-    lim = np.asarray(r.limits_active, dtype=bool)
-    msg["limits"] = {"nu": dict(zip(VELOCITY, map(bool, lim[0]), strict=True)),
-                     "dnu": dict(zip(VELOCITY, map(bool, lim[1]), strict=True))}
-    msg["smc"] = {"s": _vec(r.s, VELOCITY), "tau_est": _vec(r.tau_est, FORCE)}
-    msg["predicted"] = None if r.predicted is None else [
-        [num(v) for v in row] for row in np.asarray(r.predicted)]
-    return msg
+def compile_template(doc: Any) -> str:
+    """A ``str.format`` template of the JSON of ``doc``, in which every value equal to
+    ``_SLOT`` becomes the next positional field: the message's shape is written once, and a
+    period only formats its numbers into it."""
+    text = json.dumps(doc, separators=(",", ":")).replace("{", "{{").replace("}", "}}")
+    return text.replace(json.dumps(_SLOT), "{}")
+
+
+def number_texts(values: list[float]) -> list[str]:
+    """JSON texts of floats: the shortest exact repr, ``num``'s null and strings otherwise."""
+    if all(map(math.isfinite, values)):
+        return list(map(float.__repr__, values))
+    return [json.dumps(num(v)) for v in values]
+
+
+class StateEncoder:
+    """Writes the ``/uuv/state`` message of a period of a vehicle of ``n_thrusters``
+    thrusters of limit ``f_max`` (N). ``timings=False`` leaves the wall-clock solver and step
+    times out (null), so that two runs of one config give the same bytes."""
+
+    def __init__(self, n_thrusters: int, f_max: float, timings: bool = True) -> None:
+        self.n, self.f_max, self.timings = n_thrusters, f_max, timings
+        vec = {name: dict.fromkeys(comps, _SLOT) for name, comps in VECTORS.items()}
+        thr = dict.fromkeys((*THRUSTER_FIELDS, "demanded_N", "delivered_N"), _SLOT)
+        doc = {"t": _SLOT, **vec, "speed_jump_max": _SLOT, "thrust_max": _SLOT,
+               "thrusters": [thr] * n_thrusters,
+               "solver": {"status": _SLOT, "iterations": _SLOT, "time_ms": _SLOT,
+                          "step_time_ms": _SLOT},
+               "limits": {k: dict.fromkeys(VELOCITY, _SLOT) for k in ("nu", "dnu")},
+               "smc": {"s": dict.fromkeys(VELOCITY, _SLOT),
+                       "tau_est": dict.fromkeys(FORCE, _SLOT)}}
+        self.template = compile_template(doc)
+
+    def encode(self, r: Period) -> bytes:
+        """The message of one period's record, as JSON bytes."""
+        vecs = [np.asarray(getattr(r, _FIELD.get(name, name)), dtype=float)
+                for name in VECTORS]
+        thrust, delivered = np.asarray(r.thrust, float), np.asarray(r.thrust_delivered, float)
+        per = np.column_stack([thrust, delivered, np.zeros(self.n),
+                               np.asarray(r.efficiency, float), thrust * self.f_max,
+                               delivered * self.f_max])
+        head = np.concatenate([[r.t], *vecs, [np.max(np.abs(vecs[5])),
+                                              np.max(np.abs(thrust))]])
+        texts = number_texts(head.tolist())
+        rows = number_texts(per.ravel().tolist())
+        sat = np.asarray(r.sat_steps).tolist()
+        for i in range(self.n):  # saturated_steps, the third of each thruster's fields
+            rows[6 * i + 2] = str(int(sat[i]))
+        times = [r.solve_time_s * 1e3, r.step_time_s * 1e3] if self.timings \
+            else [math.nan, math.nan]
+        lim = ["true" if a else "false" for a in np.asarray(r.limits_active).ravel().tolist()]
+        tail = number_texts(np.concatenate([r.s, r.tau_est]).tolist())
+        return self.template.format(
+            *texts, *rows, json.dumps(r.status), str(int(r.iterations)),
+            *number_texts(times), *lim, *tail).encode()
 
 
 def decode(messages: list[dict[str, Any]]) -> dict[str, Any]:
     """The arrays of a run's ``/uuv/state`` messages, named as the record's fields:
     ``t`` (n,), the 4-vectors (n, 4), the per-thruster ones (n, N), ``limits_active`` (n, 2, 4)
-    bool, ``solve_time_s``, ``step_time_s`` (n,), ``status`` (list), ``iterations`` (n,) int,
-    ``s``, ``tau_est`` (n, 4), ``predicted`` (list of (Np + 1, 4) arrays or None)."""
+    bool, ``solve_time_ms``, ``step_time_ms`` (n,), ``status`` (list), ``iterations`` (n,)
+    int, ``s``, ``tau_est`` (n, 4)."""
     out: dict[str, Any] = {"t": np.array([unnum(m["t"]) for m in messages])}
     for name, comps in VECTORS.items():
         out[_FIELD.get(name, name)] = np.array(
@@ -96,17 +125,14 @@ def decode(messages: list[dict[str, Any]]) -> dict[str, Any]:
     out["limits_active"] = np.array(
         [[[m["limits"][row][c] for c in VELOCITY] for row in ("nu", "dnu")] for m in messages],
         dtype=bool).reshape(-1, 2, 4)
-    out["solve_time_s"] = np.array([unnum(m["solver"]["time_ms"]) / 1e3 for m in messages])
-    out["step_time_s"] = np.array([unnum(m["solver"]["step_time_ms"]) / 1e3 for m in messages])
+    out["solve_time_ms"] = np.array([unnum(m["solver"]["time_ms"]) for m in messages])
+    out["step_time_ms"] = np.array([unnum(m["solver"]["step_time_ms"]) for m in messages])
     out["status"] = [m["solver"]["status"] for m in messages]
     out["iterations"] = np.array([m["solver"]["iterations"] for m in messages], dtype=np.int64)
     out["s"] = np.array([[unnum(m["smc"]["s"][c]) for c in VELOCITY] for m in messages]
                         ).reshape(-1, 4)
     out["tau_est"] = np.array([[unnum(m["smc"]["tau_est"][c]) for c in FORCE]
                                for m in messages]).reshape(-1, 4)
-    out["predicted"] = [None if m["predicted"] is None else
-                        np.array([[unnum(v) for v in row] for row in m["predicted"]])
-                        for m in messages]
     return out
 
 
@@ -132,8 +158,6 @@ STATE_SCHEMA: dict[str, Any] = {
             k: _obj(VELOCITY, {"type": "boolean"}) for k in ("nu", "dnu")}},
         "smc": {"type": "object", "properties": {"s": _obj(VELOCITY),
                                                  "tau_est": _obj(FORCE)}},
-        "predicted": {"type": ["array", "null"],
-                      "items": {"type": "array", "items": _NUMBER}},
     },
 }
 CONFIG_SCHEMA: dict[str, Any] = {

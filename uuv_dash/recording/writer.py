@@ -28,7 +28,7 @@ from mcap.writer import CompressionType, Writer
 from uuv_dash.config import RunConfig, to_dict
 from uuv_dash.recording import foxglove as fg
 from uuv_dash.recording import scene
-from uuv_dash.recording.state import CONFIG_SCHEMA, METRICS_SCHEMA, STATE_SCHEMA, encode
+from uuv_dash.recording.state import CONFIG_SCHEMA, METRICS_SCHEMA, STATE_SCHEMA, StateEncoder
 from uuv_dash.reference import make_reference
 
 if TYPE_CHECKING:
@@ -83,12 +83,13 @@ class Recorder:
 
     def _use(self, cfg: RunConfig) -> None:
         self.cfg = cfg
-        self._f_max = float(cfg.thrusters.f_max)
-        self._pos, self._dir = scene.thruster_layout(cfg.thrusters)
+        self._vehicle = scene.VehicleDrawing(*scene.thruster_layout(cfg.thrusters))
+        self._state = StateEncoder(self._vehicle.n, float(cfg.thrusters.f_max), self.timings)
 
-    def _log(self, topic: str, t: float, msg: dict[str, Any]) -> None:
+    def _log(self, topic: str, t: float, msg: dict[str, Any] | bytes) -> None:
         ns = log_time(t)
-        self._writer.add_message(self._channels[topic], log_time=ns, data=_dumps(msg),
+        data = msg if isinstance(msg, bytes) else _dumps(msg)
+        self._writer.add_message(self._channels[topic], log_time=ns, data=data,
                                  publish_time=ns, sequence=self._seq)
         self._seq += 1
 
@@ -97,8 +98,7 @@ class Recorder:
         ref = make_reference(cfg.reference)
         end = cfg.sim.duration if ref.duration is None else max(ref.duration, 1e-3)
         path = ref.path(end, REFERENCE_POINTS)
-        self._log("/scene", t, {"deletions": [], "entities": [
-            scene.reference_entity(log_time(t), path)]})
+        self._log("/scene", t, scene.scene_update(scene.reference_entity(log_time(t), path)))
 
     def config_change(self, t: float, cfg: RunConfig, change: str) -> None:
         """A live change at simulation time ``t`` of class ``change`` (``hot``, ``rebuild``,
@@ -110,11 +110,11 @@ class Recorder:
         """One control period's pose, scene and numbers, at the record's time."""
         t = float(record.t)
         ns = log_time(t)
-        self._log("/tf", t, fg.frame_transform(ns, record.eta))
-        self._log("/scene", t, {"deletions": [], "entities": [
-            scene.vehicle_entity(ns, self._pos, self._dir, record.thrust),
-            scene.prediction_entity(ns, record.predicted)]})
-        self._log("/uuv/state", t, encode(record, self._f_max, self.timings))
+        self._log("/tf", t, fg.frame_transform_json(ns, record.eta))
+        self._log("/scene", t, scene.scene_update(
+            self._vehicle.entity_json(ns, record.thrust),
+            scene.prediction_entity(ns, record.predicted)))
+        self._log("/uuv/state", t, self._state.encode(record))
         self._t = t
         self.periods += 1
 
