@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uuv_dash.config import LawnmowerReference, ReferenceConfig, SpiralReference, WaypointsReference
+from uuv_dash.trajectory import Trajectory
 
 Array = np.ndarray
 GRID_BLOCK = 64
@@ -163,6 +164,33 @@ class Waypoints(Reference):
         eta = seg[:, 2:6].copy()
         eta[:, :3] += seg[:, 6:9] * tau[:, None]
         eta_dot = np.where((t < self.duration)[:, None], seg[:, 6:10], 0.0)
+        return eta, eta_dot
+
+
+class Recorded(Reference):
+    """A logged trajectory (``uuv_dash.trajectory``): the cubic Hermite curve through its
+    samples with their rates, so pose and rate agree between samples; before its first
+    sample and after its last it holds the end pose at rest."""
+
+    def __init__(self, traj: Trajectory) -> None:
+        self.traj = traj
+        self.duration = float(traj.t[-1])
+
+    def _evaluate(self, t: Array) -> tuple[Array, Array]:
+        tr = self.traj
+        knots = tr.t
+        i = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(knots) - 2)
+        h = (knots[i + 1] - knots[i])[:, None]
+        s = np.clip((t[:, None] - knots[i][:, None]) / h, 0.0, 1.0)
+        p0, p1 = tr.eta[i], tr.eta[i + 1]
+        m0, m1 = tr.eta_dot[i] * h, tr.eta_dot[i + 1] * h
+        s2, s3 = s * s, s * s * s
+        eta = ((2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0
+               + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * m1)
+        eta_dot = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * m0
+                   + (6 * s - 6 * s2) * p1 + (3 * s2 - 2 * s) * m1) / h
+        outside = (t < knots[0]) | (t > knots[-1])
+        eta_dot[outside] = 0.0
         return eta, eta_dot
 
 
