@@ -107,7 +107,7 @@ def test_state_messages_carry_the_csv_values_at_sim_log_times(
         assert msg["solver"]["time_ms"] == float(row["solve_time_ms"])
         assert set(msg) == {"t", "eta", "eta_d", "nu", "nu_d", "nu_cmd", "speed_jump",
                             "speed_jump_max", "tau", "tau_delivered", "thrusters",
-                            "thrust_max", "solver", "limits", "smc"}
+                            "thrust_max", "saturated_steps", "solver", "limits", "smc"}
 
 
 def test_pose_and_scene_are_foxglove_messages_in_a_z_up_world(

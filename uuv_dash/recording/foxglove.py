@@ -101,10 +101,9 @@ def frame_transform(ns: int, eta: Array) -> dict[str, Any]:
             "rotation": {"x": x, "y": y, "z": z, "w": w}}
 
 
-_TF_HEAD = ('{{"timestamp":{{"sec":{},"nsec":{}}},"parent_frame_id":"' + WORLD
-            + '","child_frame_id":"' + VEHICLE + '",')
-_TF_TEMPLATE = (_TF_HEAD + '"translation":{{"x":{!r},"y":{!r},"z":{!r}}},'
-                '"rotation":{{"x":{!r},"y":{!r},"z":{!r},"w":{!r}}}}}')
+_TF_TEMPLATE = ('{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":"' + WORLD
+                + '","child_frame_id":"' + VEHICLE + '","translation":{"x":%.16e,"y":%.16e,'
+                '"z":%.16e},"rotation":{"x":%.16e,"y":%.16e,"z":%.16e,"w":%.16e}}')
 
 
 def frame_transform_json(ns: int, eta: Array) -> bytes:
@@ -113,8 +112,8 @@ def frame_transform_json(ns: int, eta: Array) -> bytes:
     x, y, z, psi = (float(v) for v in eta)
     if not all(map(math.isfinite, (x, y, z, psi))):  # a diverged plant: strict JSON's null
         return json.dumps(frame_transform(ns, eta), separators=(",", ":")).encode()
-    return _TF_TEMPLATE.format(ns // 1_000_000_000, ns % 1_000_000_000, y, x, -z,
-                               *vehicle_rotation(psi)).encode()
+    return (_TF_TEMPLATE % (ns // 1_000_000_000, ns % 1_000_000_000, y, x, -z,
+                            *vehicle_rotation(psi))).encode()
 
 
 IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},

@@ -80,7 +80,8 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
                 doc = json.loads(message.data)
                 if channel.topic == STATE_TOPIC:
                     states.append(doc)
-                elif channel.topic == CONFIG_TOPIC:
+                    continue
+                if channel.topic == CONFIG_TOPIC:
                     configs.append(Change(float(doc["t"]), doc["change"], doc["config"]))
                 else:
                     metrics = doc["metrics"]

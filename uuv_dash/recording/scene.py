@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from functools import lru_cache
 from importlib import resources
 from typing import Any
 
@@ -63,11 +64,22 @@ def _dumps(value: Any) -> str:
 
 def _entity_json(ns: int, frame: str, ident: str, **primitives: str) -> str:
     """:func:`foxglove.entity` as JSON text, with ``primitives`` given as JSON arrays' text."""
-    doc = fg.entity(ns, frame, ident, **{k: [] for k in primitives})
-    text = _dumps(doc)
+    return _entity_template(frame, ident, **primitives) % (ns // 1_000_000_000,
+                                                           ns % 1_000_000_000)
+
+
+def _entity_template(frame: str, ident: str, **primitives: str) -> str:
+    """:func:`_entity_json` as a ``%`` template of the timestamp's seconds and nanoseconds
+    (``%d``, ``%d``), then a ``%s`` wherever a primitive's text is ``"%s"``."""
+    text = _dumps(fg.entity(0, frame, ident, **{k: [] for k in primitives})).replace("%", "%%")
+    text = text.replace('"sec":0,"nsec":0', '"sec":%d,"nsec":%d', 1)  # the timestamp, first
     for kind, body in primitives.items():
         text = text.replace(f'"{kind}":[]', f'"{kind}":{body}', 1)
     return text
+
+
+_ARROW = ('{"pose":%s,"shaft_length":%.6g,"shaft_diameter":0.03,"head_length":%.6g,'
+          '"head_diameter":0.07,"color":%s}')
 
 
 class VehicleDrawing:
@@ -84,6 +96,8 @@ class VehicleDrawing:
         self._poses = [[_dumps({"position": fg.xyz(p), "orientation": _turn_from_x(sign * d)})
                         for sign in (1.0, -1.0)] for p, d in zip(pos, direction, strict=True)]
         self._colors = [_dumps(fg.color(rgb)) for rgb in THRUST_RGB]
+        self._template = _entity_template(fg.VEHICLE, "vehicle", cubes=self._cubes,
+                                          arrows="[%s]")
 
     def entity_json(self, ns: int, thrust: Array) -> str:
         """The entity for normalised demands ``thrust`` (n,), as JSON text."""
@@ -92,19 +106,22 @@ class VehicleDrawing:
             t = t if math.isfinite(t) else 0.0
             m = abs(t)
             length = round(min(max(m * ARROW_PER_UNIT, ARROW_MIN), ARROW_MAX), 3)
-            arrows.append(f'{{"pose":{poses[t < 0]},"shaft_length":{0.75 * length!r},'
-                          f'"shaft_diameter":0.03,"head_length":{0.25 * length!r},'
-                          f'"head_diameter":0.07,"color":{self._colors[thrust_level(m)]}}}')
-        return _entity_json(ns, fg.VEHICLE, "vehicle", cubes=self._cubes,
-                            arrows="[" + ",".join(arrows) + "]")
+            arrows.append(_ARROW % (poses[t < 0], 0.75 * length, 0.25 * length,
+                                    self._colors[thrust_level(m)]))
+        return self._template % (ns // 1_000_000_000, ns % 1_000_000_000, ",".join(arrows))
 
 
-_POINT = '{{"x":{!r},"y":{!r},"z":{!r}}}'
+_POINT = '{"x":%.16e,"y":%.16e,"z":%.16e}'
+
+
+@lru_cache(maxsize=8)
+def _points_template(n: int) -> str:
+    return "[" + ",".join([_POINT] * n) + "]"
 
 
 def points_json(p: Array) -> str:
-    """Positions (n, 3) as a JSON array of {x, y, z}."""
-    return "[" + ",".join(map(_POINT.format, *p.T.tolist())) + "]"
+    """Finite positions (n, 3) as a JSON array of {x, y, z} (17 significant digits: exact)."""
+    return _points_template(len(p)) % tuple(p.ravel().tolist())
 
 
 def line_json(points_enu: Array, rgb: tuple[float, float, float], thickness: float) -> str:
@@ -118,20 +135,20 @@ def reference_entity(ns: int, path_ned: Array) -> str:
                         lines=line_json(fg.enu(path_ned), REF_GREY, 0.02))
 
 
-_PREDICTION = _entity_json(0, fg.WORLD, "prediction", lines=line_json(
-    np.zeros((0, 3)), PRED_ORANGE, 0.03)).replace('"sec":0,"nsec":0', '"sec":%d,"nsec":%d', 1)
-_PREDICTION_HEAD, _PREDICTION_TAIL = _PREDICTION.split('"points":[]')
+_PREDICTION = _entity_template(fg.WORLD, "prediction", lines=line_json(
+    np.zeros((0, 3)), PRED_ORANGE, 0.03).replace('"points":[]', '"points":%s', 1))
 
 
 def prediction_entity(ns: int, predicted: Array | None) -> str:
     """The ``prediction`` entity: the MPC's predicted positions (Np + 1, 3+) NED, or none."""
-    head = _PREDICTION_HEAD % (ns // 1_000_000_000, ns % 1_000_000_000)
+    sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
     if predicted is None:
-        return head + '"points":[]' + _PREDICTION_TAIL
-    pts = fg.enu(np.asarray(predicted, dtype=float)[:, :3])
+        return _PREDICTION % (sec, nsec, "[]")
+    pts = np.asarray(predicted, dtype=float)[:, [1, 0, 2]]  # NED -> ENU: (y, x, -z)
+    pts[:, 2] *= -1.0
     if not np.isfinite(pts).all():
-        return head + '"points":[]' + _PREDICTION_TAIL
-    return head + '"points":' + points_json(pts) + _PREDICTION_TAIL
+        return _PREDICTION % (sec, nsec, "[]")
+    return _PREDICTION % (sec, nsec, points_json(pts))
 
 
 def scene_update(*entities: str) -> bytes:

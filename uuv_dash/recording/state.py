@@ -30,9 +30,10 @@ VECTORS: dict[str, tuple[str, ...]] = {
 """The state message's named 4-vectors and their components."""
 _FIELD = {"speed_jump": "dnu_cmd"}  # message name -> record field, where they differ
 THRUSTER_FIELDS = {"demanded": "thrust", "delivered": "thrust_delivered",
-                   "saturated_steps": "sat_steps", "efficiency": "efficiency"}
-"""Per thruster: normalised demanded and delivered thrust (|.| > 1 is saturation), the inner
-steps it was saturated, its efficiency; ``demanded_N`` and ``delivered_N`` are the same in N."""
+                   "efficiency": "efficiency"}
+"""Per thruster: normalised demanded and delivered thrust (|.| > 1 is saturation), its
+efficiency; ``demanded_N`` and ``delivered_N`` are the same in N. The inner steps each was
+saturated in are the list ``saturated_steps``."""
 
 
 def num(v: Any) -> float | str | None:
@@ -48,22 +49,31 @@ def unnum(v: float | str | None) -> float:
     return math.nan if v is None else float(v)
 
 
-_SLOT = "\x00slot\x00"
+_NUM_SLOT, _TEXT_SLOT = "\x00num\x00", "\x00text\x00"
+NUMBER_FORMAT = "%.16e"
+"""Seventeen significant digits in exponent form: C's formatting, which reads back to the very
+same double, about three times faster than the shortest repr (which a period would otherwise
+spend most of its time in). A JSON float literal, so -0.0 stays -0.0."""
 
 
-def compile_template(doc: Any) -> str:
-    """A ``str.format`` template of the JSON of ``doc``, in which every value equal to
-    ``_SLOT`` becomes the next positional field: the message's shape is written once, and a
-    period only formats its numbers into it."""
-    text = json.dumps(doc, separators=(",", ":")).replace("{", "{{").replace("}", "}}")
-    return text.replace(json.dumps(_SLOT), "{}")
+def compile_template(doc: Any) -> tuple[str, str]:
+    """Two ``%`` templates of the JSON of ``doc``: in the first every value equal to
+    ``_NUM_SLOT`` is a ``NUMBER_FORMAT`` field and every ``_TEXT_SLOT`` a ``%s`` one (integers
+    and texts); in the
+    second all are ``%s`` (for numbers given as texts, when one is not finite). The message's
+    shape is written once, and a period only formats its values into it."""
+    text = json.dumps(doc, separators=(",", ":")).replace("%", "%%")
+    num, txt = json.dumps(_NUM_SLOT), json.dumps(_TEXT_SLOT)
+    return (text.replace(num, NUMBER_FORMAT).replace(txt, "%s"),
+            text.replace(num, "%s").replace(txt, "%s"))
 
 
-def number_texts(values: list[float]) -> list[str]:
-    """JSON texts of floats: the shortest exact repr, ``num``'s null and strings otherwise."""
-    if all(map(math.isfinite, values)):
-        return list(map(float.__repr__, values))
-    return [json.dumps(num(v)) for v in values]
+def fill(templates: tuple[str, str], numbers: list[float], texts: tuple[str, ...] = ()
+         ) -> bytes:
+    """``templates`` (``compile_template``) filled with ``numbers``, then ``texts``."""
+    if all(map(math.isfinite, numbers)):
+        return (templates[0] % (*numbers, *texts)).encode()
+    return (templates[1] % (*(json.dumps(num(v)) for v in numbers), *texts)).encode()
 
 
 class StateEncoder:
@@ -73,39 +83,39 @@ class StateEncoder:
 
     def __init__(self, n_thrusters: int, f_max: float, timings: bool = True) -> None:
         self.n, self.f_max, self.timings = n_thrusters, f_max, timings
-        vec = {name: dict.fromkeys(comps, _SLOT) for name, comps in VECTORS.items()}
-        thr = dict.fromkeys((*THRUSTER_FIELDS, "demanded_N", "delivered_N"), _SLOT)
-        doc = {"t": _SLOT, **vec, "speed_jump_max": _SLOT, "thrust_max": _SLOT,
+        vec = {name: dict.fromkeys(comps, _NUM_SLOT) for name, comps in VECTORS.items()}
+        thr = dict.fromkeys(("demanded", "delivered", "efficiency", "demanded_N",
+                             "delivered_N"), _NUM_SLOT)
+        # the numbers first, in the order encode() lays them out, then the texts
+        doc = {"t": _NUM_SLOT, **vec, "speed_jump_max": _NUM_SLOT, "thrust_max": _NUM_SLOT,
                "thrusters": [thr] * n_thrusters,
-               "solver": {"status": _SLOT, "iterations": _SLOT, "time_ms": _SLOT,
-                          "step_time_ms": _SLOT},
-               "limits": {k: dict.fromkeys(VELOCITY, _SLOT) for k in ("nu", "dnu")},
-               "smc": {"s": dict.fromkeys(VELOCITY, _SLOT),
-                       "tau_est": dict.fromkeys(FORCE, _SLOT)}}
-        self.template = compile_template(doc)
+               "smc": {"s": dict.fromkeys(VELOCITY, _NUM_SLOT),
+                       "tau_est": dict.fromkeys(FORCE, _NUM_SLOT)},
+               "solver": {"time_ms": _NUM_SLOT, "step_time_ms": _NUM_SLOT,
+                          "iterations": _TEXT_SLOT, "status": _TEXT_SLOT},
+               "saturated_steps": [_TEXT_SLOT] * n_thrusters,
+               "limits": {k: dict.fromkeys(VELOCITY, _TEXT_SLOT) for k in ("nu", "dnu")}}
+        self.templates = compile_template(doc)
+        self._per = np.empty((n_thrusters, 5))
 
     def encode(self, r: Period) -> bytes:
         """The message of one period's record, as JSON bytes."""
-        vecs = [np.asarray(getattr(r, _FIELD.get(name, name)), dtype=float)
-                for name in VECTORS]
-        thrust, delivered = np.asarray(r.thrust, float), np.asarray(r.thrust_delivered, float)
-        per = np.column_stack([thrust, delivered, np.zeros(self.n),
-                               np.asarray(r.efficiency, float), thrust * self.f_max,
-                               delivered * self.f_max])
-        head = np.concatenate([[r.t], *vecs, [np.max(np.abs(vecs[5])),
-                                              np.max(np.abs(thrust))]])
-        texts = number_texts(head.tolist())
-        rows = number_texts(per.ravel().tolist())
-        sat = np.asarray(r.sat_steps).tolist()
-        for i in range(self.n):  # saturated_steps, the third of each thruster's fields
-            rows[6 * i + 2] = str(int(sat[i]))
-        times = [r.solve_time_s * 1e3, r.step_time_s * 1e3] if self.timings \
-            else [math.nan, math.nan]
-        lim = ["true" if a else "false" for a in np.asarray(r.limits_active).ravel().tolist()]
-        tail = number_texts(np.concatenate([r.s, r.tau_est]).tolist())
-        return self.template.format(
-            *texts, *rows, json.dumps(r.status), str(int(r.iterations)),
-            *number_texts(times), *lim, *tail).encode()
+        per = self._per
+        per[:, 0], per[:, 1], per[:, 2] = r.thrust, r.thrust_delivered, r.efficiency
+        np.multiply(per[:, 0], self.f_max, out=per[:, 3])
+        np.multiply(per[:, 1], self.f_max, out=per[:, 4])
+        times = (r.solve_time_s * 1e3, r.step_time_s * 1e3) if self.timings \
+            else (math.nan, math.nan)
+        values = np.concatenate([
+            (r.t,), r.eta, r.eta_d, r.nu, r.nu_d, r.nu_cmd, r.dnu_cmd, r.tau, r.tau_delivered,
+            (0.0, 0.0), per.ravel(), r.s, r.tau_est, times]).tolist()
+        jump, thr = values[21:25], values[35:35 + 5 * self.n:5]
+        # the largest |speed jump| and |thrust| (NaN if one is: the PID has no command)
+        values[33] = max(map(abs, jump)) if all(map(math.isfinite, jump)) else math.nan
+        values[34] = max(map(abs, thr)) if all(map(math.isfinite, thr)) else math.nan
+        flags = ["true" if a else "false" for a in r.limits_active.ravel().tolist()]
+        return fill(self.templates, values, (str(int(r.iterations)), json.dumps(r.status),
+                                             *map(str, r.sat_steps.tolist()), *flags))
 
 
 def decode(messages: list[dict[str, Any]]) -> dict[str, Any]:
@@ -121,7 +131,8 @@ def decode(messages: list[dict[str, Any]]) -> dict[str, Any]:
     for key, field in THRUSTER_FIELDS.items():
         out[field] = np.array([[unnum(th[key]) for th in m["thrusters"]] for m in messages]
                               ).reshape(-1, n_thr)
-    out["sat_steps"] = out["sat_steps"].astype(np.int64)
+    out["sat_steps"] = np.array([m["saturated_steps"] for m in messages], dtype=np.int64
+                                ).reshape(-1, n_thr)
     out["limits_active"] = np.array(
         [[[m["limits"][row][c] for c in VELOCITY] for row in ("nu", "dnu")] for m in messages],
         dtype=bool).reshape(-1, 2, 4)
@@ -151,6 +162,7 @@ STATE_SCHEMA: dict[str, Any] = {
         "speed_jump_max": _NUMBER, "thrust_max": _NUMBER,
         "thrusters": {"type": "array", "items": _obj(
             (*THRUSTER_FIELDS, "demanded_N", "delivered_N"))},
+        "saturated_steps": {"type": "array", "items": {"type": "integer"}},
         "solver": {"type": "object", "properties": {
             "status": {"type": "string"}, "iterations": {"type": "integer"},
             "time_ms": _NUMBER, "step_time_ms": _NUMBER}},
