@@ -6,7 +6,8 @@ recorded to MCAP as ``run --record`` does it (the run, then ``record_run`` into 
 Times are this process's CPU time (``time.process_time``: on a shared machine the wall clock
 also counts the other processes), the median of the repetitions; the ratio is the recorded
 run's time over the plain one's. Also the file size per simulated minute, with and without
-the measured solver times. Results go to ``benchmarks/recording_results.json``.
+the measured solver times; and the command end to end (``run spiral`` against ``run spiral
+--record``, wall time, interleaved). Results go to ``benchmarks/recording_results.json``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -37,6 +39,28 @@ def _run(name: str, record_to: Path | None, timings: bool = True) -> float:
     if record_to is not None:
         record_run(record_to, cfg, records, m, timings=timings)
     return time.process_time() - start
+
+
+def _cli(args: list[str]) -> float:
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "uuv_dash", *args], cwd=ROOT, check=True,
+                   capture_output=True)
+    return time.perf_counter() - start
+
+
+def measure_cli(reps: int) -> dict[str, Any]:
+    """``python -m uuv_dash run spiral`` against the same with ``--record``, end to end (wall
+    time, interleaved): what a user waits for."""
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = ["--record", str(Path(tmp) / "run.mcap")]
+        _cli(["run", "spiral", *rec])
+        plain, recorded = [], []
+        for _ in range(reps):
+            plain.append(_cli(["run", "spiral"]))
+            recorded.append(_cli(["run", "spiral", *rec]))
+    p, r = statistics.median(plain), statistics.median(recorded)
+    return {"command": "run spiral", "reps": reps, "run_wall_s": p, "recorded_wall_s": r,
+            "ratio": r / p, "overhead_pct": 100.0 * (r / p - 1.0)}
 
 
 def measure(reps: int) -> list[dict[str, Any]]:
@@ -72,15 +96,26 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def cli_table(row: dict[str, Any]) -> str:
+    return ("| command | run (wall s) | run --record (wall s) | cost of recording |\n"
+            "|---|---|---|---|\n"
+            f"| `python -m uuv_dash {row['command']}` | {row['run_wall_s']:.2f} | "
+            f"{row['recorded_wall_s']:.2f} | {row['overhead_pct']:+.0f} % |")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.recording")
     parser.add_argument("--quick", action="store_true", help="one repetition (smoke test)")
     parser.add_argument("--out", default=str(OUT))
     args = parser.parse_args(argv)
-    rows = measure(1 if args.quick else 7)
+    reps = 1 if args.quick else 7
+    rows = measure(reps)
+    cli = measure_cli(reps)
     print(table(rows))
-    Path(args.out).write_text(json.dumps({"machine": machine_info(), "rows": rows},
-                                         indent=2) + "\n")
+    print()
+    print(cli_table(cli))
+    Path(args.out).write_text(json.dumps({"machine": machine_info(), "rows": rows,
+                                          "cli": cli}, indent=2) + "\n")
     return 0
 
 
