@@ -105,3 +105,70 @@ def test_a_recording_gives_the_vehicles_path_from_its_initial_state(
     # eta_dot = J(psi) nu: the rates agree with the poses' own differences
     mid = (traj.eta[2:, :3] - traj.eta[:-2, :3]) / (traj.t[2:] - traj.t[:-2])[:, None]
     np.testing.assert_allclose(traj.eta_dot[1:-1, :3], mid, atol=0.05)
+
+
+def test_the_recorded_kind_in_a_config(tmp_path: Path) -> None:
+    cfg = config.with_values(config.RunConfig(), {
+        "reference": {"kind": "recorded", "path": "spiral-log.csv"}})  # found in the presets
+    assert config.loads(config.dumps(cfg)) == cfg
+    bad = write(tmp_path, "t,x,y,z,psi\n0,0,0,0,0\n0,1,0,0,0\n")
+    with pytest.raises(config.ConfigError) as err:
+        config.with_values(cfg, {"reference.path": str(bad)})
+    assert str(err.value) == (f"reference.path: {bad}: time must increase strictly; sample 2 "
+                              f"has t = 0.0 after t = 0.0")
+    with pytest.raises(config.ConfigError, match=r"reference\.path: nowhere\.csv: cannot be read"):
+        config.with_values(cfg, {"reference.path": "nowhere.csv"})
+
+
+def test_the_cli_names_a_bad_log(tmp_path: Path) -> None:
+    from support import run_cli
+
+    bad = write(tmp_path, "t,x,y,psi\n0,0,0,0\n1,1,0,0\n")
+    code, out, err = run_cli(["run", "spiral-recorded", "--set", f'reference.path="{bad}"'])
+    assert code == 2 and out == ""
+    assert err == f"error: spiral-recorded: reference.path: {bad}: line 1: missing column(s) z " \
+                  f"(needs t, x, y, z, psi)\n"
+
+
+def position_error_after(records: list, t0: float) -> np.ndarray:
+    return np.array([np.linalg.norm(r.eta[:3] - r.eta_d[:3]) for r in records if r.t >= t0])
+
+
+def test_the_recorded_preset_tracks_the_shipped_log() -> None:
+    cfg = config.load(str(ROOT / "presets" / "spiral-recorded.json"))
+    assert cfg.reference == config.RecordedReference(path="spiral-log.csv")
+    records = Simulation(cfg).run()
+    assert records[-1].t == pytest.approx(30.0)
+    log = np.loadtxt(ROOT / "presets" / "spiral-log.csv", delimiter=",", skiprows=1)
+    at = {round(r.t, 6): r for r in records}
+    checked = 0
+    for t, x, y, z, _psi, _ in log:
+        r = at.get(round(t, 6))
+        if r is None:
+            continue
+        np.testing.assert_allclose(r.eta_d[:3], [x, y, z], atol=1e-12)  # through the samples
+        # After the start's transient, within 5 mm of the log; in the last second the MPC
+        # already sees (over its 1 s horizon) that the log ends and slows down.
+        if 8.0 <= t <= 29.0:
+            assert np.linalg.norm(r.eta[:3] - [x, y, z]) < 0.005, t
+            checked += 1
+    assert checked == 106  # every log sample from 8 s to 29 s
+
+
+def test_a_recorded_run_is_the_reference_of_a_new_one(tmp_path: Path,
+                                                      spiral_cfg: config.RunConfig) -> None:
+    first = config.with_values(spiral_cfg, {"sim.duration": 20.0})
+    records = Simulation(first).run()
+    record_run(tmp_path / "first.mcap", first, records)
+    # the second vehicle follows the path the first one took, from the same start
+    second = config.with_values(first, {
+        "reference": {"kind": "recorded", "path": str(tmp_path / "first.mcap")}})
+    again = Simulation(second).run()
+    assert len(again) == len(records)
+    for old, new in zip(records, again, strict=True):
+        np.testing.assert_allclose(new.eta_d, old.eta, atol=1e-9)  # the reference is the log
+    # The first run's start (from 1.4 m off the spiral) is a sharp manoeuvre that the second
+    # run follows with up to 0.3 m of error; once the path is the spiral again it is within
+    # 5 mm of where the first vehicle went (up to the last second, where the end is in sight).
+    err = position_error_after([r for r in again if r.t <= 19.0], 12.0)
+    assert err.max() < 0.005, err.max()

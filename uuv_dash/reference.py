@@ -11,8 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uuv_dash.config import LawnmowerReference, ReferenceConfig, SpiralReference, WaypointsReference
-from uuv_dash.trajectory import Trajectory
+from uuv_dash.config import (
+    LawnmowerReference,
+    RecordedReference,
+    ReferenceConfig,
+    SpiralReference,
+    WaypointsReference,
+)
+from uuv_dash.trajectory import Trajectory, load_trajectory, resolve
 
 Array = np.ndarray
 GRID_BLOCK = 64
@@ -213,4 +219,6 @@ def make_reference(cfg: ReferenceConfig) -> Reference:
         return Waypoints.from_config(cfg)
     if isinstance(cfg, LawnmowerReference):
         return Waypoints(lawnmower_points(cfg), np.array([cfg.speed]))
+    if isinstance(cfg, RecordedReference):
+        return Recorded(load_trajectory(resolve(cfg.path)))
     raise TypeError(f"unknown reference {cfg!r}")

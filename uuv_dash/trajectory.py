@@ -112,11 +112,15 @@ def _read_recording(path: str) -> tuple[Array, Array, Array]:
     return t, eta, eta_dot
 
 
-def resolve(path: str, base: str | os.PathLike[str] | None = None) -> Path:
+SHIPPED = Path(__file__).resolve().parent / "data" / "presets"
+"""The shipped presets' folder, where a relative path is looked up second."""
+
+
+def resolve(path: str, base: str | os.PathLike[str] = SHIPPED) -> Path:
     """``path`` as given if it exists, else relative to ``base`` (the shipped presets' folder,
     so that a shipped preset names its shipped log by file name)."""
     p = Path(path).expanduser()
-    if p.is_absolute() or p.exists() or base is None:
+    if p.is_absolute() or p.exists():
         return p
     alt = Path(base) / p
     return alt if alt.exists() else p

@@ -24,6 +24,7 @@ from uuv_dash.config.fields import (
 )
 from uuv_dash.config.paths import _set_path, field_info, parse_assignment
 from uuv_dash.controllers import CONTROLLER_NAMES
+from uuv_dash.trajectory import TrajectoryError, load_trajectory, resolve
 
 CONTROLLERS = CONTROLLER_NAMES
 """The registered controller names, live (``uuv_dash.controllers``): a controller registered
@@ -119,9 +120,28 @@ class LawnmowerReference(Section):
     speed: float = spec(0.5, lo=0.01, hi=20.0, unit="m/s")
 
 
-ReferenceConfig = SpiralReference | WaypointsReference | LawnmowerReference
+@dataclass(frozen=True)
+class RecordedReference(Section):
+    """A logged trajectory to follow (``uuv_dash.trajectory``, docs/recording.md): a CSV of
+    t, x, y, z, psi (rates optional) or one of our recordings. A relative ``path`` is looked up
+    in the working folder, then in the shipped presets' folder. After its last sample the
+    reference holds the last pose."""
+
+    kind: Literal["recorded"] = "recorded"
+    path: str = spec("spiral-log.csv", help="CSV (t, x, y, z, psi[, x_dot, y_dot, z_dot, "
+                                            "psi_dot]) or a recording (.mcap)")
+
+    def _consistency(self) -> None:
+        try:
+            load_trajectory(resolve(self.path))
+        except TrajectoryError as err:
+            raise ConfigError("path", str(err)) from None
+
+
+ReferenceConfig = SpiralReference | WaypointsReference | LawnmowerReference | RecordedReference
 REFERENCE_KINDS: dict[str, type] = {
     "spiral": SpiralReference, "waypoints": WaypointsReference, "lawnmower": LawnmowerReference,
+    "recorded": RecordedReference,
 }
 
 
