@@ -7,7 +7,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from uuv_dash.config import RunConfig
+from uuv_dash.config import RunConfig, loads, with_values
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.recording.writer import record_run
 from uuv_dash.sim import Simulation
@@ -24,10 +24,16 @@ def record_config(cfg: RunConfig, path: str | os.PathLike[str], timings: bool = 
     return m
 
 
-def record_configs(items: Iterable[tuple[Path, RunConfig]], timings: bool = True) -> list[Path]:
-    """Each ``(path, cfg)`` recorded (``record_config``), in order; returns the paths."""
+def record_documents(items: Iterable[tuple[Path, str, str | None]], timings: bool = True
+                     ) -> list[Path]:
+    """Each ``(path, config JSON, controller override or None)`` simulated and recorded to its
+    path, in order (the studies' ``--record``: their runs are deterministic, so a run again is
+    the run they measured); returns the paths."""
     done = []
-    for path, cfg in items:
+    for path, text, controller in items:
+        cfg = loads(text)
+        if controller is not None:
+            cfg = with_values(cfg, {"controller": controller})
         record_config(cfg, path, timings)
         done.append(path)
     return done

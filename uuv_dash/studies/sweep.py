@@ -30,6 +30,7 @@ from typing import Any
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
 from uuv_dash.presets import preset_names, preset_path
+from uuv_dash.recording.runs import record_documents
 from uuv_dash.studies.batch import ENGINES, Engine, Job, ctrl_c, make_engine
 
 EXIT_BAD_INPUT = 2
@@ -351,6 +352,7 @@ def add_parser(sub: Any) -> None:
     sp.add_argument("--csv", metavar="OUT", help="write the rows as CSV")
     sp.add_argument("--json", metavar="OUT", help="write the rows as JSON")
     sp.add_argument("--html", metavar="OUT", help="write a plotly report")
+    sp.add_argument("--record", metavar="DIR", help="also record each run (DIR/run-NNNN.mcap)")
     sp.set_defaults(func=cmd_sweep)
 
 
@@ -380,6 +382,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             it.close()
     rows.sort(key=lambda r: r["run"])
     write_outputs(args, rows, p, complete=not interrupted)
+    if args.record:  # one recording per finished run (docs/recording.md); a run that raised
+        folder = Path(args.record)  # has nothing to record (its row holds the error)
+        folder.mkdir(parents=True, exist_ok=True)
+        record_documents((folder / f"run-{r['run']:04d}.mcap", p.jobs[r["run"]].config_json,
+                          p.jobs[r["run"]].controller) for r in rows if r["status"] != "error")
     failed = sum(r["status"] != "ok" for r in rows)
     print(f"sweep {name}: {len(rows)} of {len(p.jobs)} runs"
           + (f", {failed} not ok" if failed else "") + (" (interrupted)" if interrupted else ""))

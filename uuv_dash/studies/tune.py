@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
+from uuv_dash.recording.runs import record_documents
 from uuv_dash.studies.batch import Engine, Job, ctrl_c, make_engine
 from uuv_dash.studies.sweep import (
     EXIT_BAD_INPUT,
@@ -493,6 +494,8 @@ def add_parser(sub: Any) -> None:
                     help="override one field of every preset (repeatable)")
     add_engine_options(tp)
     tp.add_argument("--out", default="tune-out", help="output folder (default tune-out)")
+    tp.add_argument("--record", action="store_true",
+                    help="also record each saved config's run (trial-N-PRESET.mcap)")
     tp.add_argument("--storage", metavar="URL",
                     help="Optuna storage (default sqlite:///OUT/study.db)")
     tp.add_argument("--study", default="tune", metavar="NAME", help="study name (default tune)")
@@ -577,6 +580,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     results = study_results(spec, study)
     front = pareto_front(results)
     write_outputs(out, spec, results, front, base)
+    if args.record:  # a recording beside each saved config (docs/recording.md)
+        record_documents((out / config_name(r.number, p).replace(".json", ".mcap"), js, None)
+                         for r in front for p, js in r.configs.items() if js is not None)
     print(f"tune {spec.study_name}: {len(results)} complete trials in the study, "
           f"{len(front)} on the Pareto front" + (" (interrupted)" if interrupted else ""))
     if base is not None:
