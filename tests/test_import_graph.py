@@ -102,8 +102,19 @@ def test_a_cycle_through_a_function_level_import_is_found(tmp_path: Path) -> Non
 def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
     assert GRAPH["uuv_dash.controllers"] == set()  # config reads its names
     config = {n for n in MODULES if n.startswith("uuv_dash.config")}
-    for name in config:  # the config package reads only itself and the registry's names
-        assert GRAPH[name] <= config | {"uuv_dash.controllers"}, name
+    # the config package reads only itself, the registry's names and, to check a recorded
+    # reference's file when the config is made, the trajectory readers, which read no config
+    readers = {"uuv_dash.trajectory", "uuv_dash.recording", "uuv_dash.recording.reader",
+               "uuv_dash.recording.state"}
+    for name in config:
+        assert GRAPH[name] <= config | {"uuv_dash.controllers", "uuv_dash.trajectory"}, name
+    reached, todo = set(), ["uuv_dash.trajectory"]
+    while todo:
+        name = todo.pop()
+        if name not in reached:
+            reached.add(name)
+            todo.extend(GRAPH[name])
+    assert reached <= readers, reached - readers
     assert GRAPH["uuv_dash.config.fields"] == set()
     core = {n for n in MODULES if not n.startswith("uuv_dash.dashboard")}
     for name in core - {"uuv_dash.cli"}:  # the command line starts the dashboard
