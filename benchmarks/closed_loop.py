@@ -11,12 +11,12 @@ import numpy as np
 
 from benchmarks.common import PRESETS, preset, timed
 from uuv_dash import sim as sim_module
-from uuv_dash.config import CONTROLLERS
+from uuv_dash.config import CONTROLLER_NAMES
 from uuv_dash.sim import Simulation, compile_kernels
 
 
 def run(reps: int, presets: Sequence[str] = PRESETS,
-        controllers: Sequence[str] = CONTROLLERS) -> list[dict[str, Any]]:
+        controllers: Sequence[str] = CONTROLLER_NAMES) -> list[dict[str, Any]]:
     """The ``closed_loop`` table: one row per (preset, controller), ``reps`` whole runs each.
 
     Runs of different controllers are interleaved repetition by repetition so that a noisy

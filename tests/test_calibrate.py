@@ -30,7 +30,7 @@ def bases() -> dict[str, cfgmod.RunConfig]:
 
 def test_the_assumed_values_are_todays_presets(bases: dict[str, cfgmod.RunConfig]) -> None:
     for s, base in bases.items():
-        for c in cfgmod.CONTROLLERS:
+        for c in cfgmod.CONTROLLER_NAMES:
             assert cal.apply(base, {}, c) == cfgmod.for_controller(base, c), (s, c)
             assert cal.apply(base, cal.assumed_values(), c) == cfgmod.for_controller(base, c)
 
@@ -56,7 +56,7 @@ def test_calibrated_config_holds_each_controllers_values(
         stored = cal.calibrated(base, SOME)
         assert stored.controller_overrides
         assert cfgmod.loads(cfgmod.dumps(stored)) == stored
-        for c in cfgmod.CONTROLLERS:
+        for c in cfgmod.CONTROLLER_NAMES:
             assert cfgmod.for_controller(stored, c) == cal.apply(base, SOME, c), (s, c)
         back = cal.values_of(stored)
         for name, value in (cal.assumed_values() | SOME).items():

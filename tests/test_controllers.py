@@ -38,7 +38,7 @@ def hold() -> Iterator[str]:
     controllers.register(hold_velocity.NAME, hold_velocity.HoldReference)
     yield hold_velocity.NAME
     controllers.unregister(hold_velocity.NAME)
-    assert hold_velocity.NAME not in config.CONTROLLERS
+    assert hold_velocity.NAME not in config.CONTROLLER_NAMES
 
 
 def short(cfg: config.RunConfig, controller: str, duration: float = 3.0) -> config.RunConfig:
@@ -46,7 +46,7 @@ def short(cfg: config.RunConfig, controller: str, duration: float = 3.0) -> conf
 
 
 def test_builtins_are_registered_and_selectable() -> None:
-    assert tuple(config.CONTROLLERS) == ("mpc-smc", "backstepping", "pid")
+    assert tuple(config.CONTROLLER_NAMES) == ("mpc-smc", "backstepping", "pid")
     assert config.path_meta("controller")["choices"] == ("mpc-smc", "backstepping", "pid")
     assert CONTROLLERS["pid"].make(config.RunConfig()) is None
     assert not CONTROLLERS["pid"].has_velocity_command

@@ -32,7 +32,7 @@ import pytest
 from support import PATIENCE, poll
 
 from uuv_dash import config as conf
-from uuv_dash.config import CONTROLLERS, ConfigError, RunConfig, get_path
+from uuv_dash.config import CONTROLLER_NAMES, ConfigError, RunConfig, get_path
 from uuv_dash.dashboard import files as dash_files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
 
@@ -70,7 +70,7 @@ VALID: dict[str, Callable[[random.Random], Any]] = {
     "mpc.nc": lambda r: r.randint(1, 30),  # rejected whenever > np
     "mpc.sample_time": lambda r: r.choice([0.05, 0.1, 0.15, 0.2]),  # rebuild; may not divide
     "sim.inner_dt": lambda r: r.choice([0.01, 0.02, 0.025, 0.05]),  # rebuild; may not divide
-    "controller": lambda r: r.choice(CONTROLLERS),  # restart
+    "controller": lambda r: r.choice(CONTROLLER_NAMES),  # restart
     "sim.duration": lambda r: r.uniform(2.0, 60.0),
     "thrusters.saturate": lambda r: r.random() < 0.8,
     "disturbance.mass_mismatch": lambda r: r.uniform(-0.5, 0.5),
@@ -156,7 +156,7 @@ def chaos_worker(runner: SimRunner, seed: int, n: int, tally: Tally, pace: float
                 runner.load_config(dash_files.load_preset(PRESETS, name), preset=name)
                 tally.add("preset switch queued")
             elif roll < 0.97:
-                runner.set_comparison(rng.choice([None, None, *CONTROLLERS]))
+                runner.set_comparison(rng.choice([None, None, *CONTROLLER_NAMES]))
                 tally.add("command queued")
             else:  # refused before anything is queued
                 try:

@@ -14,13 +14,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.controllers import PluginError
 from uuv_dash.dashboard.runner import SPEEDS  # the runner imports neither viser nor plotly
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.paper.reproduce import reproduce
 from uuv_dash.presets import load_preset
 from uuv_dash.records import CSV_COLUMNS, records_csv
+from uuv_dash.registry import PluginError
 from uuv_dash.sim import Simulation
 
 __all__ = ["CSV_COLUMNS", "build_parser", "main", "records_csv"]
@@ -97,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate one config and print its metrics")
     run.add_argument("preset", help="a shipped preset's name (spiral, polyline, ...) or a config "
                                     "JSON file")
-    run.add_argument("--controller", choices=cfgmod.CONTROLLERS, help="override the controller")
+    run.add_argument("--controller", choices=cfgmod.CONTROLLER_NAMES,
+                     help="override the controller")
     run.add_argument("--set", action="append", metavar="SECTION.FIELD=JSON",
                      help="override one field, e.g. --set mpc.np=20 (repeatable)")
     run.add_argument("--json", metavar="OUT", help="write {config, metrics} as JSON")
@@ -119,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="folder offered by the preset dropdown (default: the shipped presets)")
     dash.add_argument("--host", default="127.0.0.1", help="interface to bind (default: local)")
     dash.add_argument("--port", type=int, default=8080, help="port (0: any free port)")
-    dash.add_argument("--compare", choices=cfgmod.CONTROLLERS, default=None,
+    dash.add_argument("--compare", choices=cfgmod.CONTROLLER_NAMES, default=None,
                       help="start with a comparison controller running beside the main one")
     dash.add_argument("--speed", default="1", choices=[f"{s:g}" for s in SPEEDS] + ["max"],
                       help="real-time multiplier")

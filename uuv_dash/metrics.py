@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from uuv_dash.config import LimitsConfig, RunConfig
-from uuv_dash.controllers import CONTROLLERS
 from uuv_dash.period import signed_peak
+from uuv_dash.registry import CONTROLLERS
 from uuv_dash.sim import StepRecord
 from uuv_dash.vehicle import ssa
 

@@ -31,7 +31,7 @@ from uuv_dash.allocation import QpAllocator, Thrusters, allocate_with_faults, kn
 from uuv_dash.baselines import Pid, pid_force, pose_error
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import N_THRUSTERS, RunConfig, for_controller
-from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
+from uuv_dash.controllers import OuterController, OuterResult
 from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, prune_stale_caches
 from uuv_dash.period import (
@@ -43,6 +43,7 @@ from uuv_dash.period import (
     thrust_summary,
 )
 from uuv_dash.reference import make_reference
+from uuv_dash.registry import CONTROLLERS
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
 
@@ -105,7 +106,7 @@ class StepRecord:
 
 class Simulation:
     """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons).
-    The controller is any entry of :data:`~uuv_dash.controllers.CONTROLLERS`.
+    The controller is any entry of :data:`~uuv_dash.registry.CONTROLLERS`.
 
     ``cfg`` is kept as given (``self.cfg``: what changes are classified against); the plant,
     the inner loop and the controller are built from ``self.run_cfg``, ``cfg`` with the

@@ -49,7 +49,7 @@ from uuv_dash.config.paths import (
     with_values,
 )
 from uuv_dash.config.schema import (
-    CONTROLLERS,
+    CONTROLLER_NAMES,
     REFERENCE_KINDS,
     BacksteppingConfig,
     CalibrationMeta,
@@ -81,7 +81,7 @@ from uuv_dash.config.schema import (
 
 __all__ = [
     "ALLOCATIONS",
-    "CONTROLLERS",
+    "CONTROLLER_NAMES",
     "DOF_NAMES",
     "MAX_DOCUMENT_BYTES",
     "MAX_LIST_LENGTH",

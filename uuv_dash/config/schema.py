@@ -23,11 +23,7 @@ from uuv_dash.config.fields import (
     spec,
 )
 from uuv_dash.config.paths import _set_path, field_info, parse_assignment
-from uuv_dash.controllers import CONTROLLER_NAMES
-
-CONTROLLERS = CONTROLLER_NAMES
-"""The registered controller names, live (``uuv_dash.controllers``): a controller registered
-later (a plugin, a test) is a valid ``controller`` value from then on."""
+from uuv_dash.registry import CONTROLLER_NAMES
 
 
 @dataclass(frozen=True)
@@ -304,7 +300,7 @@ class RunConfig(Section):
     schema_version: int = spec(SCHEMA_VERSION, lo=SCHEMA_VERSION, hi=SCHEMA_VERSION)
     name: str = ""
     description: str = ""
-    controller: str = spec("mpc-smc", choices=CONTROLLERS)
+    controller: str = spec("mpc-smc", choices=CONTROLLER_NAMES)
     vehicle: VehicleConfig = spec(VehicleConfig())
     thrusters: ThrusterConfig = spec(ThrusterConfig())
     reference: ReferenceConfig = spec(SpiralReference())
@@ -332,7 +328,7 @@ class RunConfig(Section):
         if round(ratio) > 10_000:
             raise ConfigError("sim.inner_dt", "is over 10000 times smaller than mpc.sample_time")
         if self.controller_overrides:
-            for controller in CONTROLLERS:  # each controller's view must be a valid config
+            for controller in CONTROLLER_NAMES:  # each controller's view must be a valid config
                 _overridden(self, controller)
 
     @property
@@ -344,9 +340,9 @@ class RunConfig(Section):
 def parse_override(text: str, path: str = "controller_overrides") -> tuple[str, str, Any]:
     """(controller, dotted field path, value) of one ``CONTROLLER:SECTION.FIELD=JSON`` string."""
     controller, sep, assignment = text.partition(":")
-    if not sep or controller not in CONTROLLERS:
+    if not sep or controller not in CONTROLLER_NAMES:
         raise ConfigError(path, f"expected CONTROLLER:SECTION.FIELD=JSON with CONTROLLER one of "
-                                f"{', '.join(CONTROLLERS)}; got {_fmt(text)}")
+                                f"{', '.join(CONTROLLER_NAMES)}; got {_fmt(text)}")
     try:
         field_path, value = parse_assignment(assignment)
     except ConfigError as err:

@@ -29,7 +29,7 @@ from typing import Any
 
 import viser
 
-from uuv_dash.config import CONTROLLERS, N_THRUSTERS, ConfigError, RunConfig
+from uuv_dash.config import CONTROLLER_NAMES, N_THRUSTERS, ConfigError, RunConfig
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
 from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, pair, slider
@@ -140,7 +140,7 @@ class Panels:
         self._bind(number(gui, "Duration (s)", "sim.duration", cfg, step=1.0))
         ghost = snap.ghost.controller if snap.ghost else NO_COMPARISON
         self.comparison = gui.add_dropdown(
-            "Compare with", (NO_COMPARISON, *CONTROLLERS), initial_value=ghost,
+            "Compare with", (NO_COMPARISON, *CONTROLLER_NAMES), initial_value=ghost,
             hint="A second controller in lock-step from the same start and disturbances "
                  "(dashed in plots, purple in 3D); changing it restarts both runs")
         self.comparison.on_update(self._on_comparison)

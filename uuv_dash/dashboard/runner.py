@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from uuv_dash.changes import Change, classify
-from uuv_dash.config import CONTROLLERS, RunConfig, with_values
+from uuv_dash.config import CONTROLLER_NAMES, RunConfig, with_values
 from uuv_dash.dashboard.history import RunHistory, RunView
 from uuv_dash.sim import Simulation, StepRecord
 
@@ -319,8 +319,9 @@ class SimRunner:
 
     @staticmethod
     def _check_comparison(controller: str | None) -> None:
-        if controller is not None and controller not in CONTROLLERS:
-            raise ValueError(f"comparison must be one of {CONTROLLERS} or None, got {controller!r}")
+        if controller is not None and controller not in CONTROLLER_NAMES:
+            raise ValueError(f"comparison must be one of {CONTROLLER_NAMES} or None, "
+                             f"got {controller!r}")
 
     def _notify(self, title: str, body: str, level: str = "info") -> None:
         with self._lock:

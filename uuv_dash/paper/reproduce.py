@@ -17,12 +17,12 @@ from pathlib import Path
 from typing import Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.controllers import CONTROLLERS
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.paper.runs import Claim, Run
 from uuv_dash.presets import load_preset
 from uuv_dash.records import records_csv
+from uuv_dash.registry import CONTROLLERS
 from uuv_dash.sim import Simulation
 
 __all__ = ["PAPER_CONTROLLERS", "PAPER_TABLES", "SCENARIOS", "Claim", "Run", "claims",
