@@ -17,7 +17,7 @@ import pytest
 from support import foreground_sigint, poll, run_cli
 
 from uuv_dash import config
-from uuv_dash.studies import sweep
+from uuv_dash.studies import command, space, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -97,7 +97,7 @@ def test_bad_input_exits_2_naming_the_field_and_writes_nothing(
     outs = [tmp_path / "o.csv", tmp_path / "o.json", tmp_path / "o.html"]
     code, out, err = run_cli(["sweep", "spiral", *args, "--csv", str(outs[0]),
                               "--json", str(outs[1]), "--html", str(outs[2])])
-    assert code == sweep.EXIT_BAD_INPUT, (out, err)
+    assert code == command.EXIT_BAD_INPUT, (out, err)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and names in lines[0], err
     assert not any(p.exists() for p in outs)
@@ -124,7 +124,7 @@ def test_ctrl_c_mid_sweep_writes_the_finished_rows(tmp_path: Path) -> None:
             out, _ = proc.communicate(timeout=600)  # a hang guard
         finally:
             proc.kill()
-    assert proc.returncode == sweep.EXIT_INTERRUPTED, log.read_text()
+    assert proc.returncode == command.EXIT_INTERRUPTED, log.read_text()
     assert "Traceback" not in log.read_text()
     assert "(interrupted)" in out
     rows = list(csv.DictReader(csv_out.open(encoding="utf-8")))
@@ -148,8 +148,8 @@ def test_a_diverging_run_is_a_row_not_a_crash(tmp_path: Path) -> None:
 
 
 def test_sample_plan_is_a_seeded_latin_hypercube(spiral_cfg: config.RunConfig) -> None:
-    ranges = (sweep.parse_range("disturbance.mass_mismatch=-0.2:0.2")
-              + sweep.parse_range("mpc.q=0.1:10:log"))
+    ranges = (space.parse_range("disturbance.mass_mismatch=-0.2:0.2")
+              + space.parse_range("mpc.q=0.1:10:log"))
     assert [r.field for r in ranges] == ["disturbance.mass_mismatch"] + [
         f"mpc.q[{i}]" for i in range(4)]
     p = sweep.plan(spiral_cfg, [("mpc.np", [5, 10])], ranges, samples=8, seed=3)
@@ -167,7 +167,7 @@ def test_sample_plan_is_a_seeded_latin_hypercube(spiral_cfg: config.RunConfig) -
 
 
 def test_sample_of_an_integer_field_gives_integers(spiral_cfg: config.RunConfig) -> None:
-    p = sweep.plan(spiral_cfg, (), sweep.parse_range("mpc.np=5:30"), samples=6, seed=0)
+    p = sweep.plan(spiral_cfg, (), space.parse_range("mpc.np=5:30"), samples=6, seed=0)
     values = [pt["mpc.np"] for pt in p.points]
     assert all(isinstance(v, int) and 5 <= v <= 30 for v in values)
     assert [config.loads(j.config_json).mpc.np for j in p.jobs] == values

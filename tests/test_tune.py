@@ -18,7 +18,7 @@ import pytest
 from support import foreground_sigint, poll, run_cli
 
 from uuv_dash import config
-from uuv_dash.studies import batch, tune
+from uuv_dash.studies import batch, space, trials, tune
 
 optuna = pytest.importorskip("optuna")
 
@@ -46,12 +46,12 @@ def completed(out: Path, log: Path) -> int:
     return sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials_of(out))
 
 
-def short_spec(spiral_cfg: config.RunConfig, seed: int) -> tune.TuneSpec:
+def short_spec(spiral_cfg: config.RunConfig, seed: int) -> trials.TuneSpec:
     """An in-memory study of the spiral's SMC gains on 6 s runs."""
-    return tune.TuneSpec(
+    return trials.TuneSpec(
         presets=(("spiral", config.dumps(config.with_values(spiral_cfg,
                                                             {"sim.duration": 6.0}))),),
-        params=tuple(tune.search_ranges(["smc.k"])), seed=seed)
+        params=tuple(space.search_ranges(["smc.k"])), seed=seed)
 
 
 @pytest.fixture(scope="module")
@@ -68,14 +68,14 @@ def study12(tmp_path_factory: pytest.TempPathFactory
 def test_twelve_trials_pareto_feasible_and_rerunnable(
         study12: tuple[Path, subprocess.CompletedProcess[str]], tmp_path: Path) -> None:
     out, proc = study12
-    trials = trials_of(out)
-    assert len(trials) == 12
-    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
-    assert trials[0].params == {f"{f}[{i}]": v for f, vals in (
+    finished = trials_of(out)
+    assert len(finished) == 12
+    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in finished)
+    assert finished[0].params == {f"{f}[{i}]": v for f, vals in (
         ("mpc.q", (1.0,) * 4), ("mpc.r", (20.0, 20.0, 10.0, 5.0)), ("smc.lam", (1.0,) * 4),
         ("smc.k", (90.0, 110.0, 130.0, 9.0))) for i, v in enumerate(vals)}  # today's first
     doc = json.loads((out / "pareto.json").read_text())
-    assert doc["objectives"] == list(tune.DEFAULT_OBJECTIVES) and doc["pareto"]
+    assert doc["objectives"] == list(trials.DEFAULT_OBJECTIVES) and doc["pareto"]
     assert len(doc["params"]) == 16  # four vectors of four, per element
     for entry in doc["pareto"]:
         path = out / entry["configs"]["spiral"]
@@ -186,7 +186,7 @@ def test_a_trial_killed_between_two_suggestions_resumes_with_all_its_fields(
     for r in done:  # the config run is the trial's values, field by field
         cfg = config.loads(r.configs["spiral"])
         assert [config.get_path(cfg, n) for n in names] == [r.params[n] for n in names]
-    tune.write_outputs(tmp_path, spec, done, tune.pareto_front(done), None)
+    tune.write_outputs(tmp_path, spec, done, trials.pareto_front(done), None)
     assert (tmp_path / "pareto.csv").read_text().splitlines()[0].split(",")[-len(names):] == names
     # a complete trial without all the fields (what the old resume could store) is left out
     old = study.ask()
@@ -295,12 +295,12 @@ def test_bad_input_exits_2_naming_the_field_and_writes_nothing(
 
 
 def test_search_ranges_from_the_schema() -> None:
-    ranges = {r.field: r for r in tune.search_ranges(["mpc.r", "mpc.np", "smc.lam"])}
+    ranges = {r.field: r for r in space.search_ranges(["mpc.r", "mpc.np", "smc.lam"])}
     assert (ranges["mpc.r[0]"].lo, ranges["mpc.r[0]"].hi, ranges["mpc.r[0]"].log) == (
         2.0, 200.0, True)  # a decade each side of the default 20, log scale
     assert ranges["smc.lam[3]"].lo == 0.1 and ranges["smc.lam[3]"].log
     assert (ranges["mpc.np"].lo, ranges["mpc.np"].hi, ranges["mpc.np"].integer) == (1, 100, True)
-    narrowed = tune.search_ranges(["mpc.r"], [*tune.parse_range("mpc.r[1]=5:50", "--range")])
+    narrowed = space.search_ranges(["mpc.r"], [*space.parse_range("mpc.r[1]=5:50", "--range")])
     assert [(r.lo, r.hi) for r in narrowed][:2] == [(2.0, 200.0), (5.0, 50.0)]
     assert narrowed[1].log  # a log field stays log when narrowed
 
@@ -309,19 +309,19 @@ def test_objective_metrics_are_the_runs_numeric_metrics(spiral_cfg: config.RunCo
     m = batch.evaluate(config.dumps(config.with_values(spiral_cfg, {"sim.duration": 6.0})))
     numeric = {k for k, v in m["metrics"].items()
                if not isinstance(v, bool | str) and v is not None}
-    assert set(tune.OBJECTIVE_METRICS) == numeric - {"duration_s"}
-    assert tune.objective("peak_thrust_norm", {"peak_thrust_norm": [0.2, -0.9, 0.5]}) == 0.9
-    assert tune.objective("rms_position_error_m", {"rms_position_error_m": None}) == tune.FAILED
-    cons = tune.constraint_values(m["metrics"], 1.0)
+    assert set(trials.OBJECTIVE_METRICS) == numeric - {"duration_s"}
+    assert trials.objective("peak_thrust_norm", {"peak_thrust_norm": [0.2, -0.9, 0.5]}) == 0.9
+    assert trials.objective("rms_position_error_m", {"rms_position_error_m": None}) == trials.FAILED
+    cons = trials.constraint_values(m["metrics"], 1.0)
     assert cons[:3] == [0.0, 0.0, 0.0] and cons[3] < 0  # the spiral's start is within limits
 
 
 def test_run_study_in_a_thread_reports_trials_and_stops(spiral_cfg: config.RunConfig) -> None:
     spec = short_spec(spiral_cfg, seed=3)
     stop = threading.Event()
-    seen: list[tune.TrialResult] = []
+    seen: list[trials.TrialResult] = []
 
-    def on_trial(result: tune.TrialResult) -> None:
+    def on_trial(result: trials.TrialResult) -> None:
         seen.append(result)
         if len(seen) == 2:
             stop.set()

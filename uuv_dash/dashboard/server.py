@@ -30,12 +30,12 @@ from uuv_dash.dashboard.status import status_markdown
 from uuv_dash.dashboard.stream import LivePlot
 from uuv_dash.dashboard.tune_panel import TuneUi
 from uuv_dash.dashboard.tuning import (
-    DEFAULT_GROUPS,
     DEFAULT_OBJECTIVES,
     Tuner,
     objective_functions,
     optuna_tuner,
 )
+from uuv_dash.studies.space import DEFAULT_GROUPS
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 # viser 1.1's client sizes a plot as height = width * aspect (its docstring says width/height).

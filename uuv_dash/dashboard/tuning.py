@@ -117,11 +117,11 @@ class JobState:
 
 
 def front_indices(trials: Sequence[Trial]) -> tuple[int, ...]:
-    """Indices of the Pareto-optimal feasible trials (``studies.tune.pareto_front``: no other
+    """Indices of the Pareto-optimal feasible trials (``studies.trials.pareto_front``: no other
     feasible trial is as good in every objective and better in one), in trial order."""
-    from uuv_dash.studies.tune import pareto_front
+    from uuv_dash.studies.trials import pareto_front
 
-    on_front = {id(t) for t in pareto_front(trials)}  # type: ignore[arg-type]
+    on_front = {id(t) for t in pareto_front(trials)}
     return tuple(i for i, t in enumerate(trials) if id(t) in on_front)
 
 
@@ -200,44 +200,12 @@ class TuningJob:
 
 # --- the real search: uuv_dash.studies.tune on the local process pool ----------------------------
 
-GROUPS: dict[str, tuple[str, ...]] = {
-    "MPC weights": ("mpc.q", "mpc.r"),
-    "horizons": ("mpc.np", "mpc.nc"),
-    "SMC gains": ("smc.lam", "smc.k", "smc.gamma"),
-    "limits": ("limits.nu_max", "limits.dnu_max"),
-}
-"""Parameter group -> the config fields it tunes (every element of a vector)."""
-DEFAULT_GROUPS = {"MPC weights": True, "horizons": True, "SMC gains": True, "limits": False}
-"""Tuned unless unticked; the limits are a requirement of the vehicle, not a tuning knob."""
-HORIZONS = ((5, 30), (1, 10))
-"""Np and Nc search intervals: the schema allows 1..100, which is mostly slow or refused."""
-LIMIT_SPAN = 2.0
-"""A tuned limit is searched from its current value / LIMIT_SPAN to x LIMIT_SPAN."""
 OBJECTIVES = {"RMS error after 5 s": "rms_position_error_after_5s_m",
               "peak thrust": "peak_thrust_norm",
               "final error": "final_position_error_m",
               "max speed jump": "max_abs_dnu_cmd"}
-"""Objective label -> the metric ``uuv_dash.studies.tune.objective`` minimises."""
+"""Objective label -> the metric ``studies.trials.objective`` minimises."""
 DEFAULT_OBJECTIVES = ("RMS error after 5 s", "peak thrust")
-
-
-def _ranges(base: RunConfig, groups: Sequence[str]) -> list[Any]:
-    """The search ranges of ``groups`` around ``base`` (``uuv_dash.studies.tune.search_ranges``)."""
-    from uuv_dash.studies.sweep import Range
-    from uuv_dash.studies.tune import search_ranges
-
-    params = [p for g in groups for p in GROUPS[g]]
-    narrowed = []
-    if "horizons" in groups:
-        (np_lo, np_hi), (nc_lo, nc_hi) = HORIZONS
-        narrowed += [Range("mpc.np", np_lo, np_hi, False, True),
-                     Range("mpc.nc", nc_lo, nc_hi, False, True)]
-    if "limits" in groups:
-        for name in GROUPS["limits"]:
-            for i, value in enumerate(getattr(base.limits, name.split(".")[1])):
-                narrowed.append(Range(f"{name}[{i}]", value / LIMIT_SPAN, value * LIMIT_SPAN))
-    # A draw with Nc > Np is refused by the schema: that trial is failed (infeasible), not run.
-    return search_ranges(params, narrowed)
 
 
 def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
@@ -247,10 +215,12 @@ def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
     process pool (``uuv_dash.studies.batch``); the first trial is the base config itself."""
     from uuv_dash import config as cfgmod
     from uuv_dash.studies.batch import make_engine
-    from uuv_dash.studies.tune import TuneSpec, run_study
+    from uuv_dash.studies.space import group_ranges
+    from uuv_dash.studies.trials import TuneSpec
+    from uuv_dash.studies.tune import run_study
 
     spec = TuneSpec(presets=((preset, cfgmod.dumps(request.base)),),
-                    params=tuple(_ranges(request.base, request.groups)),
+                    params=tuple(group_ranges(request.base, request.groups)),
                     objectives=tuple(OBJECTIVES[o] for o in request.objectives))
 
     def told(result: Any) -> None:
@@ -264,7 +234,7 @@ def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
 
 def objective_functions() -> dict[str, Callable[[Mapping[str, Any]], float]]:
     """Objective label -> its value for one run's metrics (the Pareto plot's markers)."""
-    from uuv_dash.studies.tune import objective
+    from uuv_dash.studies.trials import objective
 
     return {label: (lambda m, name=name: objective(name, dict(m)))
             for label, name in OBJECTIVES.items()}

@@ -15,7 +15,7 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 if TYPE_CHECKING:
-    from uuv_dash.studies.tune import TrialResult, TuneSpec
+    from uuv_dash.studies.trials import TrialResult, TuneSpec
 
 SWEEP_METRICS = ("rms_position_error_after_5s_m", "rms_position_error_m",
                  "final_position_error_m", "peak_thrust_norm_abs", "cmd_limit_violations",

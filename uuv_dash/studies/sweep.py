@@ -19,63 +19,27 @@ import csv
 import io
 import itertools
 import json
-import math
-import sys
-import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
-from uuv_dash.presets import preset_names, preset_path
-from uuv_dash.studies.batch import ENGINES, Engine, Job, ctrl_c, make_engine
+from uuv_dash.studies.batch import Engine, Job, ctrl_c
+from uuv_dash.studies.command import (
+    EXIT_INTERRUPTED,
+    BadInputError,
+    Progress,
+    add_engine_options,
+    bad_input,
+    check_engine_options,
+    check_field,
+    engine_from_args,
+    load_base,
+)
+from uuv_dash.studies.space import Range, latin_hypercube, parse_range
 
-EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
 META_COLUMNS = ("run", "status", "error", "wall_s")
-
-
-class BadInputError(ValueError):
-    """A command-line value refused before any work starts; the message names the field."""
-
-
-# --- presets and assignments ------------------------------------------------------------------
-
-
-def resolve_preset(name_or_path: str) -> tuple[str, Path]:
-    """``(name, path)`` of a config file given by path, or by name from the shipped presets."""
-    try:
-        path = preset_path(name_or_path)
-    except cfgmod.ConfigError as err:
-        raise BadInputError(str(err)) from None
-    if not path.is_file():
-        raise BadInputError(f"{name_or_path}: no such file or preset (presets: "
-                            f"{', '.join(preset_names())})")
-    return path.stem, path
-
-
-def load_base(preset: str, assignments: Sequence[str] = (), controller: str | None = None
-              ) -> tuple[str, cfgmod.RunConfig]:
-    """A preset with ``--set`` assignments and a controller override applied."""
-    name, path = resolve_preset(preset)
-    try:
-        cfg = cfgmod.load(str(path))
-        values: dict[str, Any] = dict(cfgmod.parse_assignment(a) for a in assignments)
-        if controller is not None:
-            values["controller"] = controller
-        return name, (cfgmod.with_values(cfg, values) if values else cfg)
-    except cfgmod.ConfigError as err:
-        raise BadInputError(f"{name}: {err}") from None
-
-
-def check_field(dotted: str, option: str) -> dict[str, Any]:
-    """The metadata of a field given to ``option``, or BadInputError naming it."""
-    try:
-        return cfgmod.path_meta(dotted)
-    except cfgmod.ConfigError as err:
-        raise BadInputError(f"{option} {err}") from None
 
 
 def parse_vary(text: str) -> tuple[str, list[Any]]:
@@ -94,65 +58,6 @@ def parse_vary(text: str) -> tuple[str, list[Any]]:
     if not values:
         raise BadInputError(f"--vary {field}: the list of values is empty")
     return field, values
-
-
-@dataclass(frozen=True)
-class Range:
-    """A search interval of one scalar field; ``log`` draws it on a log scale."""
-
-    field: str
-    lo: float
-    hi: float
-    log: bool = False
-    integer: bool = False
-
-    def at(self, u: float) -> float | int:
-        """The value at fraction ``u`` in [0, 1) of the interval."""
-        if self.log:
-            x = math.exp(math.log(self.lo) + u * (math.log(self.hi) - math.log(self.lo)))
-        else:
-            x = self.lo + u * (self.hi - self.lo)
-        return min(round(x), int(self.hi)) if self.integer else x
-
-
-def parse_range(text: str, option: str = "--sample") -> list[Range]:
-    """``FIELD=LO:HI[:log]`` -> one Range per scalar (a vector field gives one per element)."""
-    field, sep, raw = text.partition("=")
-    field = field.strip()
-    if not sep or not field:
-        raise BadInputError(f"{option} expects FIELD=LO:HI[:log], got {text!r}")
-    meta = check_field(field, option)
-    parts = raw.split(":")
-    log = len(parts) == 3 and parts[2] == "log"
-    if len(parts) not in (2, 3) or (len(parts) == 3 and not log):
-        raise BadInputError(f"{option} {field}: expected LO:HI or LO:HI:log, got {raw!r}")
-    try:
-        lo, hi = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise BadInputError(f"{option} {field}: LO and HI must be numbers, got {raw!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise BadInputError(f"{option} {field}: LO and HI must be finite, got {raw!r}")
-    if lo >= hi:
-        raise BadInputError(f"{option} {field}: LO must be < HI, got {lo:g} >= {hi:g}")
-    if log and lo <= 0:
-        raise BadInputError(f"{option} {field}: a log range needs LO > 0, got {lo:g}")
-    if meta["item"] not in ("float", "int"):
-        raise BadInputError(f"{option} {field}: cannot draw a {meta['item']} field (use --vary)")
-    if meta["vector"] and meta["length"] is None:
-        raise BadInputError(f"{option} {field}: a list of variable length; give one element, "
-                       f"e.g. {field}[0]")
-    fields = [f"{field}[{i}]" for i in range(meta["length"])] if meta["vector"] \
-        else [field]
-    return [Range(f, lo, hi, log, meta["item"] == "int") for f in fields]
-
-
-def latin_hypercube(n: int, d: int, seed: int) -> list[list[float]]:
-    """``n`` points in [0, 1)^d, one in each of n equal slices of every axis (seeded)."""
-    import numpy as np
-
-    rng = np.random.default_rng(seed)
-    cols = [(rng.permutation(n) + rng.random(n)) / n for _ in range(d)]
-    return [[float(c[i]) for c in cols] for i in range(n)]
 
 
 # --- the plan ---------------------------------------------------------------------------------
@@ -267,70 +172,7 @@ def run(p: Plan, engine: Engine, on_row: Callable[[dict[str, Any]], None] | None
         yield row
 
 
-# --- progress ---------------------------------------------------------------------------------
-
-
-class Progress:
-    """A bar with rate and ETA on a terminal (rich); plain lines, at most one a second, when
-    stderr is a file or a pipe (logs, and a caller waiting for the first finished run)."""
-
-    def __init__(self, total: int, label: str) -> None:
-        self.total, self.label, self.done = total, label, 0
-        self.start = self._last = time.monotonic()
-        self._bar: Any = None
-        if sys.stderr.isatty():
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
-            from rich.progress import Progress as RichProgress
-
-            self._bar = RichProgress(TextColumn("{task.description}"), BarColumn(),
-                                     MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
-                                     TimeElapsedColumn(), TextColumn("ETA"),
-                                     TimeRemainingColumn(), transient=False)
-            self._task = self._bar.add_task(label, total=total, rate="")
-
-    def __enter__(self) -> Progress:
-        if self._bar is not None:
-            self._bar.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-    def advance(self, n: int = 1) -> None:
-        self.done += n
-        now = time.monotonic()
-        rate = self.done / max(now - self.start, 1e-9)
-        if self._bar is not None:
-            self._bar.update(self._task, advance=n, rate=f"{rate:.1f}/s")
-        elif self.done == n or self.done == self.total or now - self._last >= 1.0:
-            self._last = now
-            eta = (self.total - self.done) / rate
-            print(f"{self.label}: {self.done}/{self.total} ({rate:.1f}/s, ETA {eta:.0f} s)",
-                  file=sys.stderr, flush=True)
-
-
 # --- command line -----------------------------------------------------------------------------
-
-
-def add_engine_options(p: argparse.ArgumentParser) -> None:
-    """``--workers``, ``--engine``, ``--scheduler``: shared by sweep and tune."""
-    p.add_argument("--workers", type=int, help="worker processes (default: the cores)")
-    p.add_argument("--engine", choices=ENGINES, default="local",
-                   help="local process pool (default) or dask")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                   help="an existing Dask scheduler (implies --engine dask)")
-
-
-def check_engine_options(args: argparse.Namespace) -> None:
-    if args.workers is not None and args.workers < 1:
-        raise BadInputError(f"--workers: must be >= 1, got {args.workers}")
 
 
 def add_parser(sub: Any) -> None:
@@ -344,7 +186,7 @@ def add_parser(sub: Any) -> None:
                     help="draw a field from a range (repeatable)")
     sp.add_argument("--samples", type=int, default=0, metavar="N", help="points to draw")
     sp.add_argument("--seed", type=int, default=0, help="seed of the draw")
-    sp.add_argument("--controller", choices=cfgmod.CONTROLLERS, help="override the controller")
+    sp.add_argument("--controller", choices=cfgmod.CONTROLLER_NAMES, help="override the controller")
     sp.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=JSON",
                     help="override one field of the preset (repeatable)")
     add_engine_options(sp)
@@ -362,11 +204,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         sample = [r for s in args.sample for r in parse_range(s)]
         p = plan(base, vary, sample, args.samples, args.seed, args.controller, name)
     except BadInputError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return bad_input(err)
     rows: list[dict[str, Any]] = []
     interrupted = False
-    with make_engine(args.engine, args.workers, args.scheduler) as engine, \
+    with engine_from_args(args) as engine, \
             Progress(len(p.jobs), f"sweep {name}") as bar, ctrl_c() as stop:
         it = run(p, engine)
         try:

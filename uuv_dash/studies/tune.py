@@ -28,156 +28,40 @@ import sys
 import threading
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
-from uuv_dash.studies.batch import Engine, Job, ctrl_c, make_engine
-from uuv_dash.studies.sweep import (
-    EXIT_BAD_INPUT,
+from uuv_dash.studies.batch import Engine, Job, ctrl_c
+from uuv_dash.studies.command import (
     EXIT_INTERRUPTED,
     BadInputError,
     Progress,
-    Range,
     add_engine_options,
+    bad_input,
     check_engine_options,
-    check_field,
+    engine_from_args,
     load_base,
-    parse_range,
+)
+from uuv_dash.studies.space import parse_range, search_ranges
+from uuv_dash.studies.trials import (
+    CONSTRAINTS,
+    DEFAULT_OBJECTIVES,
+    OBJECTIVE_METRICS,
+    TrialResult,
+    TuneSpec,
+    constraint_values,
+    objective,
+    pareto_front,
 )
 
 if TYPE_CHECKING:
     import optuna
 
 DEFAULT_PARAMS = ("mpc.q", "mpc.r", "smc.lam", "smc.k")
-DEFAULT_OBJECTIVES = ("rms_position_error_after_5s_m", "peak_thrust_norm")
-OBJECTIVE_METRICS = (
-    "peak_thrust_norm", "peak_thrust_norm_first_5s", "saturated_fraction",
-    "final_position_error_m", "rms_position_error_m", "rms_position_error_after_5s_m",
-    "final_heading_error_rad", "solver_failures", "max_abs_nu_cmd", "max_abs_dnu_cmd",
-    "cmd_limit_violations", "peak_delivered_thrust_norm", "delivered_tau_error_rms",
-)
-"""Metrics an objective can be (vectors count by their largest |element|): the reproducible
-numeric ones (``docs/metrics.md``); solver times are wall-clock and cannot be."""
-CONSTRAINTS = ("cmd_limit_violations", "diverged", "solver_failures", "thrust_over_limit")
 SAMPLERS = ("tpe", "nsga2")
-LOG_SPAN = 10.0
-"""A log-scale field is searched from its default / LOG_SPAN to its default x LOG_SPAN."""
-FAILED = 1e12
-"""Objective and constraint value of a run without metrics (refused config, crash)."""
-
-
-# --- the specification ------------------------------------------------------------------------
-
-
-def search_ranges(params: Sequence[str], narrowed: Sequence[Range] = ()) -> list[Range]:
-    """One Range per scalar of ``params`` (vectors per element), from the schema, with
-    ``narrowed`` (parsed ``--range``, one per element) replacing the default of its element."""
-    out: list[Range] = []
-    for name in params:
-        meta = check_field(name, "--params")
-        if meta["item"] not in ("float", "int"):
-            raise BadInputError(f"--params {name}: cannot tune a {meta['item']} field")
-        if meta["vector"] and meta["length"] is None:
-            raise BadInputError(f"--params {name}: a list of variable length; give its elements")
-        elements = ([(f"{name}[{i}]", meta["default"][i]) for i in range(meta["length"])]
-                    if meta["vector"] else [(name, meta["default"])])
-        for element, default in elements:
-            out.append(_default_range(element, default, meta))
-    by_name = {r.field: r for r in out}
-    for r in narrowed:
-        if r.field not in by_name:
-            raise BadInputError(f"--range {r.field}: not one of the tuned parameters")
-        meta = cfgmod.path_meta(r.field)
-        if (meta["lo"] is not None and r.lo < meta["lo"]) or (
-                meta["hi"] is not None and r.hi > meta["hi"]):
-            raise BadInputError(f"--range {r.field}: {r.lo:g}:{r.hi:g} leaves the field's bounds "
-                           f"[{meta['lo']:g}, {meta['hi']:g}]")
-        by_name[r.field] = Range(r.field, r.lo, r.hi, r.log or by_name[r.field].log,
-                                 by_name[r.field].integer)
-    return [by_name[r.field] for r in out]
-
-
-def _default_range(element: str, default: float, meta: dict[str, Any]) -> Range:
-    lo, hi, integer = meta["lo"], meta["hi"], meta["item"] == "int"
-    if meta.get("log") and default > 0:
-        a, b = default / LOG_SPAN, default * LOG_SPAN
-        a = max(a, lo) if lo is not None else a
-        b = min(b, hi) if hi is not None else b
-        if meta.get("open_lo") and lo is not None and a <= lo:
-            a = lo * (1 + 1e-9) if lo > 0 else default / LOG_SPAN
-        return Range(element, a, b, True, integer)
-    if lo is None or hi is None or hi - lo > 1e4 or hi <= lo:
-        raise BadInputError(f"--params {element}: no default search range; give --range "
-                       f"{element}=LO:HI")
-    return Range(element, lo, hi, False, integer)
-
-
-@dataclass(frozen=True)
-class TuneSpec:
-    """What a study tunes. ``presets`` are ``(name, config JSON)``; a trial's config for a
-    preset is that JSON with the trial's parameter values set."""
-
-    presets: tuple[tuple[str, str], ...]
-    params: tuple[Range, ...]
-    objectives: tuple[str, ...] = DEFAULT_OBJECTIVES
-    controller: str | None = None
-    sampler: str = "tpe"
-    seed: int | None = 0
-    thrust_limit: float | None = 1.0
-    """Constraint max |normalised thrust| <= this; None drops the constraint."""
-    storage: str | None = None
-    """An Optuna storage URL (``sqlite:///path.db``); None keeps the study in memory."""
-    study_name: str = "tune"
-
-    def signature(self) -> dict[str, Any]:
-        """What a continued study must share with the one in storage."""
-        return {"presets": [n for n, _ in self.presets],
-                "params": [[r.field, r.lo, r.hi, r.log] for r in self.params],
-                "objectives": list(self.objectives), "controller": self.controller,
-                "thrust_limit": self.thrust_limit}
-
-
-@dataclass(frozen=True)
-class TrialResult:
-    """One finished trial, as ``on_trial`` receives it and ``pareto.json`` lists it."""
-
-    number: int
-    params: dict[str, float]
-    values: tuple[float, ...]
-    """Objective values (worst preset each), in ``spec.objectives`` order."""
-    constraints: tuple[float, ...]
-    """In ``CONSTRAINTS`` order (the last only with a thrust limit); feasible iff all <= 0."""
-    feasible: bool
-    configs: dict[str, str] = field(repr=False)
-    """Preset name -> the config JSON that was run (re-runs to the same metrics)."""
-    metrics: dict[str, dict[str, Any] | None] = field(repr=False)
-    statuses: dict[str, str] = field(default_factory=dict)
-
-
-def objective(name: str, m: dict[str, Any] | None) -> float:
-    """The value of metric ``name`` as an objective: vectors by their largest |element|; a
-    missing value (a run without metrics, a diverged run's NaN) is ``FAILED``."""
-    value = None if m is None else m.get(name)
-    if isinstance(value, list):
-        finite = [abs(v) for v in value if v is not None]
-        value = max(finite) if len(finite) == len(value) and finite else None
-    if value is None or isinstance(value, bool) or not math.isfinite(float(value)):
-        return FAILED
-    return float(value)
-
-
-def constraint_values(m: dict[str, Any] | None, thrust_limit: float | None) -> list[float]:
-    """The constraints of one run, feasible iff every value <= 0."""
-    if m is None:
-        return [FAILED] * (len(CONSTRAINTS) - (thrust_limit is None))
-    out = [float(m.get("cmd_limit_violations") or 0), 1.0 if m["diverged"] else 0.0,
-           float(m["solver_failures"])]
-    if thrust_limit is not None:
-        out.append(min(objective("peak_thrust_norm", m) - thrust_limit, FAILED))
-    return out
 
 
 # --- the study --------------------------------------------------------------------------------
@@ -396,17 +280,6 @@ def result_of(spec: TuneSpec, ft: optuna.trial.FrozenTrial) -> TrialResult:
                        ft.user_attrs.get("metrics", {}), ft.user_attrs.get("statuses", {}))
 
 
-def pareto_front(results: Sequence[TrialResult]) -> list[TrialResult]:
-    """The feasible trials no other feasible trial dominates, by trial number."""
-    ok = [r for r in results if r.feasible]
-
-    def dominates(a: TrialResult, b: TrialResult) -> bool:
-        return all(x <= y for x, y in zip(a.values, b.values, strict=True)) and a.values != b.values
-
-    return sorted((r for r in ok if not any(dominates(o, r) for o in ok)),
-                  key=lambda r: r.number)
-
-
 def study_results(spec: TuneSpec, study: optuna.Study) -> list[TrialResult]:
     """Every complete trial of the study (this run's and earlier ones) that has all the tuned
     fields. One without (an earlier version could resume a half-suggested trial; it ran with
@@ -488,7 +361,7 @@ def add_parser(sub: Any) -> None:
     tp.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
     tp.add_argument("--sampler", choices=SAMPLERS, default="tpe",
                     help="tpe (default: sample-efficient at small budgets) or nsga2")
-    tp.add_argument("--controller", choices=cfgmod.CONTROLLERS, help="override the controller")
+    tp.add_argument("--controller", choices=cfgmod.CONTROLLER_NAMES, help="override the controller")
     tp.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=JSON",
                     help="override one field of every preset (repeatable)")
     add_engine_options(tp)
@@ -556,12 +429,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
             out.mkdir(parents=True, exist_ok=True)
         study = open_study(spec)
     except BadInputError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return bad_input(err)
     interrupted = False
     base: dict[str, Any] | None = None
     resumed = sum(t.state.name == "RUNNING" for t in study.get_trials(deepcopy=False))
-    with make_engine(args.engine, args.workers, args.scheduler) as engine, \
+    with engine_from_args(args) as engine, \
             Progress(args.trials + resumed, f"tune {spec.study_name}") as bar, \
             ctrl_c(graceful=True) as stop:
         try:
