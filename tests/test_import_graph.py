@@ -1,5 +1,14 @@
-"""The package's module graph, parsed from the sources: no cycle, including imports made inside
-functions (only ``if TYPE_CHECKING:`` blocks are left out: they never run)."""
+"""The package's module graph, parsed from the sources, and the layer rules it must keep.
+
+Every import counts: at module level, inside functions, and under ``if TYPE_CHECKING:`` (a
+type-only import never runs, but it still ties the two modules together for a reader and a
+type checker, and it is where circles hide). The layers, bottom to top:
+
+* the flat core ``uuv_dash.*`` (``registry`` at its very bottom, importing nothing);
+* ``uuv_dash.studies`` (batch work) and ``uuv_dash.paper`` (the paper's reproduction) above it;
+* ``uuv_dash.dashboard``;
+* the entry points ``uuv_dash.cli`` and ``uuv_dash.__main__``, which start every command.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +16,7 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "uuv_dash"
+ENTRY_POINTS = {"uuv_dash.cli", "uuv_dash.__main__"}
 
 
 def module_name(path: Path) -> str:
@@ -17,25 +27,11 @@ def module_name(path: Path) -> str:
 MODULES = {module_name(p): p for p in PACKAGE.rglob("*.py")}
 
 
-def _runtime_nodes(tree: ast.AST) -> list[ast.AST]:
-    """Every node except those under ``if TYPE_CHECKING:``."""
-    out: list[ast.AST] = []
-    stack = [tree]
-    while stack:
-        node = stack.pop()
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            stack.extend(node.orelse)
-            continue
-        out.append(node)
-        stack.extend(ast.iter_child_nodes(node))
-    return out
-
-
 def imports_of(name: str, modules: dict[str, Path] = MODULES) -> set[str]:
-    """The package modules that module ``name`` imports at run time."""
+    """The package modules that module ``name`` imports, anywhere in its source."""
     tree = ast.parse(modules[name].read_text(encoding="utf-8"))
     found: set[str] = set()
-    for node in _runtime_nodes(tree):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -46,6 +42,30 @@ def imports_of(name: str, modules: dict[str, Path] = MODULES) -> set[str]:
 
 
 GRAPH = {name: imports_of(name) for name in MODULES}
+
+
+def layer(name: str) -> str:
+    if name in ENTRY_POINTS:
+        return "entry"
+    for sub in ("studies", "paper", "dashboard"):
+        if name == f"uuv_dash.{sub}" or name.startswith(f"uuv_dash.{sub}."):
+            return sub
+    return "core"
+
+
+FORBIDDEN = {
+    "core": {"studies", "paper", "dashboard", "entry"},
+    "studies": {"paper", "dashboard", "entry"},
+    "paper": {"dashboard", "entry"},
+    "dashboard": {"entry"},
+    "entry": set(),
+}
+"""Layer -> the layers it must not import."""
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    return sorted((a, b) for a, deps in graph.items() for b in deps
+                  if layer(b) in FORBIDDEN[layer(a)])
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -76,11 +96,14 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_parser_sees_the_known_edges() -> None:
     assert "uuv_dash.config" in GRAPH["uuv_dash.mpc"]
-    assert "uuv_dash.controllers" in GRAPH["uuv_dash.config.schema"]
+    assert "uuv_dash.registry" in GRAPH["uuv_dash.config.schema"]
     assert "uuv_dash.config.schema" in GRAPH["uuv_dash.config"]
     assert "uuv_dash.paper.report" in GRAPH["uuv_dash.paper.reproduce"]  # inside a function
     assert "uuv_dash.dashboard.app" in GRAPH["uuv_dash.cli"]  # likewise
     assert "uuv_dash.dashboard.files" in GRAPH["uuv_dash.dashboard.panels"]
+    assert "uuv_dash.config" in GRAPH["uuv_dash.controllers"]  # under TYPE_CHECKING
+    assert {"uuv_dash.studies.sweep", "uuv_dash.studies.tune",
+            "uuv_dash.paper.calibrate"} <= GRAPH["uuv_dash.cli"]
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
 
 
@@ -88,23 +111,40 @@ def test_the_module_graph_has_no_cycle() -> None:
     assert find_cycle(GRAPH) is None
 
 
-def test_a_cycle_through_a_function_level_import_is_found(tmp_path: Path) -> None:
+def test_no_layer_imports_one_above_it() -> None:
+    """The core imports nothing of studies, paper or dashboard; studies nothing of paper or
+    dashboard; paper nothing of the dashboard; only the entry points import the entry points."""
+    assert upward_imports(GRAPH) == []
+    assert {layer(n) for n in MODULES} == set(FORBIDDEN)  # every layer has modules
+
+
+def test_an_upward_import_is_found() -> None:
+    graph = {"uuv_dash.sim": {"uuv_dash.studies.batch"}, "uuv_dash.studies.batch": set(),
+             "uuv_dash.studies.tune": {"uuv_dash.paper.runs"}, "uuv_dash.paper.runs": set(),
+             "uuv_dash.paper.report": {"uuv_dash.studies.batch"}}
+    assert upward_imports(graph) == [("uuv_dash.sim", "uuv_dash.studies.batch"),
+                                     ("uuv_dash.studies.tune", "uuv_dash.paper.runs")]
+
+
+def test_cycles_through_function_level_and_type_only_imports_are_found(tmp_path: Path) -> None:
     pkg = tmp_path / "uuv_dash"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
     (pkg / "a.py").write_text("from uuv_dash.b import f\n")
     (pkg / "b.py").write_text("def f():\n    from uuv_dash import a\n")
-    modules = {"uuv_dash.a": pkg / "a.py", "uuv_dash.b": pkg / "b.py"}
+    (pkg / "c.py").write_text("from uuv_dash.d import D\n")
+    (pkg / "d.py").write_text("from typing import TYPE_CHECKING\n"
+                              "if TYPE_CHECKING:\n    from uuv_dash.c import C\n")
+    modules = {f"uuv_dash.{m}": pkg / f"{m}.py" for m in "abcd"}
     graph = {n: imports_of(n, modules) for n in modules}
     assert find_cycle(graph) == ["uuv_dash.a", "uuv_dash.b", "uuv_dash.a"]
+    del graph["uuv_dash.a"], graph["uuv_dash.b"]
+    assert find_cycle(graph) == ["uuv_dash.c", "uuv_dash.d", "uuv_dash.c"]
 
 
 def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
-    assert GRAPH["uuv_dash.controllers"] == set()  # config reads its names
-    config = {n for n in MODULES if n.startswith("uuv_dash.config")}
-    for name in config:  # the config package reads only itself and the registry's names
-        assert GRAPH[name] <= config | {"uuv_dash.controllers"}, name
+    assert GRAPH["uuv_dash.registry"] == set()  # config reads its names
+    config = {n for n in MODULES if n == "uuv_dash.config" or n.startswith("uuv_dash.config.")}
+    for name in config:  # the config package reads only itself and the registry
+        assert GRAPH[name] <= config | {"uuv_dash.registry"}, name
     assert GRAPH["uuv_dash.config.fields"] == set()
-    core = {n for n in MODULES if not n.startswith("uuv_dash.dashboard")}
-    for name in core - {"uuv_dash.cli"}:  # the command line starts the dashboard
-        assert not {m for m in GRAPH[name] if m.startswith("uuv_dash.dashboard")}, name
