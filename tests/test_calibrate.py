@@ -14,6 +14,7 @@ import pytest
 from uuv_dash import config as cfgmod
 from uuv_dash.cli import main as cli_main
 from uuv_dash.paper import calibrate as cal
+from uuv_dash.paper import objective, unknowns
 from uuv_dash.paper.reproduce import PAPER_TABLES, SCENARIOS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,13 +32,14 @@ def bases() -> dict[str, cfgmod.RunConfig]:
 def test_the_assumed_values_are_todays_presets(bases: dict[str, cfgmod.RunConfig]) -> None:
     for s, base in bases.items():
         for c in cfgmod.CONTROLLER_NAMES:
-            assert cal.apply(base, {}, c) == cfgmod.for_controller(base, c), (s, c)
-            assert cal.apply(base, cal.assumed_values(), c) == cfgmod.for_controller(base, c)
+            assert unknowns.apply(base, {}, c) == cfgmod.for_controller(base, c), (s, c)
+            assumed = unknowns.assumed_values()
+            assert unknowns.apply(base, assumed, c) == cfgmod.for_controller(base, c)
 
 
 def test_unknowns_reach_the_config(bases: dict[str, cfgmod.RunConfig]) -> None:
     base = bases["spiral"]
-    bs, mpc = cal.apply(base, SOME, "backstepping"), cal.apply(base, SOME, "mpc-smc")
+    bs, mpc = unknowns.apply(base, SOME, "backstepping"), unknowns.apply(base, SOME, "mpc-smc")
     assert bs.vehicle.added_mass[0] == -20.0 and bs.vehicle.linear_damping[3] == 7.5
     assert bs.thrusters.alpha_deg == 33.0 and bs.thrusters.ly == 0.15
     assert bs.backstepping.k == (5.0, 5.0, 5.0)
@@ -53,25 +55,25 @@ def test_unknowns_reach_the_config(bases: dict[str, cfgmod.RunConfig]) -> None:
 def test_calibrated_config_holds_each_controllers_values(
         bases: dict[str, cfgmod.RunConfig]) -> None:
     for s, base in bases.items():
-        stored = cal.calibrated(base, SOME)
+        stored = unknowns.calibrated(base, SOME)
         assert stored.controller_overrides
         assert cfgmod.loads(cfgmod.dumps(stored)) == stored
         for c in cfgmod.CONTROLLER_NAMES:
-            assert cfgmod.for_controller(stored, c) == cal.apply(base, SOME, c), (s, c)
-        back = cal.values_of(stored)
-        for name, value in (cal.assumed_values() | SOME).items():
+            assert cfgmod.for_controller(stored, c) == unknowns.apply(base, SOME, c), (s, c)
+        back = unknowns.values_of(stored)
+        for name, value in (unknowns.assumed_values() | SOME).items():
             assert back[name] == (value if isinstance(value, str) else pytest.approx(value)), name
 
 
 def test_residuals_are_in_goal_units_and_sign_aware() -> None:
     paper = PAPER_TABLES
-    assert cal.distance(cal.residuals(paper, paper, SCENARIOS)) == 0.0
+    assert objective.distance(objective.residuals(paper, paper, SCENARIOS)) == 0.0
     ours = {s: {m: list(v) for m, v in d.items()} for s, d in paper.items()}
     ours["spiral"]["mpc-smc"][0] = -0.809 + 0.1          # 0.1 off: r = 1, the goal's edge
     ours["spiral"]["backstepping"][1] = 0.599 * 1.5      # a factor 1.5: r = 1
     ours["spiral"]["backstepping"][2] = -2.367 / 1.5     # a factor 1.5 below: r = -1
     ours["spiral"]["mpc-smc"][1] = 0.267                 # right size, wrong sign
-    res = {(r.method, r.thruster): r for r in cal.residuals(ours, paper, ("spiral",))}
+    res = {(r.method, r.thruster): r for r in objective.residuals(ours, paper, ("spiral",))}
     assert res["mpc-smc", 1].r == pytest.approx(1.0) and res["mpc-smc", 1].within_goal
     assert res["backstepping", 2].r == pytest.approx(1.0)
     assert res["backstepping", 3].r == pytest.approx(-1.0)
@@ -79,9 +81,9 @@ def test_residuals_are_in_goal_units_and_sign_aware() -> None:
     assert not wrong.sign_ok and not wrong.within_goal
     assert wrong.r == pytest.approx(0.534 / 0.1)
     # a wrong sign costs more than the same distance with the right sign
-    assert cal.distance([wrong]) == pytest.approx(wrong.r ** 2 + cal.SIGN_PENALTY)
-    assert cal.distance(list(res.values())) == pytest.approx(
-        (1 + 1 + 1 + wrong.r ** 2 + cal.SIGN_PENALTY) / 10)
+    assert objective.distance([wrong]) == pytest.approx(wrong.r ** 2 + objective.SIGN_PENALTY)
+    assert objective.distance(list(res.values())) == pytest.approx(
+        (1 + 1 + 1 + wrong.r ** 2 + objective.SIGN_PENALTY) / 10)
 
 
 def test_recovers_known_unknowns_from_tables_our_model_made() -> None:
@@ -89,9 +91,9 @@ def test_recovers_known_unknowns_from_tables_our_model_made() -> None:
     # values (bs_k = 12, alpha = 45 deg) and must come back to them within the tolerance
     # docs/paper.md states: 0.5 in bs_k (4 % of its range), 1 deg in alpha (5 %).
     truth = {"bs_k": 7.0, "alpha_deg": 38.0}
-    made = cal.Problem(("spiral",), check_claims=False)
-    [target] = cal.evaluate_values(made, [truth], None)
-    problem = cal.Problem(("spiral",), targets=target.tables, check_claims=False)
+    made = objective.Problem(("spiral",), check_claims=False)
+    [target] = objective.evaluate_values(made, [truth], None)
+    problem = objective.Problem(("spiral",), targets=target.tables, check_claims=False)
     result = cal.fit(problem, list(truth), trials=60, seed=0, workers=0, batch=1)
     assert result.start.values == {"bs_k": 12.0, "alpha_deg": 45.0}
     assert result.start.objective > 0.3  # backstepping 1.7 times the targets, alpha 7 deg off
@@ -101,8 +103,8 @@ def test_recovers_known_unknowns_from_tables_our_model_made() -> None:
 
 
 def test_profile_tells_a_determined_unknown_from_an_inert_one() -> None:
-    problem = cal.Problem(("spiral",), check_claims=False)
-    bs_k, x_u = cal.profiles(problem, cal.assumed_values(), ["bs_k", "X_u"], n=5, workers=0)
+    problem = objective.Problem(("spiral",), check_claims=False)
+    bs_k, x_u = cal.profiles(problem, unknowns.assumed_values(), ["bs_k", "X_u"], n=5, workers=0)
     assert bs_k.verdict == "determined" and bs_k.spread > 10.0
     # the surge damping barely moves Table 2: the first 5 s are dominated by inertia and gains
     assert x_u.width > bs_k.width and x_u.spread < bs_k.spread / 10
@@ -114,13 +116,13 @@ def test_calibrated_presets_record_their_fit(path: Path) -> None:
     cfg = cfgmod.loads(text)
     assert cfgmod.dumps(cfg) == text  # canonical, like every preset
     meta = cfg.meta.calibration
-    assert meta.fit in ("spiral", "spiral+polyline") and meta.objective == cal.OBJECTIVE
+    assert meta.fit in ("spiral", "spiral+polyline") and meta.objective == objective.OBJECTIVE
     assert meta.trials > 0 and meta.date.startswith("20") and meta.value > 0.0
-    assert set(meta.unknowns) <= set(cal.BY_NAME)
+    assert set(meta.unknowns) <= set(unknowns.BY_NAME)
     assert cfg.thrusters.f_max == 127.5  # a normalisation, never fitted
-    values = cal.values_of(cfg)
+    values = unknowns.values_of(cfg)
     for name in meta.unknowns:
-        u = cal.BY_NAME[name]
+        u = unknowns.BY_NAME[name]
         if u.choices:
             assert values[name] in u.choices
         else:
@@ -140,7 +142,41 @@ def test_calibrate_cli_rejects_bad_input(capsys: pytest.CaptureFixture[str]) -> 
     assert cli_main(["calibrate", "--trials", "0"]) == 2
     assert cli_main(["calibrate", "--list"]) == 0
     out = capsys.readouterr().out
-    assert all(u.name in out for u in cal.UNKNOWNS) and "127.5" not in out
+    assert all(u.name in out for u in unknowns.UNKNOWNS) and "127.5" not in out
+
+
+def test_calibrate_takes_the_engine_options_of_sweep_and_tune(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from uuv_dash.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    options = {name: {o for a in sub.choices[name]._actions for o in a.option_strings}
+               for name in ("sweep", "tune", "calibrate")}
+    engine = {"--engine", "--workers", "--scheduler"}
+    assert all(engine <= opts for opts in options.values())
+    assert cli_main(["calibrate", "--workers", "-1"]) == 2
+    assert "--workers" in capsys.readouterr().err
+    assert cli_main(["calibrate", "--engine", "dask", "--workers", "0"]) == 2
+    assert "--workers" in capsys.readouterr().err
+    assert cli_main(["calibrate", "--refine", "1"]) == 2
+    assert "--refine" in capsys.readouterr().err
+
+
+def test_calibrate_writes_into_the_working_directory(tmp_path: Path) -> None:
+    """One trial of the spiral fit on a one-process pool: the presets land in ./calibrated/
+    spiral-fit of the folder it runs in, never inside the package."""
+    shipped = {p: p.stat().st_mtime_ns for p in CALIBRATED}
+    proc = subprocess.run([sys.executable, "-m", "uuv_dash", "calibrate", "--fit", "spiral",
+                           "--unknowns", "bs_k", "--trials", "1", "--rounds", "0",
+                           "--workers", "1"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=1800)  # a hang guard
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    written = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*.json"))
+    assert written == [Path("calibrated/spiral-fit/polyline.json"),
+                       Path("calibrated/spiral-fit/spiral.json")]
+    cfg = cfgmod.load(str(tmp_path / "calibrated/spiral-fit/spiral.json"))
+    assert cfg.meta.calibration.fit == "spiral" and cfg.meta.calibration.trials == 1
+    assert {p: p.stat().st_mtime_ns for p in CALIBRATED} == shipped
 
 
 def test_reproduce_calibrated_end_to_end(tmp_path: Path) -> None:
@@ -181,6 +217,6 @@ def test_reproduce_calibrated_names_a_missing_folder(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_a_short_fit_to_the_paper_improves_and_keeps_the_claims() -> None:
-    result = cal.fit(cal.Problem(("spiral",)), list(cal.BY_NAME), trials=150, seed=0)
+    result = cal.fit(objective.Problem(("spiral",)), list(unknowns.BY_NAME), trials=150, seed=0)
     assert result.best.feasible and result.best.objective < result.start.objective
     assert math.isfinite(result.best.objective)

@@ -18,7 +18,7 @@ from uuv_dash.dashboard.runner import SPEEDS  # the runner imports neither viser
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.paper.reproduce import reproduce
-from uuv_dash.presets import load_preset
+from uuv_dash.presets import CALIBRATED_DIR, load_preset
 from uuv_dash.records import CSV_COLUMNS, arrays_csv, records_csv
 from uuv_dash.registry import PluginError
 from uuv_dash.sim import Simulation
@@ -138,12 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     read.add_argument("--csv", metavar="OUT", help="write its rows as `run --csv` writes them")
     read.add_argument("--config", metavar="OUT", help="write its start config as JSON")
     read.set_defaults(func=cmd_read)
-    from uuv_dash.paper import calibrate
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's tables, figures and claims")
     rep.add_argument("--out", default="reproduction", help="output folder")
     rep.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
-    rep.add_argument("--calibrated", nargs="?", const=str(calibrate.CALIBRATED_DIR), metavar="DIR",
+    rep.add_argument("--calibrated", nargs="?", const=str(CALIBRATED_DIR), metavar="DIR",
                      help="also run the calibrated presets (default folder presets/calibrated) "
                           "and show paper / assumed / calibrated side by side")
     rep.set_defaults(func=cmd_reproduce)
@@ -160,7 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="real-time multiplier")
     dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
     dash.set_defaults(func=cmd_dash)
-    from uuv_dash.studies import sweep, tune  # their options and commands live in their modules
+    # their options and commands live in their modules
+    from uuv_dash.paper import calibrate
+    from uuv_dash.studies import sweep, tune
 
     sweep.add_parser(sub)
     tune.add_parser(sub)

@@ -12,6 +12,8 @@ from pathlib import Path
 from uuv_dash.config import ConfigError, RunConfig, load
 
 PRESET_DIR = Path(__file__).resolve().parent / "data" / "presets"
+CALIBRATED_DIR = PRESET_DIR / "calibrated"
+"""The shipped presets whose unknowns ``calibrate`` fitted to the paper's tables."""
 
 
 def preset_names() -> list[str]:

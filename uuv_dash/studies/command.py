@@ -4,7 +4,7 @@ the engine options (``--engine``, ``--workers``, ``--scheduler``) and the progre
 
 Every command checks all of its input before any work starts: bad input exits
 :data:`EXIT_BAD_INPUT` with one line ``error: ...`` naming the field, and writes nothing;
-Ctrl-C writes what finished and exits :data:`EXIT_INTERRUPTED`.
+Ctrl-C writes what finished (calibrate: nothing) and exits :data:`EXIT_INTERRUPTED`.
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from uuv_dash import config as cfgmod
 from uuv_dash.presets import preset_names, preset_path
 from uuv_dash.studies.batch import ENGINES, Engine, make_engine
 
+EXIT_FAILED = 1
+"""The work ran but its result is refused (calibrate: no set on which every claim holds)."""
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 
@@ -117,24 +119,24 @@ class Progress:
 # --- engine options ---------------------------------------------------------------------------
 
 
-def add_engine_options(p: argparse.ArgumentParser) -> None:
-    """``--workers``, ``--engine``, ``--scheduler``: shared by sweep and tune."""
-    p.add_argument("--workers", type=int, help="worker processes (default: the cores)")
+def add_engine_options(p: argparse.ArgumentParser, workers: int | None = None,
+                       workers_help: str = "worker processes (default: the cores)") -> None:
+    """``--workers``, ``--engine``, ``--scheduler``: shared by sweep, tune and calibrate."""
+    p.add_argument("--workers", type=int, default=workers, help=workers_help)
     p.add_argument("--engine", choices=ENGINES, default="local",
                    help="local process pool (default) or dask")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="an existing Dask scheduler (implies --engine dask)")
 
 
-def check_engine_options(args: argparse.Namespace) -> None:
-    if args.workers is not None and args.workers < 1:
-        raise BadInputError(f"--workers: must be >= 1, got {args.workers}")
+def check_engine_options(args: argparse.Namespace, minimum: int = 1) -> None:
+    if args.workers is not None and args.workers < minimum:
+        raise BadInputError(f"--workers: must be >= {minimum}, got {args.workers}")
 
 
-def engine_from_args(args: argparse.Namespace, workers: int | None = None) -> Engine:
-    """The engine the options ask for (``workers`` when ``--workers`` is not given)."""
-    return make_engine(args.engine, args.workers if args.workers is not None else workers,
-                       args.scheduler)
+def engine_from_args(args: argparse.Namespace) -> Engine:
+    """The engine the options ask for."""
+    return make_engine(args.engine, args.workers, args.scheduler)
 
 
 def bad_input(err: BadInputError) -> int:

@@ -6,7 +6,8 @@ A :class:`Range` is the interval of one scalar field (a vector is searched per e
 of its schema default on a log scale, within its bounds; any other field its schema bounds, if
 they are finite and narrow. ``parse_range`` reads ``FIELD=LO:HI[:log]`` (``sweep --sample``,
 ``tune --range``), which narrows a default. ``latin_hypercube`` draws a sweep's sample.
-``GROUPS`` are the parameter groups the dashboard offers, ``group_ranges`` their ranges.
+``suggest`` is a study's draw of a range. ``GROUPS`` are the parameter groups the dashboard
+offers, ``group_ranges`` their ranges.
 """
 
 from __future__ import annotations
@@ -14,10 +15,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
 from uuv_dash.studies.command import BadInputError, check_field
+
+if TYPE_CHECKING:
+    import optuna
 
 LOG_SPAN = 10.0
 """A log-scale field is searched from its default / LOG_SPAN to its default x LOG_SPAN."""
@@ -71,6 +75,14 @@ def parse_range(text: str, option: str = "--sample") -> list[Range]:
     fields = [f"{field}[{i}]" for i in range(meta["length"])] if meta["vector"] \
         else [field]
     return [Range(f, lo, hi, log, meta["item"] == "int") for f in fields]
+
+
+def suggest(trial: optuna.Trial, r: Range) -> float | int:
+    """Optuna's draw of ``r`` for ``trial`` (an integer range as an integer), the one way a
+    study (``tune``, ``calibrate``) samples a range."""
+    if r.integer:
+        return trial.suggest_int(r.field, int(r.lo), int(r.hi), log=r.log)
+    return trial.suggest_float(r.field, r.lo, r.hi, log=r.log)
 
 
 def latin_hypercube(n: int, d: int, seed: int) -> list[list[float]]:

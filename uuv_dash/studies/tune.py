@@ -45,7 +45,7 @@ from uuv_dash.studies.command import (
     engine_from_args,
     load_base,
 )
-from uuv_dash.studies.space import parse_range, search_ranges
+from uuv_dash.studies.space import parse_range, search_ranges, suggest
 from uuv_dash.studies.trials import (
     CONSTRAINTS,
     DEFAULT_OBJECTIVES,
@@ -132,9 +132,7 @@ def _suggest(trial: optuna.Trial, spec: TuneSpec) -> dict[str, Any]:
     # Every field is asked for, also on a trial resumed from storage: Optuna returns a value
     # already stored and samples only the rest, so a driver killed between two suggestions
     # leaves a trial that resumes with all of its fields.
-    return {r.field: (trial.suggest_int(r.field, int(r.lo), int(r.hi), log=r.log) if r.integer
-                      else trial.suggest_float(r.field, r.lo, r.hi, log=r.log))
-            for r in spec.params}
+    return {r.field: suggest(trial, r) for r in spec.params}
 
 
 def _finish(study: optuna.Study, trial: optuna.Trial, spec: TuneSpec, params: dict[str, Any],
