@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import json
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from uuv_dash.sim import StepRecord as Period
-
 Array = np.ndarray
+Period = Any
+"""A ``uuv_dash.sim.StepRecord``: not imported, not even for type checking, because the
+config reads recordings (a recorded reference) and the simulator reads the config."""
 POSE = ("x", "y", "z", "psi")
 VELOCITY = ("u", "v", "w", "r")
 FORCE = ("X", "Y", "Z", "N")
