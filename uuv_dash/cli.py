@@ -14,13 +14,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.controllers import PluginError
 from uuv_dash.dashboard.runner import SPEEDS  # the runner imports neither viser nor plotly
 from uuv_dash.files import write_atomic
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.paper.reproduce import reproduce
-from uuv_dash.presets import load_preset
+from uuv_dash.presets import CALIBRATED_DIR, load_preset
 from uuv_dash.records import CSV_COLUMNS, arrays_csv, records_csv
+from uuv_dash.registry import PluginError
 from uuv_dash.sim import Simulation
 
 __all__ = ["CSV_COLUMNS", "build_parser", "main", "records_csv"]
@@ -121,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate one config and print its metrics")
     run.add_argument("preset", help="a shipped preset's name (spiral, polyline, ...) or a config "
                                     "JSON file")
-    run.add_argument("--controller", choices=cfgmod.CONTROLLERS, help="override the controller")
+    run.add_argument("--controller", choices=cfgmod.CONTROLLER_NAMES,
+                     help="override the controller")
     run.add_argument("--set", action="append", metavar="SECTION.FIELD=JSON",
                      help="override one field, e.g. --set mpc.np=20 (repeatable)")
     run.add_argument("--json", metavar="OUT", help="write {config, metrics} as JSON")
@@ -137,12 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     read.add_argument("--csv", metavar="OUT", help="write its rows as `run --csv` writes them")
     read.add_argument("--config", metavar="OUT", help="write its start config as JSON")
     read.set_defaults(func=cmd_read)
-    from uuv_dash.paper import calibrate
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's tables, figures and claims")
     rep.add_argument("--out", default="reproduction", help="output folder")
     rep.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
-    rep.add_argument("--calibrated", nargs="?", const=str(calibrate.CALIBRATED_DIR), metavar="DIR",
+    rep.add_argument("--calibrated", nargs="?", const=str(CALIBRATED_DIR), metavar="DIR",
                      help="also run the calibrated presets (default folder presets/calibrated) "
                           "and show paper / assumed / calibrated side by side")
     rep.set_defaults(func=cmd_reproduce)
@@ -153,13 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
                       help="folder offered by the preset dropdown (default: the shipped presets)")
     dash.add_argument("--host", default="127.0.0.1", help="interface to bind (default: local)")
     dash.add_argument("--port", type=int, default=8080, help="port (0: any free port)")
-    dash.add_argument("--compare", choices=cfgmod.CONTROLLERS, default=None,
+    dash.add_argument("--compare", choices=cfgmod.CONTROLLER_NAMES, default=None,
                       help="start with a comparison controller running beside the main one")
     dash.add_argument("--speed", default="1", choices=[f"{s:g}" for s in SPEEDS] + ["max"],
                       help="real-time multiplier")
     dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
     dash.set_defaults(func=cmd_dash)
-    from uuv_dash.studies import sweep, tune  # their options and commands live in their modules
+    # their options and commands live in their modules
+    from uuv_dash.paper import calibrate
+    from uuv_dash.studies import sweep, tune
 
     sweep.add_parser(sub)
     tune.add_parser(sub)
