@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from support import PATIENCE, holds, poll
-from test_browser import CHROMIUM, LOAD_MS, PRESETS, choose, choose_file
+from pagewatch import CHROMIUM
+from support import extra, holds, poll
+from test_browser import PRESETS, choose, choose_file, open_page
 
 from uuv_dash import config
 from uuv_dash.config import get_path
@@ -28,7 +29,7 @@ from uuv_dash.dashboard import camera
 from uuv_dash.dashboard.files import load_preset
 from uuv_dash.dashboard.scene import to_display
 
-pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+extra("playwright.sync_api")
 pytestmark = [
     pytest.mark.e2e,
     pytest.mark.xdist_group("browser"),
@@ -88,18 +89,11 @@ def dash() -> Iterator[Any]:
 
 
 @pytest.fixture
-def page(browser: Any, dash: Any) -> Iterator[Any]:
-    context = browser.new_context(viewport=WIDE, accept_downloads=True)
-    context.set_default_timeout(PATIENCE * 1000)
-    pg = context.new_page()
-    errors: list[str] = []
-    pg.on("pageerror", lambda err: errors.append(str(err)))
-    pg.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
-    pg.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
+def page(contexts: Any, dash: Any) -> Any:
+    # Watched for page errors from before its first navigation (tests/e2e/conftest.py).
+    pg = open_page(contexts, dash, viewport=WIDE, accept_downloads=True)
     poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
-    yield pg
-    context.close()
-    assert not errors, f"page errors: {errors}"
+    return pg
 
 
 def client_camera(dash: Any) -> Any:

@@ -49,7 +49,7 @@ from uuv_dash.config.paths import (
     with_values,
 )
 from uuv_dash.config.schema import (
-    CONTROLLERS,
+    CONTROLLER_NAMES,
     REFERENCE_KINDS,
     BacksteppingConfig,
     CalibrationMeta,
@@ -63,6 +63,7 @@ from uuv_dash.config.schema import (
     MetaConfig,
     MpcConfig,
     PidConfig,
+    RecordedReference,
     ReferenceConfig,
     RunConfig,
     SimConfig,
@@ -81,7 +82,7 @@ from uuv_dash.config.schema import (
 
 __all__ = [
     "ALLOCATIONS",
-    "CONTROLLERS",
+    "CONTROLLER_NAMES",
     "DOF_NAMES",
     "MAX_DOCUMENT_BYTES",
     "MAX_LIST_LENGTH",
@@ -101,6 +102,7 @@ __all__ = [
     "MetaConfig",
     "MpcConfig",
     "PidConfig",
+    "RecordedReference",
     "ReferenceConfig",
     "RunConfig",
     "Section",

@@ -23,11 +23,8 @@ from uuv_dash.config.fields import (
     spec,
 )
 from uuv_dash.config.paths import _set_path, field_info, parse_assignment
-from uuv_dash.controllers import CONTROLLER_NAMES
-
-CONTROLLERS = CONTROLLER_NAMES
-"""The registered controller names, live (``uuv_dash.controllers``): a controller registered
-later (a plugin, a test) is a valid ``controller`` value from then on."""
+from uuv_dash.registry import CONTROLLER_NAMES
+from uuv_dash.trajectory import TrajectoryError, load_trajectory, resolve
 
 
 @dataclass(frozen=True)
@@ -119,9 +116,28 @@ class LawnmowerReference(Section):
     speed: float = spec(0.5, lo=0.01, hi=20.0, unit="m/s")
 
 
-ReferenceConfig = SpiralReference | WaypointsReference | LawnmowerReference
+@dataclass(frozen=True)
+class RecordedReference(Section):
+    """A logged trajectory to follow (``uuv_dash.trajectory``, docs/recording.md): a CSV of
+    t, x, y, z, psi (rates optional) or one of our recordings. A relative ``path`` is looked up
+    in the working folder, then in the shipped presets' folder. After its last sample the
+    reference holds the last pose."""
+
+    kind: Literal["recorded"] = "recorded"
+    path: str = spec("spiral-log.csv", help="CSV (t, x, y, z, psi[, x_dot, y_dot, z_dot, "
+                                            "psi_dot]) or a recording (.mcap)")
+
+    def _consistency(self) -> None:
+        try:
+            load_trajectory(resolve(self.path))
+        except TrajectoryError as err:
+            raise ConfigError("path", str(err)) from None
+
+
+ReferenceConfig = SpiralReference | WaypointsReference | LawnmowerReference | RecordedReference
 REFERENCE_KINDS: dict[str, type] = {
     "spiral": SpiralReference, "waypoints": WaypointsReference, "lawnmower": LawnmowerReference,
+    "recorded": RecordedReference,
 }
 
 
@@ -309,7 +325,7 @@ class RunConfig(Section):
     schema_version: int = spec(SCHEMA_VERSION, lo=SCHEMA_VERSION, hi=SCHEMA_VERSION)
     name: str = ""
     description: str = ""
-    controller: str = spec("mpc-smc", choices=CONTROLLERS)
+    controller: str = spec("mpc-smc", choices=CONTROLLER_NAMES)
     vehicle: VehicleConfig = spec(VehicleConfig())
     thrusters: ThrusterConfig = spec(ThrusterConfig())
     reference: ReferenceConfig = spec(SpiralReference())
@@ -337,7 +353,7 @@ class RunConfig(Section):
         if round(ratio) > 10_000:
             raise ConfigError("sim.inner_dt", "is over 10000 times smaller than mpc.sample_time")
         if self.controller_overrides:
-            for controller in CONTROLLERS:  # each controller's view must be a valid config
+            for controller in CONTROLLER_NAMES:  # each controller's view must be a valid config
                 _overridden(self, controller)
 
     @property
@@ -349,9 +365,9 @@ class RunConfig(Section):
 def parse_override(text: str, path: str = "controller_overrides") -> tuple[str, str, Any]:
     """(controller, dotted field path, value) of one ``CONTROLLER:SECTION.FIELD=JSON`` string."""
     controller, sep, assignment = text.partition(":")
-    if not sep or controller not in CONTROLLERS:
+    if not sep or controller not in CONTROLLER_NAMES:
         raise ConfigError(path, f"expected CONTROLLER:SECTION.FIELD=JSON with CONTROLLER one of "
-                                f"{', '.join(CONTROLLERS)}; got {_fmt(text)}")
+                                f"{', '.join(CONTROLLER_NAMES)}; got {_fmt(text)}")
     try:
         field_path, value = parse_assignment(assignment)
     except ConfigError as err:

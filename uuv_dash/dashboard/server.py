@@ -23,7 +23,7 @@ import plotly.graph_objects as go
 import viser
 
 from uuv_dash.config import RunConfig
-from uuv_dash.dashboard import camera, loop_safe
+from uuv_dash.dashboard import camera, loop_safe, plotly_page
 from uuv_dash.dashboard.panels import Panels, notify
 from uuv_dash.dashboard.plots import PLOTS, fill
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
@@ -32,13 +32,13 @@ from uuv_dash.dashboard.status import status_markdown
 from uuv_dash.dashboard.stream import LivePlot
 from uuv_dash.dashboard.tune_panel import TuneUi
 from uuv_dash.dashboard.tuning import (
-    DEFAULT_GROUPS,
     DEFAULT_OBJECTIVES,
     Tuner,
     objective_functions,
     optuna_tuner,
 )
 from uuv_dash.dashboard.uplots import LiveCharts
+from uuv_dash.studies.space import DEFAULT_GROUPS
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 # viser 1.1's client sizes a plot as height = width * aspect (its docstring says width/height).
@@ -89,6 +89,7 @@ class Dashboard:
                                 playing=playing, loop=loop, compile_first=compile_first)
         loop_safe.install()  # before the server builds its message buffers
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        plotly_page.install(self.server)  # before the first plot: see plotly_page
         self.server.gui.configure_theme(control_width="medium", show_share_button=False,
                                         brand_color=(20, 110, 180))
         self.server.gui.set_panel_label("UUV MPC-SMC dashboard")
@@ -129,6 +130,11 @@ class Dashboard:
         the second."""
         gui = self.server.gui
         panel = gui.add_panel()
+        # Placed before it is filled: a page places a panel docked from the start only if its
+        # dock command came first; otherwise the page floats it, draws its plots and then
+        # moves it, re-mounting every plot in it (docs/reliability.md, F17).
+        panel.dock_right()
+        panel.set_width(480)
         snap = self.runner.snapshot()
         self.plots: dict[str, viser.GuiPlotlyHandle] = {}
         self.live: dict[str, LivePlot] = {}
@@ -151,8 +157,6 @@ class Dashboard:
         with panel.add_tab("Status and preview", viser.Icon.TABLE):
             self.status = gui.add_markdown(status_markdown(snap))
             self.tune.build_right(gui, snap.cfg.mpc.nc)
-        panel.dock_right()
-        panel.set_width(480)
         self._plot_seq = {key: -1 for key in PLOTS}
 
     # --- lifecycle -------------------------------------------------------------------------------
