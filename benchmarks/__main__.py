@@ -33,6 +33,7 @@ from benchmarks import (  # noqa: E402
     sweep,
 )
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
+from benchmarks.preview import STAGES as PREVIEW_STAGES  # noqa: E402
 
 TABLES = ("mpc_step", "peers", "closed_loop", "allocation", "dashboard_runner", "sweep",
           "plot_stream", "preview_page")
@@ -129,6 +130,7 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 PREVIEW_PAGE_COLUMNS = [(k, k) for k in (
     "plot path", "preset", "samples", "p50 (ms)", "p95 (ms)", "max (ms)",
+    *(f"{stage} p50 (ms)" for stage in PREVIEW_STAGES),
     "load (1 min) before", "load (1 min) after", "status")]
 
 TARGET_COLUMNS = [("target", "target"), ("value", "measured"), ("op", ""),

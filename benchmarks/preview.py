@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import math
 import multiprocessing
 import os
 import threading
 import time
+from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -174,8 +176,10 @@ def page_latency(name: str, samples: int, plot_path: str = "uplot") -> dict[str,
     # The dashboard's defaults (scene 30 Hz), as a user gets it.
     dash = Dashboard(preset(name), preset=name, presets_dir=Path("presets"), port=0,
                      plot_path=plot_path)
+    stamps, wanted = _stamp_stages(dash)
     dash.start()
     out = []
+    stages: list[dict[str, float]] = []
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
@@ -199,17 +203,91 @@ def page_latency(name: str, samples: int, plot_path: str = "uplot") -> dict[str,
             for i in range(samples):
                 page.evaluate("() => { window.__t0 = null; window.__t1 = null; "
                               "window.__before = window.__rows(); }")
+                stamps.clear()
+                wanted[0] = 10.0 + i
                 box.fill(f"{10.0 + i:g}", timeout=120_000)
                 box.press("Enter")
                 page.wait_for_function("() => window.__t1 !== null", timeout=120_000)
-                out.append(page.evaluate("() => (window.__t1 - window.__t0) / 1e3"))
+                t0, t1 = page.evaluate("() => [performance.timeOrigin + window.__t0, "
+                                       "performance.timeOrigin + window.__t1]")
+                out.append((t1 - t0) / 1e3)
+                stages.append(_stages(t0 / 1e3, dict(stamps), t1 / 1e3))
             page_errors.check(f"the {name} page")  # a page error fails the benchmark
             browser.close()
     finally:
         dash.stop()
     ms = np.asarray(out) * 1e3
+    where = {f"{k} p50 (ms)": round(float(np.nanmedian([st.get(k, np.nan) for st in stages])))
+             for k in STAGES}
     return {"preset": name, "samples": samples, "p50 (ms)": round(float(np.percentile(ms, 50))),
-            "p95 (ms)": round(float(np.percentile(ms, 95))), "max (ms)": round(float(ms.max()))}
+            "p95 (ms)": round(float(np.percentile(ms, 95))), "max (ms)": round(float(ms.max())),
+            **where}
+
+
+STAGES = ("page -> server", "settle", "proposed -> preview queued", "preview run",
+          "published -> table sent", "table -> page shows it")
+"""Where the time from an edit to the page's new preview table goes (each sample's stages add
+up to its latency): the box's value on its way to the server's callback; the panel's wait
+before it proposes the edit (a number box's ``settle_s``); the proposal until the render loop
+hands the config to the preview worker; the worker's whole run; the published result until the
+render loop writes the table; the table's message until the page's DOM shows it."""
+
+
+def _stamp_stages(dash: Any) -> tuple[dict[str, float], list[float]]:
+    """Wrap the dashboard's hand-over points so that each records (once per edit, wall clock,
+    the page's clock too) when the edit of ``mpc.r[0]`` to ``wanted[0]`` passed it."""
+    from uuv_dash.dashboard import tune_panel
+
+    stamps: dict[str, float] = {}
+    wanted = [math.nan]
+
+    def stamp(key: str) -> None:
+        stamps.setdefault(key, time.time())
+
+    record, propose, submit = dash.panels._record, dash.runner.propose, dash.tune.preview.submit
+    published, table = dash.tune.preview.on_publish, tune_panel.metrics_markdown
+
+    def _record(b: Any, client: Any) -> None:
+        if client is not None and b.paths == ("mpc.r[0]",):
+            stamp("received")
+        record(b, client)
+
+    def _propose(values: Any) -> Any:
+        if values.get("mpc.r[0]") == wanted[0]:
+            stamp("proposed")
+        return propose(values)
+
+    def _submit(cfg: Any) -> int:
+        if cfg.mpc.r[0] == wanted[0]:
+            stamp("submitted")
+        return submit(cfg)
+
+    def _published() -> None:
+        latest = dash.tune.preview.latest()
+        if latest is not None and latest.cfg.mpc.r[0] == wanted[0]:
+            stamp("published")
+        if published is not None:
+            published()
+
+    def _table(current: Any, base: Any, pending: bool) -> str:
+        if current is not None and not pending and current.cfg.mpc.r[0] == wanted[0]:
+            stamp("table")
+        return table(current, base, pending)
+
+    dash.panels._record = _record
+    dash.runner.propose = _propose
+    dash.tune.preview.submit = _submit
+    dash.tune.preview.on_publish = _published
+    tune_panel.metrics_markdown = _table
+    return stamps, wanted
+
+
+def _stages(t0: float, stamps: dict[str, float], t1: float) -> dict[str, float]:
+    """One sample's :data:`STAGES` (ms) from the page's input (``t0``) and table change
+    (``t1``) and the server's stamps, all wall clock (one machine, one clock)."""
+    points = [t0, *(stamps.get(k, math.nan) for k in ("received", "proposed", "submitted",
+                                                       "published", "table")), t1]
+    return {k: (b - a) * 1e3 for k, a, b in zip(STAGES, points, points[1:], strict=True)}
 
 
 def main() -> None:

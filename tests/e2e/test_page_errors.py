@@ -17,7 +17,7 @@ import viser
 from pagewatch import CHROMIUM, PageErrors
 from support import PATIENCE, extra, poll
 from test_browser import LOAD_MS, PRESETS, choose, open_page
-from test_tuning import fill_number, open_folder, plot
+from test_tuning import fill_number, open_folder, plotly_plot
 
 from uuv_dash.dashboard.files import list_presets, load_preset
 
@@ -28,13 +28,17 @@ pytestmark = [
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
 
-DRAWN_JS = """(n) => {
+DRAWN_JS = """([n, charts]) => {
   const plots = [...document.querySelectorAll('.js-plotly-plot')];
+  const uplots = Object.values((window.__viserTestpoints || {}).uplots || {});
   return plots.length === n && plots.every(gd => gd.isConnected && gd._fullLayout
-                                               && gd._fullData && gd._fullData.length > 0);
+                                               && gd._fullData && gd._fullData.length > 0)
+      && uplots.filter(({chart}) => chart.root.isConnected).length >= charts;
 }"""
-"""Every plot of the page drawn where it stays: as many plot divs as the server made, each
-with plotly's drawn state (a div purged or cut short has none)."""
+"""Every plot of the page drawn where it stays: as many plotly divs as the server made for the
+mounted part of the page, each with plotly's drawn state (a div purged or cut short has none),
+and the live uPlot charts in the page."""
+STATUS_TAB, LIVE_TAB = "Status and preview", "Live plots"
 
 
 @pytest.fixture
@@ -49,15 +53,27 @@ def dash() -> Iterator[Any]:
     d.stop()
 
 
-def plot_count(dash: Any) -> int:
-    """The plotly plots the dashboard made: its live plots, the Pareto front and the
-    constraint activity."""
+def plot_count(dash: Any, status_tab: bool) -> int:
+    """The plotly plots the page shows: the Pareto front (left panel), and with the right
+    panel's status tab in front, the constraint activity (a tab that is not in front is not
+    in the page); the plotly live plots, if the dashboard draws them with plotly."""
     return len(dash.plots) + (dash.tune.pareto_plot is not None) + \
-        (dash.tune.activity_plot is not None)
+        (status_tab and dash.tune.activity_plot is not None)
 
 
-def wait_drawn(page: Any, dash: Any) -> None:
-    page.wait_for_function(DRAWN_JS, arg=plot_count(dash), timeout=LOAD_MS)
+def wait_drawn(page: Any, dash: Any, status_tab: bool = False) -> None:
+    charts = 0 if status_tab or dash.charts is None else len(dash.charts.charts)
+    page.wait_for_function(DRAWN_JS, arg=[plot_count(dash, status_tab), charts],
+                           timeout=LOAD_MS)
+
+
+def through_the_tabs(page: Any, dash: Any) -> None:
+    """The right panel's status tab to the front (mounting its plot) and back (unmounting it),
+    each time until every plot there has drawn."""
+    page.get_by_role("tab", name=STATUS_TAB).click()
+    wait_drawn(page, dash, status_tab=True)
+    page.get_by_role("tab", name=LIVE_TAB).click()
+    wait_drawn(page, dash)
 
 
 def folders(dash: Any) -> list[str]:
@@ -139,6 +155,7 @@ def test_three_page_loads_draw_every_plot_without_a_page_error(
         if load:
             page.reload(timeout=LOAD_MS)  # while the simulation runs
         wait_drawn(page, dash)
+        through_the_tabs(page, dash)
         assert dash.runner.snapshot().playing
         page_errors.check(f"page load {load + 1}")
 
@@ -151,6 +168,7 @@ def test_a_session_of_every_folder_preset_tuning_job_and_a_second_page_has_no_pa
             page.reload(timeout=LOAD_MS)
             page.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
         wait_drawn(page, dash)
+        through_the_tabs(page, dash)
     poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
 
     names = folders(dash)
@@ -169,6 +187,7 @@ def test_a_session_of_every_folder_preset_tuning_job_and_a_second_page_has_no_pa
         poll(f"the {name} preset running", lambda name=name, run_id=run_id:
              (s := dash.runner.snapshot()).preset == name and s.run_id > run_id)
     wait_drawn(page, dash)
+    through_the_tabs(page, dash)
     page_errors.check("the preset switches")
 
     dash.runner.pause()  # the page acts faster without a playing scene to render
@@ -183,7 +202,7 @@ def test_a_session_of_every_folder_preset_tuning_job_and_a_second_page_has_no_pa
     poll("6 finished trials", lambda: (s := dash.tune.job.state()).state == "finished"
          and len(s.trials) == 6, timeout=10 * PATIENCE)
     poll("the Pareto front's 6 points in the page",
-         lambda: (p := plot(page, "Pareto front", dash.tune.pareto_plot))
+         lambda: (p := plotly_plot(page, "Pareto front", dash.tune.pareto_plot))
          and p["feasible"]["n"] + p["infeasible"]["n"] == 6)
     page_errors.check("the tuning job")
 
