@@ -32,7 +32,10 @@ H, B, R = Change.HOT, Change.REBUILD, Change.RESTART
 EXPECTED: dict[str, Change] = {
     "schema_version": R, "name": H, "description": H, "controller": R,
     **{f"vehicle.{f}": H for f in (
-        "mass", "iz", "added_mass", "linear_damping", "quadratic_damping")},
+        "mass", "iz", "added_mass", "linear_damping", "quadratic_damping", "name", "ix", "iy",
+        "inertia_products", "added_mass_pq", "damping_pq",
+        "quadratic_damping_pq", "cg", "cb", "buoyancy", "gravity")},
+    "plant.model": R, "thrusters.units": R,
     **{f"thrusters.{f}": H for f in ("alpha_deg", "lx", "ly", "f_max", "saturate",
                                      "allocation_weights")},
     "thrusters.allocation": B,
@@ -59,6 +62,7 @@ SPECIAL: dict[str, Any] = {  # values that keep the config consistent
     "controller": "backstepping", "meta.versions": {"numpy": "0"},
     "faults.events": [{"thruster": 2, "at": 0.2, "efficiency": 0.5}],
     "disturbance.schedule": [{"at": 0.2, "current": [0.1, 0.0, 0.0]}],
+    "thrusters.units": [u.to_dict() for u in RunConfig().units],
 }
 BASES = {
     "spiral": RunConfig(),

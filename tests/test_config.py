@@ -155,7 +155,7 @@ BAD_FIELDS = [
     ("vector-element-above-hi", _set("vehicle", "added_mass", 0, value=5.0),
      "vehicle.added_mass[0]", "5.0"),
     ("negative-seed", _set("sim", "seed", value=-1), "sim.seed", "-1"),
-    ("schema-version", _set("schema_version", value=2), "schema_version", "2"),
+    ("schema-version", _set("schema_version", value=3), "schema_version", "3"),
     ("controller-choice", _set("controller", value="lqr"), "controller", "'lqr'"),
     ("hold-choice", _set("smc", "command_hold", value="zoh"), "smc.command_hold", "'zoh'"),
     ("short-vector", _set("vehicle", "added_mass", value=[-30.0, -50.0, -70.0]),

@@ -17,7 +17,8 @@ DOCUMENTED_KEYS = {  # docs/metrics.md
     "saturated_fraction", "max_abs_nu_cmd", "max_abs_dnu_cmd", "cmd_limit_violations",
     "final_position_error_m", "rms_position_error_m", "rms_position_error_after_5s_m",
     "final_heading_error_rad", "solve_time_ms", "solver_failures", "diverged",
-    "delivered_tau_error_rms", "peak_delivered_thrust_norm",
+    "delivered_tau_error_rms", "peak_delivered_thrust_norm", "max_abs_roll_rad",
+    "max_abs_pitch_rad",
 }
 
 

@@ -46,6 +46,9 @@ RULES: dict[str, Change] = {
     # an override may reach any field of its controller's run (its start, its horizon): the
     # one class that is right for all of them
     "controller_overrides": Change.RESTART,
+    # the plant's state and the number of thrusters change shape: a new run
+    "plant": Change.RESTART,
+    "thrusters.units": Change.RESTART,
     "thrusters.allocation": Change.REBUILD,
     "mpc.np": Change.REBUILD,
     "mpc.nc": Change.REBUILD,

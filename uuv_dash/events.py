@@ -16,22 +16,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from uuv_dash.config import N_THRUSTERS, DisturbanceConfig, FaultsConfig
+from uuv_dash.config import DisturbanceConfig, FaultsConfig
 
 Array = np.ndarray
 
 
 def efficiencies(faults: FaultsConfig, times: Array) -> Array:
-    """Thruster efficiencies at ``times`` (n,): shape (n, 5), each in [0, 1]."""
+    """Thruster efficiencies at ``times`` (n,): shape (n, N), each in [0, 1], one column per
+    thruster (N = len(faults.efficiency), which the config holds to the vehicle's count)."""
     t = np.atleast_1d(np.asarray(times, dtype=float))
-    event = np.ones((len(t), N_THRUSTERS))
+    event = np.ones((len(t), len(faults.efficiency)))
     for ev in sorted(faults.events, key=lambda ev: ev.at):  # stable: equal times keep order
         event[t >= ev.at, ev.thruster - 1] = ev.efficiency
     return event * np.asarray(faults.efficiency, dtype=float)[None, :]
 
 
 def efficiency_at(faults: FaultsConfig, t: float) -> Array:
-    """Thruster efficiencies (5,) at one time t (s)."""
+    """Thruster efficiencies (N,) at one time t (s)."""
     return efficiencies(faults, np.array([t]))[0]
 
 

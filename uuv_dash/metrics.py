@@ -72,6 +72,12 @@ def json_safe(value: Any) -> Any:
     return value
 
 
+def _peak_angle(records: Sequence[StepRecord], i: int) -> float:
+    """The largest |roll| (i = 0) or |pitch| (1) over every inner step, rad."""
+    peaks = [r.roll_pitch[i] for r in records if r.roll_pitch is not None]
+    return float(max(peaks)) if peaks else 0.0
+
+
 def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | None = None
             ) -> dict[str, Any]:
     """The metrics of one run (see module docstring); vectors are per DOF or per thruster."""
@@ -104,6 +110,9 @@ def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | Non
                                                   / (len(records) * cfg.inner_steps))),
         "peak_delivered_thrust_norm": _round(signed_peak(stack(records, "thrust_delivered"))),
         "diverged": records[-1].status == "diverged",
+        # the 6-DOF plant's roll and pitch (0 on the 4-DOF plant, which has neither)
+        "max_abs_roll_rad": _peak_angle(records, 0),
+        "max_abs_pitch_rad": _peak_angle(records, 1),
     }
     if has_cmd:
         nu_cmd, dnu = stack(records, "nu_cmd"), stack(records, "dnu_cmd")

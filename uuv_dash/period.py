@@ -3,7 +3,7 @@
 ``period_kernel(state, inputs, params)`` takes three NamedTuples (``PeriodState``,
 ``PeriodInput``, ``PeriodParams``: the constants built once per config by
 ``sim.Simulation``) and returns a ``PeriodOutput``. It calls the pieces' own kernels
-(``smc_law``, ``pid_force``, ``allocate_with_faults``, ``rk4_step``: the same code their array
+(``smc_law``, ``pid_force``, ``allocate_units``, ``rk4_step``: the same code their array
 APIs wrap). ``thrust_summary`` / ``signed_peak`` summarise normalised thrust for the records
 and for ``metrics``.
 """
@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from uuv_dash.allocation import allocate_with_faults
+from uuv_dash.allocation import allocate_units, normalised_thrust
 from uuv_dash.baselines import pid_force
 from uuv_dash.jit import floats, kernel
 from uuv_dash.smc import smc_law
@@ -63,10 +63,10 @@ class PeriodInput(NamedTuple):
     tau_d: Array
     """(n_inner, 4) body-frame force disturbance at each inner step."""
     B_pinv: Array
-    """(n_inner, 5, 4) the allocation's pseudo-inverse at each inner step: of the thruster
+    """(n_inner, N, m) the allocation's pseudo-inverse at each inner step: of the thruster
     efficiencies it knows (docs/plant.md)."""
     efficiency: Array
-    """(n_inner, 5) the thrusters' efficiencies (0 dead .. 1 healthy) the plant applies."""
+    """(n_inner, N) the thrusters' efficiencies (0 dead .. 1 healthy) the plant applies."""
 
 
 class PeriodParams(NamedTuple):
@@ -87,8 +87,12 @@ class PeriodParams(NamedTuple):
     plant: Array
     """(3, 4) ``VehicleModel.coefficients`` of the true plant."""
     B: Array
-    """(4, 5) allocation matrix and f_max (N) the thrust limit."""
-    f_max: float
+    """(m, N) allocation matrix (``allocation.Thrusters.B``: the rows X, Y, Z, N, and K, M
+    where the thrusters make them), ``slots`` (4,) the rows of X, Y, Z, N in it, ``f_lo`` and
+    ``f_hi`` (N,) the thrust limits (N)."""
+    slots: Array
+    f_lo: Array
+    f_hi: Array
     saturate: bool
     scaled: bool
     """The ``scaled`` allocation (B^+ tau shrunk as one vector) rather than per-thruster
@@ -104,15 +108,15 @@ class PeriodOutput(NamedTuple):
     tau_sum: Array
     """(4,) sum of the demanded tau over the inner steps."""
     peak: Array
-    """(5,) signed peak of the normalised thrust demand."""
+    """(N,) signed peak of the normalised thrust demand."""
     sat_steps: Array
-    """(5,) inner steps with |demand| > 1."""
+    """(N,) inner steps with |demand| > 1."""
     tau_delivered_sum: Array
     """(4,) sum of the delivered force B (e * f) over the inner steps."""
     tau_error_sq: Array
     """(4,) sum over the inner steps of (delivered - demanded tau)^2."""
     delivered_peak: Array
-    """(5,) signed peak of the delivered normalised thrust e_i f_i / f_max."""
+    """(N,) signed peak of the delivered normalised thrust of e_i f_i."""
 
 
 def signed_peak(values: Array) -> Array:
@@ -149,7 +153,7 @@ def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
     nu_c_dot) or held at ``cmd`` (rate 0); or, if ``pid``, the force-level PID
     (:func:`~uuv_dash.baselines.pid_force`) on the reference rows. The controllers see the
     measured eta_m, nu_m at the first inner step and the true state plus that step's noise row
-    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_with_faults`
+    at the later ones. Then the allocation (:func:`~uuv_dash.allocation.allocate_units`
     with that step's pseudo-inverse and thruster efficiencies; clipped at f_max if
     ``saturate``, or shrunk as one vector if also ``scaled``) and the plant
     (:func:`~uuv_dash.vehicle.rk4_step`, eqs. 3-4, with that step's current and force
@@ -173,7 +177,8 @@ def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: 
                   prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
                   B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
                   ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
-                  plant: Array, B: Array, f_max: float, saturate: bool, scaled: bool,
+                  plant: Array, B: Array, slots: Array, f_lo: Array, f_hi: Array,
+                  saturate: bool, scaled: bool,
                   ) -> tuple[Array, Array, Array, Array, Array, Array, bool, Array, Array,
                              Array, Array, Array, Array, Array]:
     """:func:`period_kernel` on the fields of its bundles; returns those of PeriodState, then
@@ -185,8 +190,9 @@ def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: 
     rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
     tau, tau_applied = np.empty(4), np.empty(4)
     measured_eta, measured_nu = np.empty(4), np.empty(4)  # the later steps' noisy measurements
-    f, f_applied, demands = np.empty(5), np.empty(5), np.empty((n_inner, 5))
-    delivered = np.empty((n_inner, 5))
+    n = B.shape[1]
+    f, f_applied, demands = np.empty(n), np.empty(n), np.empty((n_inner, n))
+    delivered = np.empty((n_inner, n))
     for i in range(n_inner):
         if i > 0:  # measured from the state the step before left
             eta_m, nu_m = eta, nu
@@ -206,16 +212,17 @@ def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: 
                     nu_c[j] = prev_cmd[j] + (i + 1) / n_inner * dnu[j]
             smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, nu_c, rate, nu_m, dt,
                     saturated, tau, s)
-        allocate_with_faults(tau, B, B_pinv[i], efficiency[i], f_max, saturate, scaled, f,
-                             f_applied, tau_applied, demands[i])
+        allocate_units(tau, slots, B, B_pinv[i], efficiency[i], f_lo, f_hi, saturate, scaled,
+                       f, f_applied, tau_applied, demands[i])
         tau_sum += tau
         for j in range(4):
             delivered_sum[j] += tau_applied[j]
             error_sq[j] += (tau_applied[j] - tau[j]) ** 2
-        for k in range(5):
-            delivered[i, k] = efficiency[i, k] * f_applied[k] / f_max
+        for k in range(n):
+            delivered[i, k] = normalised_thrust(efficiency[i, k] * f_applied[k], f_lo[k],
+                                                f_hi[k])
         over = False
-        for k in range(5):
+        for k in range(n):
             if abs(demands[i, k]) > 1.0:
                 over = True
         saturated = saturate and over

@@ -27,21 +27,24 @@ from typing import Any
 
 import numpy as np
 
-from uuv_dash.allocation import QpAllocator, Thrusters, allocate_with_faults, known_pinv
+from uuv_dash.allocation import QpAllocator, Thrusters, allocate_units, known_pinv
 from uuv_dash.baselines import Pid, pid_force, pose_error
 from uuv_dash.changes import Change, classify
-from uuv_dash.config import N_THRUSTERS, RunConfig, for_controller
+from uuv_dash.config import RunConfig, for_controller
 from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
 from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, prune_stale_caches
 from uuv_dash.period import (
     PeriodInput,
+    PeriodOutput,
     PeriodParams,
     PeriodState,
     _period_steps,
     period_kernel,
     thrust_summary,
 )
+from uuv_dash.period6 import POSE4, period6_steps
+from uuv_dash.plant6 import Plant6
 from uuv_dash.reference import make_reference
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
@@ -71,9 +74,9 @@ class StepRecord:
     tau: Array
     """Mean demanded generalised force over the period."""
     thrust: Array
-    """(5,) demanded normalised thrust, the signed value at its peak |.| within the period."""
+    """(N,) demanded normalised thrust, the signed value at its peak |.| within the period."""
     sat_steps: Array
-    """(5,) inner steps of this period in which |demanded thrust| > 1."""
+    """(N,) inner steps of this period in which |demanded thrust| > 1."""
     predicted: Array | None
     """(Np + 1, 4) MPC predicted pose over the horizon, None for the baselines."""
     solve_time_s: float
@@ -101,6 +104,12 @@ class StepRecord:
     activity: Array | None = None
     """(8, Nc) int8 the MPC's constraint activity over its whole plan (``uuv_dash.activity``),
     None for the baselines."""
+    eta6: Array | None = None
+    """Under plant.model 6dof: the whole pose (x, y, z, phi, theta, psi) and velocity (6,);
+    None under 4dof."""
+    nu6: Array | None = None
+    roll_pitch: Array | None = None
+    """Under 6dof: the largest |phi| and |theta| (rad) within the period (2,)."""
 
 
 class Simulation:
@@ -140,7 +149,9 @@ class Simulation:
         self.plant = VehicleModel.from_config(cfg.vehicle)
         self.model = VehicleModel.from_config(cfg.vehicle, 1.0 + d.mass_mismatch,
                                               1.0 + d.damping_mismatch)
-        self.thrusters = Thrusters(cfg.thrusters)
+        self.thrusters = Thrusters(cfg.thrusters, cfg.units)
+        # the 6-DOF truth model (plant.model "6dof"); the 4-DOF one otherwise
+        self.plant6 = Plant6(cfg.vehicle_data) if cfg.plant.model == "6dof" else None
         self.reference = make_reference(cfg.reference)
         self.smc = AdaptiveSmc(cfg.smc, self.model)
         self.current = np.asarray(d.current, dtype=float)
@@ -153,10 +164,13 @@ class Simulation:
             cfg.inner_steps, cfg.sim.inner_dt, self.pid is not None,
             cfg.smc.command_hold == "ramp", cfg.smc.feedforward, self.smc.gains,
             _PID_OFF if self.pid is None else self.pid.gains, self.plant.coefficients,
-            th.B, float(th.f_max), alloc.saturate, alloc.allocation == "scaled")
+            th.B, th.slots, th.f_lo, th.f_hi, alloc.saturate, alloc.allocation == "scaled")
         # The QP runs in Python at every inner step (the slower path); without saturation there
         # are no bounds, and its solution is its pseudo-inverse, which the compiled path applies.
-        self.qp = QpAllocator(th.B, th.f_max, np.asarray(alloc.allocation_weights)) \
+        # K and M, where allocated, are held at zero with the largest of the weights.
+        weights = np.full(th.B.shape[0], max(alloc.allocation_weights))
+        weights[th.slots] = alloc.allocation_weights
+        self.qp = QpAllocator(th.B, th.f_hi, weights, f_min=th.f_lo) \
             if alloc.allocation == "qp" else None
         self._steps = self._period_qp if self.qp is not None and alloc.saturate \
             else _period_steps
@@ -194,8 +208,11 @@ class Simulation:
         self.t = 0.0
         self._t0 = 0.0  # t = _t0 + k T: exact multiples of T, rebased when T changes
         self.k = 0
-        self.eta = np.array(ic.eta, dtype=float)
-        self.nu = np.array(ic.nu, dtype=float)
+        self.eta = np.array(ic.eta4, dtype=float)
+        self.nu = np.array(ic.nu4, dtype=float)
+        # the 6-DOF plant's state [eta (6), nu (6), thrust (N)], thrusters at rest
+        self.x6 = np.concatenate((ic.eta6, ic.nu6, np.zeros(self.thrusters.n))) \
+            if self.plant6 is not None else None
         self.nu_cmd = self.nu.copy()  # the "previous command" at t = 0 is the current velocity
         self.smc_state = SmcState()
         self._saturated = False
@@ -264,12 +281,15 @@ class Simulation:
             ref_eta, ref_eta_dot, integral = _NO_ROWS, _NO_ROWS, _ZEROS
         st = self.smc_state
         health, pinvs, currents, taus_d = self._plant_rows(n_inner, dt)
-        out = period_kernel(
-            PeriodState(self.eta, self.nu, st.sigma1, st.sigma2, st.tau_est, integral,
-                        self._saturated),
-            PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd, dnu,
-                        cmd, currents, taus_d, pinvs, health),
-            self._params, self._steps)
+        state = PeriodState(self.eta, self.nu, st.sigma1, st.sigma2, st.tau_est, integral,
+                            self._saturated)
+        inputs = PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd,
+                             dnu, cmd, currents, taus_d, pinvs, health)
+        six: dict[str, Any] = {}
+        if self.plant6 is not None:
+            out, six = self._period6(state, inputs)
+        else:
+            out = period_kernel(state, inputs, self._params, self._steps)
         new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps
         eta, nu = new.eta, new.nu
 
@@ -297,14 +317,14 @@ class Simulation:
                 t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
                 tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
                 solve_time_s=0.0, step_time_s=0.0, status=status, iterations=0, s=s,
-                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS, **delivered)
+                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS, **delivered, **six)
         return StepRecord(
             t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
             tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
             solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
             status=status, iterations=int(plan.iterations), s=s,
             tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
-            activity=plan.activity, **delivered,
+            activity=plan.activity, **delivered, **six,
         )
 
     def _plant_rows(self, n: int, dt: float) -> tuple[Array, Array, Array, Array]:
@@ -331,7 +351,7 @@ class Simulation:
         health = efficiencies(faults, times)
         known = health if faults.aware else np.ones_like(health)
         if (known == known[0]).all():  # constant across the period: one matrix
-            pinvs = np.broadcast_to(self._pinv(known[0]), (n, N_THRUSTERS, 4))
+            pinvs = np.broadcast_to(self._pinv(known[0]), (n, *self.thrusters.B_pinv.shape))
         else:
             pinvs = np.stack([self._pinv(row) for row in known])
         if d.schedule:
@@ -364,8 +384,8 @@ class Simulation:
                    prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
                    B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
                    ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
-                   plant: Array, B: Array, f_max: float, saturate: bool, scaled: bool,
-                   ) -> tuple[Any, ...]:
+                   plant: Array, B: Array, slots: Array, f_lo: Array, f_hi: Array,
+                   saturate: bool, scaled: bool) -> tuple[Any, ...]:
         """:func:`_period_steps` with the qp allocation: the same inner steps, run from Python
         because PIQP is called from Python, one small QP per inner step. Each piece is the
         compiled kernel the period kernel calls (the loop around them is the one thing written
@@ -378,8 +398,10 @@ class Simulation:
         s, tau_sum, delivered_sum, error_sq = (np.zeros(4) for _ in range(4))
         nu_c = cmd.copy()
         rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
-        tau, tau_applied, f, f_cmd = np.empty(4), np.empty(4), np.empty(5), np.empty(5)
-        demands, delivered = np.empty((n_inner, 5)), np.empty((n_inner, 5))
+        n = B.shape[1]
+        tau, tau_applied, f, f_cmd = np.empty(4), np.empty(4), np.empty(n), np.empty(n)
+        demands, delivered = np.empty((n_inner, n)), np.empty((n_inner, n))
+        target = np.zeros(B.shape[0])  # X, Y, Z, N in their slots, K and M held at zero
         for i in range(n_inner):
             if i > 0:
                 eta_m = eta + eta_noise[i] if eta_noise.shape[0] else eta
@@ -392,14 +414,16 @@ class Simulation:
                     nu_c = prev_cmd + (i + 1) / n_inner * dnu
                 smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, floats(nu_c), rate,
                         floats(nu_m), dt, saturated, tau, s)
-            allocate_with_faults(tau, B, B_pinv[i], efficiency[i], f_max, saturate, scaled, f,
-                                 f_cmd, tau_applied, demands[i])
+            allocate_units(tau, slots, B, B_pinv[i], efficiency[i], f_lo, f_hi, saturate,
+                           scaled, f, f_cmd, tau_applied, demands[i])
             if qp is not None:
                 if not np.array_equal(qp.efficiency, known[i]):
                     qp.set_efficiency(known[i])
-                f_cmd = qp.solve(tau)
-                tau_applied = floats(B @ (efficiency[i] * f_cmd))
-            delivered[i] = efficiency[i] * f_cmd / f_max
+                target[slots] = tau
+                f_cmd = qp.solve(target)
+                tau_applied = floats(B @ (efficiency[i] * f_cmd))[slots]
+            x = efficiency[i] * f_cmd
+            delivered[i] = np.where(x >= 0.0, x / f_hi, x / -f_lo)
             tau_sum += tau
             delivered_sum += tau_applied
             error_sq += (tau_applied - tau) ** 2
@@ -408,6 +432,23 @@ class Simulation:
         peak, sat_steps = thrust_summary(demands)
         return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak,
                 sat_steps, delivered_sum, error_sq, thrust_summary(delivered)[0])
+
+    def _period6(self, state: PeriodState, inputs: PeriodInput
+                 ) -> tuple[PeriodOutput, dict[str, Any]]:
+        """One period on the 6-DOF plant (:func:`~uuv_dash.period6.period6_steps`): the
+        kernel's output as the 4-DOF kernel's, and the record's 6-DOF fields; advances
+        ``x6``."""
+        p, th, plant = self._params, self.thrusters, self.plant6
+        assert plant is not None and self.x6 is not None
+        out = period6_steps(self.x6, *state[2:], *inputs, p.n_inner, p.dt, p.pid, p.ramp,
+                            p.feedforward, p.smc_gains, p.pid_gains, plant.params,
+                            plant.coriolis, th.B, th.slots, th.f_lo, th.f_hi, p.saturate,
+                            p.scaled)
+        x = out[0]
+        self.x6 = x
+        eta, nu = x[POSE4], x[6 + POSE4]
+        return (PeriodOutput(PeriodState(eta, nu, *out[1:6]), *out[6:13]),
+                {"eta6": x[:6].copy(), "nu6": x[6:12].copy(), "roll_pitch": out[13]})
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
         """Step until ``duration`` (default: the config's) or divergence; returns the records."""

@@ -44,6 +44,7 @@ VEHICLE_DIR = Path(__file__).resolve().parent / "data" / "vehicles"
 DOF4 = (0, 1, 2, 5)
 """Indices of surge, sway, heave and yaw in the 6-DOF order: the DOFs the controllers command."""
 UNIT_KEYS = ("name", "position", "direction", "f_min", "f_max", "time_constant")
+MAX_THRUSTERS = 32
 VEHICLE_KEYS = ("mass", "inertia", "cg", "cb", "volume", "buoyancy", "rho", "gravity",
                 "added_mass", "linear_damping", "quadratic_damping")
 
@@ -293,8 +294,8 @@ def units_from_list(path: str, value: Any) -> tuple[ThrusterUnit, ...]:
     """``thrusters.units``: a non-empty list of thrusters with distinct names."""
     if not isinstance(value, (list, tuple)) or not value:
         raise VehicleError(path, "expected a non-empty list of thrusters")
-    if len(value) > 32:
-        raise VehicleError(path, f"at most 32 thrusters, got {len(value)}")
+    if len(value) > MAX_THRUSTERS:
+        raise VehicleError(path, f"at most {MAX_THRUSTERS} thrusters, got {len(value)}")
     units = tuple(unit_from_dict(f"{path}[{i}]", u) for i, u in enumerate(value))
     names = [u.name for u in units]
     for i, n in enumerate(names):

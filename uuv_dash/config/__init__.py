@@ -78,6 +78,7 @@ from uuv_dash.config.schema import (
     parse_override,
     path_meta,
 )
+from uuv_dash.config.vehicle import PlantConfig, ThrusterUnitConfig
 
 __all__ = [
     "ALLOCATIONS",
@@ -101,6 +102,7 @@ __all__ = [
     "MetaConfig",
     "MpcConfig",
     "PidConfig",
+    "PlantConfig",
     "ReferenceConfig",
     "RunConfig",
     "Section",
@@ -108,6 +110,7 @@ __all__ = [
     "SmcConfig",
     "SpiralReference",
     "ThrusterConfig",
+    "ThrusterUnitConfig",
     "Vec3",
     "Vec4",
     "Vec5",

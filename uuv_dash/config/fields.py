@@ -12,7 +12,9 @@ import typing
 from dataclasses import field
 from typing import Any, Literal, Union
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""2: vehicles as data (thrusters.units, the 6-DOF vehicle fields, plant); a version-1
+document reads unchanged (``config.vehicle.upgrade``)."""
 MAX_DOCUMENT_BYTES = 1_000_000
 MAX_LIST_LENGTH = 2000
 

@@ -10,7 +10,6 @@ from typing import Any, Literal
 
 from uuv_dash.config.codec import _write, from_dict, parse_json, to_dict
 from uuv_dash.config.fields import (
-    ALLOCATIONS,
     MAX_DOCUMENT_BYTES,
     N_THRUSTERS,
     SCHEMA_VERSION,
@@ -18,52 +17,24 @@ from uuv_dash.config.fields import (
     Section,
     Vec3,
     Vec4,
-    Vec5,
     _fmt,
     spec,
 )
 from uuv_dash.config.paths import _set_path, field_info, parse_assignment
+from uuv_dash.config.vehicle import (
+    PlantConfig,
+    ThrusterConfig,
+    VehicleConfig,
+    thruster_units,
+    upgrade,
+    vehicle_of,
+)
 from uuv_dash.controllers import CONTROLLER_NAMES
+from uuv_dash.vehicles import MAX_THRUSTERS, ThrusterUnit, Vehicle
 
 CONTROLLERS = CONTROLLER_NAMES
 """The registered controller names, live (``uuv_dash.controllers``): a controller registered
 later (a plugin, a test) is a valid ``controller`` value from then on."""
-
-
-@dataclass(frozen=True)
-class VehicleConfig(Section):
-    """4-DOF decoupled model of paper eq. 4 (corrected): M nu_dot + D(nu) nu = tau.
-
-    Defaults: the assumed Saab Seaeye FALCON set of ``docs/paper.md``. Added-mass derivatives are
-    negative (Fossen's convention), damping coefficients positive magnitudes; order (u, v, w, r).
-    """
-
-    mass: float = spec(60.0, lo=1.0, hi=1e5, open_lo=False, unit="kg", help="m")
-    iz: float = spec(5.0, lo=0.01, hi=1e5, unit="kg m^2", help="yaw inertia Iz")
-    added_mass: Vec4 = spec((-30.0, -50.0, -70.0, -4.0), lo=-1e5, hi=0.0, unit="kg, kg m^2",
-                            help="X_udot, Y_vdot, Z_wdot, N_rdot")
-    linear_damping: Vec4 = spec((20.0, 30.0, 40.0, 10.0), lo=0.0, hi=1e5,
-                                help="X_u, Y_v, Z_w, N_r")
-    quadratic_damping: Vec4 = spec((150.0, 250.0, 350.0, 40.0), lo=0.0, hi=1e5,
-                                   help="X_uu, Y_vv, Z_ww, N_rr")
-
-
-@dataclass(frozen=True)
-class ThrusterConfig(Section):
-    """FALCON layout: four vectored horizontal thrusters at (+-lx, +-ly), one vertical."""
-
-    alpha_deg: float = spec(45.0, lo=5.0, hi=85.0, unit="deg",
-                            help="horizontal thruster angle from the surge axis")
-    lx: float = spec(0.35, lo=0.01, hi=10.0, unit="m", help="longitudinal arm")
-    ly: float = spec(0.22, lo=0.01, hi=10.0, unit="m", help="lateral arm")
-    f_max: float = spec(127.5, lo=0.1, hi=1e5, unit="N", help="max thrust per thruster")
-    saturate: bool = spec(True, help="clip the applied thrust at +-f_max (demand is always logged)")
-    allocation: str = spec("pinv", choices=ALLOCATIONS,
-                           help="pinv: B^+ tau, each thruster clipped; scaled: B^+ tau shrunk "
-                                "as one vector; qp: least weighted tau error within the limits")
-    allocation_weights: Vec4 = spec((1.0, 1.0, 1.0, 1.0), lo=0.01, hi=100.0,
-                                    help="W per DOF (X, Y, Z, N) of the qp allocation: a larger "
-                                         "weight gives way last")
 
 
 @dataclass(frozen=True)
@@ -129,8 +100,38 @@ REFERENCE_KINDS: dict[str, type] = {
 class InitialState(Section):
     """Initial pose eta = (x, y, z, psi), earth frame, and velocity nu = (u, v, w, r), body."""
 
-    eta: Vec4 = spec((0.0, 0.0, 0.0, 0.0), lo=-1e4, hi=1e4, unit="m, rad")
-    nu: Vec4 = spec((0.0, 0.0, 0.0, 0.0), lo=-20.0, hi=20.0, unit="m/s, rad/s")
+    eta: tuple[float, ...] = spec((0.0, 0.0, 0.0, 0.0), lo=-1e4, hi=1e4, unit="m, rad",
+                                  help="(x, y, z, psi), or (x, y, z, phi, theta, psi) under "
+                                       "plant.model 6dof")
+    nu: tuple[float, ...] = spec((0.0, 0.0, 0.0, 0.0), lo=-20.0, hi=20.0, unit="m/s, rad/s",
+                                 help="(u, v, w, r), or (u, v, w, p, q, r) under 6dof")
+
+    def _consistency(self) -> None:
+        for name in ("eta", "nu"):
+            if len(getattr(self, name)) not in (4, 6):
+                raise ConfigError(name, f"expected 4 or 6 values, got {len(getattr(self, name))}")
+
+    @property
+    def eta6(self) -> tuple[float, ...]:
+        """eta with zero roll and pitch filled in when 4 values are given."""
+        e = self.eta
+        return e if len(e) == 6 else (e[0], e[1], e[2], 0.0, 0.0, e[3])
+
+    @property
+    def nu6(self) -> tuple[float, ...]:
+        n = self.nu
+        return n if len(n) == 6 else (n[0], n[1], n[2], 0.0, 0.0, n[3])
+
+    @property
+    def eta4(self) -> tuple[float, ...]:
+        """(x, y, z, psi): the controllers' part."""
+        e = self.eta6
+        return (e[0], e[1], e[2], e[5])
+
+    @property
+    def nu4(self) -> tuple[float, ...]:
+        n = self.nu6
+        return (n[0], n[1], n[2], n[5])
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,8 @@ class FaultEvent(Section):
     """From ``at`` on, thruster ``thruster`` (1..5) gives ``efficiency`` of its commanded thrust
     (0: dead, 0.5: half)."""
 
-    thruster: int = spec(1, lo=1, hi=N_THRUSTERS, help="T1..T5 (docs/paper.md's layout)")
+    thruster: int = spec(1, lo=1, hi=MAX_THRUSTERS, help="thruster number, 1..N (the FALCON's "
+                                                          "T1..T5: docs/paper.md's layout)")
     at: float = spec(0.0, lo=0.0, hi=1e5, unit="s")
     efficiency: float = spec(0.0, lo=0.0, hi=1.0)
 
@@ -256,8 +258,9 @@ class FaultsConfig(Section):
     that of its latest event with ``at <= t`` (1 before any; of equal times, the later entry).
     """
 
-    efficiency: Vec5 = spec((1.0,) * N_THRUSTERS, lo=0.0, hi=1.0,
-                            help="health of T1..T5 from t = 0 (1: healthy, 0: dead)")
+    efficiency: tuple[float, ...] = spec((1.0,) * N_THRUSTERS, lo=0.0, hi=1.0,
+                                         help="health of each thruster from t = 0 (1: "
+                                              "healthy, 0: dead), one per thruster")
     events: tuple[FaultEvent, ...] = spec((), help="scripted faults {thruster, at, efficiency}")
     aware: bool = spec(True, help="the allocation knows the efficiencies (false: allocates as "
                                   "if every thruster were healthy)")
@@ -305,6 +308,7 @@ class RunConfig(Section):
     name: str = ""
     description: str = ""
     controller: str = spec("mpc-smc", choices=CONTROLLERS)
+    plant: PlantConfig = spec(PlantConfig(), omit_default=True)
     vehicle: VehicleConfig = spec(VehicleConfig())
     thrusters: ThrusterConfig = spec(ThrusterConfig())
     reference: ReferenceConfig = spec(SpiralReference())
@@ -331,9 +335,43 @@ class RunConfig(Section):
                               f"{self.mpc.sample_time:g} s), got {self.sim.inner_dt:g}")
         if round(ratio) > 10_000:
             raise ConfigError("sim.inner_dt", "is over 10000 times smaller than mpc.sample_time")
+        self._vehicle_consistency()
         if self.controller_overrides:
             for controller in CONTROLLERS:  # each controller's view must be a valid config
                 _overridden(self, controller)
+
+    def _vehicle_consistency(self) -> None:
+        """The vehicle as a whole (mass matrix, thrusters' rank), the thruster count of the
+        faults, and the state's length under the plant model."""
+        vehicle = self.vehicle_data
+        n = vehicle.n_thrusters
+        if len(self.faults.efficiency) != n:
+            raise ConfigError("faults.efficiency", f"expected {n} values (one per thruster), "
+                                                   f"got {len(self.faults.efficiency)}")
+        for i, ev in enumerate(self.faults.events):
+            if ev.thruster > n:
+                raise ConfigError(f"faults.events[{i}].thruster", f"must be <= {n} (the "
+                                  f"vehicle's thrusters), got {ev.thruster}")
+        if self.plant.model == "6dof" and self.thrusters.allocation == "qp" \
+                and self.thrusters.saturate:
+            raise ConfigError("thrusters.allocation", "qp runs only on the 4dof plant "
+                                                      "(6dof: pinv or scaled)")
+        if self.plant.model == "4dof":
+            for name in ("eta", "nu"):
+                if len(getattr(self.initial_state, name)) == 6:
+                    raise ConfigError(f"initial_state.{name}", "6 values need plant.model "
+                                                               "\"6dof\" (4dof: 4 values)")
+
+    @property
+    def units(self) -> tuple[ThrusterUnit, ...]:
+        """The thrusters (``thrusters.units`` or the FALCON layout its generator gives)."""
+        t = self.thrusters
+        return thruster_units(t.units, t.alpha_deg, t.lx, t.ly, t.f_max)
+
+    @property
+    def vehicle_data(self) -> Vehicle:
+        """The whole checked vehicle (``uuv_dash.vehicles``) the 6-DOF plant uses."""
+        return vehicle_of(self.vehicle, self.units)
 
     @property
     def inner_steps(self) -> int:
@@ -395,7 +433,7 @@ def for_controller(cfg: RunConfig, controller: str | None = None) -> RunConfig:
 
 def loads(text: str | bytes) -> RunConfig:
     """Parse and validate a JSON config document."""
-    return from_dict(RunConfig, parse_json(text))
+    return from_dict(RunConfig, upgrade(parse_json(text)))
 
 
 def dumps(cfg: RunConfig) -> str:

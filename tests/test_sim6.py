@@ -1,0 +1,129 @@
+"""The 6-DOF plant in the closed loop, vehicles in the config, and the checks that name a field."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from uuv_dash import config
+from uuv_dash.config import ConfigError, PlantConfig, RunConfig
+from uuv_dash.metrics import metrics
+from uuv_dash.presets import PRESET_DIR, load_preset
+from uuv_dash.records import csv_columns, records_csv
+from uuv_dash.sim import Simulation
+from uuv_dash.vehicles import load_vehicle
+
+
+def six(cfg: RunConfig) -> RunConfig:
+    return dataclasses.replace(cfg, plant=PlantConfig(model="6dof"))
+
+
+def named(name: str, **extra: object) -> RunConfig:
+    doc = json.loads(config.dumps(load_preset("spiral")))
+    doc["vehicle"] = {"name": name}
+    doc["faults"].pop("efficiency")
+    doc.update(extra)
+    return config.loads(json.dumps(doc))
+
+
+def test_version_1_documents_load_unchanged() -> None:
+    text = (PRESET_DIR / "spiral.json").read_text(encoding="utf-8")
+    old = text.replace('"schema_version": 2', '"schema_version": 1')
+    assert old != text
+    assert config.loads(old) == config.loads(text)
+    assert config.dumps(config.loads(old)) == text
+
+
+def test_a_named_vehicle_takes_its_data_and_the_export_carries_it() -> None:
+    cfg = named("bluerov2-heavy")
+    v = load_vehicle("bluerov2-heavy")
+    assert cfg.vehicle_data.units == v.units
+    assert np.array_equal(cfg.vehicle_data.m_rb(), v.m_rb())
+    assert np.array_equal(cfg.vehicle_data.m_a(), v.m_a())
+    assert cfg.vehicle_data.buoyancy == v.buoyancy
+    assert cfg.faults.efficiency == (1.0,) * 8
+    doc = json.loads(config.dumps(cfg))
+    assert len(doc["thrusters"]["units"]) == 8  # full data: no reference to the shipped file
+    assert doc["vehicle"]["mass"] == 13.5 and doc["vehicle"]["buoyancy"] == v.buoyancy
+    assert config.loads(config.dumps(cfg)) == cfg
+    rex = named("rexrov")
+    assert np.array_equal(rex.vehicle_data.m_a(), load_vehicle("rexrov").m_a())
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"initial_state": {"eta": [1, 0, 0, 0, 0, 0]}}, "initial_state.eta"),
+    ({"initial_state": {"nu": [0, 0, 0]}}, "initial_state.nu"),
+    ({"vehicle": {"mass": 0.0}}, "vehicle.mass"),
+    ({"vehicle": {"ix": -1.0}}, "vehicle.ix"),
+    ({"vehicle": {"name": "nautilus"}}, "vehicle.name"),
+    ({"faults": {"efficiency": [1, 1, 1, 1, 1, 1]}}, "faults.efficiency"),
+    ({"faults": {"events": [{"thruster": 6, "at": 1.0}]}}, "faults.events[0].thruster"),
+    ({"thrusters": {"units": [{"name": "A", "position": [0, 0, 0], "direction": [0, 0, 0],
+                               "f_min": -1, "f_max": 1}]}}, "thrusters.units[0].direction"),
+    ({"thrusters": {"units": [{"name": "A", "position": [0, 0, 0], "direction": [1, 0, 0],
+                               "f_min": 5, "f_max": 1}]}}, "thrusters.units[0].f_min"),
+    ({"thrusters": {"units": [{"name": "A", "position": [0, 0, 0], "direction": [1, 0, 0],
+                               "f_min": -1, "f_max": 1}]}}, "thrusters.units"),
+    ({"plant": {"model": "9dof"}}, "plant.model"),
+])
+def test_bad_vehicle_input_names_the_field(change: dict, field: str) -> None:
+    doc = json.loads(config.dumps(RunConfig()))
+    for section, values in change.items():
+        doc[section] = {**doc.get(section, {}), **values} if section != "vehicle" \
+            or "name" not in values else values
+    with pytest.raises(ConfigError) as err:
+        config.loads(json.dumps(doc))
+    assert err.value.path == field
+
+
+def test_six_values_of_state_need_the_six_dof_plant() -> None:
+    cfg = six(RunConfig())
+    ok = dataclasses.replace(cfg, initial_state=config.InitialState(
+        eta=(1.0, 0.0, 0.0, 0.1, -0.05, 0.0), nu=(0.0,) * 6))
+    sim = Simulation(ok)
+    assert sim.x6 is not None and sim.x6[3] == 0.1 and sim.x6[4] == -0.05
+    assert sim.eta.tolist() == [1.0, 0.0, 0.0, 0.0]
+
+
+def test_falcon_on_the_six_dof_plant_tracks_the_spiral_and_records_roll_and_pitch() -> None:
+    cfg = dataclasses.replace(six(load_preset("spiral")),
+                              sim=dataclasses.replace(load_preset("spiral").sim, duration=12.0))
+    records = Simulation(cfg).run()
+    m = metrics(records, cfg)
+    assert all(r.eta6 is not None and r.roll_pitch is not None for r in records)
+    assert m["rms_position_error_after_5s_m"] < 0.1
+    assert 1e-3 < m["max_abs_pitch_rad"] < 0.5  # the 6-DOF plant pitches; it stays upright
+    assert m["max_abs_roll_rad"] < 0.5
+    assert m["cmd_limit_violations"] == 0 and not m["diverged"]
+    for r in records:  # what the controllers see is the 6-DOF state's 4-DOF part
+        assert r.eta.tolist() == r.eta6[[0, 1, 2, 5]].tolist()
+    text = records_csv(records)
+    header = text.splitlines()[0].split(",")
+    assert header == csv_columns(5, True) and "eta_phi" in header and "nu_q" in header
+    row = text.splitlines()[-1].split(",")
+    assert float(row[header.index("eta_theta")]) == records[-1].eta6[4]
+
+
+def test_four_dof_records_have_no_six_dof_part() -> None:
+    cfg = dataclasses.replace(RunConfig(), sim=dataclasses.replace(RunConfig().sim,
+                                                                   duration=0.5))
+    records = Simulation(cfg).run()
+    assert all(r.eta6 is None and r.roll_pitch is None for r in records)
+    m = metrics(records, cfg)
+    assert m["max_abs_roll_rad"] == 0.0 and m["max_abs_pitch_rad"] == 0.0
+
+
+def test_bluerov2_heavy_runs_with_eight_thrusters_and_a_per_thruster_fault() -> None:
+    cfg = named("bluerov2-heavy", plant={"model": "6dof"})
+    cfg = config.with_values(cfg, {"sim.duration": 3.0, "faults.events": [
+        {"thruster": 8, "at": 1.0, "efficiency": 0.0}]})
+    records = Simulation(cfg).run()
+    assert records[-1].thrust.shape == (8,) and records[-1].efficiency.shape == (8,)
+    assert records[-1].efficiency[7] == 0.0 and records[0].efficiency[7] == 1.0
+    late = np.array([r.thrust_delivered for r in records if r.t > 1.0 + 1e-9])
+    assert np.all(late[:, 7] == 0.0)  # the dead thruster delivers nothing
+    assert np.all(np.abs(np.array([r.thrust_delivered for r in records])) <= 1.0 + 1e-12)
+    assert records[-1].status != "diverged"
