@@ -31,7 +31,7 @@ from uuv_dash.allocation import QpAllocator, Thrusters, allocate_units, known_pi
 from uuv_dash.baselines import Pid, pid_force, pose_error
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import RunConfig, for_controller
-from uuv_dash.controllers import CONTROLLERS, OuterController, OuterResult
+from uuv_dash.controllers import OuterController, OuterResult
 from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, prune_stale_caches
 from uuv_dash.period import (
@@ -46,6 +46,7 @@ from uuv_dash.period import (
 from uuv_dash.period6 import POSE4, period6_steps
 from uuv_dash.plant6 import Plant6
 from uuv_dash.reference import make_reference
+from uuv_dash.registry import CONTROLLERS
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
 
@@ -114,7 +115,7 @@ class StepRecord:
 
 class Simulation:
     """A closed-loop run of ``cfg``; ``controller`` overrides ``cfg.controller`` (comparisons).
-    The controller is any entry of :data:`~uuv_dash.controllers.CONTROLLERS`.
+    The controller is any entry of :data:`~uuv_dash.registry.CONTROLLERS`.
 
     ``cfg`` is kept as given (``self.cfg``: what changes are classified against); the plant,
     the inner loop and the controller are built from ``self.run_cfg``, ``cfg`` with the

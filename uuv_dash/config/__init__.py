@@ -49,7 +49,7 @@ from uuv_dash.config.paths import (
     with_values,
 )
 from uuv_dash.config.schema import (
-    CONTROLLERS,
+    CONTROLLER_NAMES,
     REFERENCE_KINDS,
     BacksteppingConfig,
     CalibrationMeta,
@@ -82,7 +82,7 @@ from uuv_dash.config.vehicle import PlantConfig, ThrusterUnitConfig
 
 __all__ = [
     "ALLOCATIONS",
-    "CONTROLLERS",
+    "CONTROLLER_NAMES",
     "DOF_NAMES",
     "MAX_DOCUMENT_BYTES",
     "MAX_LIST_LENGTH",
