@@ -144,7 +144,8 @@ def test_cycles_through_function_level_and_type_only_imports_are_found(tmp_path:
 
 def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
     assert GRAPH["uuv_dash.registry"] == set()  # config reads its names
+    assert GRAPH["uuv_dash.vehicles"] == set()  # config reads its vehicle data and checks
     config = {n for n in MODULES if n == "uuv_dash.config" or n.startswith("uuv_dash.config.")}
-    for name in config:  # the config package reads only itself and the registry
-        assert GRAPH[name] <= config | {"uuv_dash.registry"}, name
+    for name in config:  # the config package reads only itself, the registry and the vehicles
+        assert GRAPH[name] <= config | {"uuv_dash.registry", "uuv_dash.vehicles"}, name
     assert GRAPH["uuv_dash.config.fields"] == set()

@@ -17,6 +17,7 @@ OBJECTIVE_METRICS = (
     "final_position_error_m", "rms_position_error_m", "rms_position_error_after_5s_m",
     "final_heading_error_rad", "solver_failures", "max_abs_nu_cmd", "max_abs_dnu_cmd",
     "cmd_limit_violations", "peak_delivered_thrust_norm", "delivered_tau_error_rms",
+    "max_abs_roll_rad", "max_abs_pitch_rad",
 )
 """Metrics an objective can be (vectors count by their largest |element|): the reproducible
 numeric ones (``docs/metrics.md``); solver times are wall-clock and cannot be."""
