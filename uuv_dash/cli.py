@@ -116,7 +116,8 @@ def cmd_dash(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__,
+                                     allow_abbrev=False)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate one config and print its metrics")
     run.add_argument("preset", help="a shipped preset's name (spiral, polyline, ...) or a config "
@@ -160,10 +161,16 @@ def build_parser() -> argparse.ArgumentParser:
                       help="real-time multiplier")
     dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
     dash.set_defaults(func=cmd_dash)
-    from uuv_dash.studies import sweep, tune  # their options and commands live in their modules
+    from uuv_dash.studies import robust, sweep, tune  # their options and commands live there
 
     sweep.add_parser(sub)
     tune.add_parser(sub)
+    robust.add_parser(sub)
+    # No abbreviated options: a prefix read as another option (``tune --samp`` taken for
+    # ``--sampler``) runs something other than what was asked.
+    parser.allow_abbrev = False
+    for command in sub.choices.values():
+        command.allow_abbrev = False
     calibrate.add_parser(sub)
     return parser
 
