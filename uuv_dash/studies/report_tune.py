@@ -144,6 +144,9 @@ def tune_html(spec: TuneSpec, results: Sequence[TrialResult], front: Sequence[Tr
             "color": [r.values[0] for r in feasible], "colorscale": "Viridis"}))
         fig.update_layout(height=520)
         figures.append(("Parallel coordinates (feasible trials)", fig))
+    if spec.scenarios and feasible:
+        figures.append((f"Nominal against {spec.aggregate} over the scenarios",
+                        _nominal_figure(objectives, feasible, on_front)))
     fig = make_subplots(rows=len(objectives), cols=1, shared_xaxes=True,
                         subplot_titles=objectives)
     for i, _ in enumerate(objectives, start=1):
@@ -157,9 +160,35 @@ def tune_html(spec: TuneSpec, results: Sequence[TrialResult], front: Sequence[Tr
     fig.update_xaxes(title_text="trial", row=len(objectives), col=1)
     fig.update_layout(height=260 * len(objectives))
     figures.append(("Objectives over the trials", fig))
+    robust = (f" Each trial also ran on {len(spec.scenarios)} perturbed scenarios (the same for "
+              f"every trial); its objectives are the {html.escape(spec.aggregate)} over presets "
+              "and scenarios, and the constraints hold in every one."
+              if spec.scenarios else "")
     intro = (f"<p>{len(results)} complete trials ({len(feasible)} feasible) on "
              f"{html.escape(', '.join(n for n, _ in spec.presets))}; {len(front)} on the Pareto "
              f"front. Constraints: no command-limit violation, no divergence, no solver failure"
              + (f", |thrust| &le; {spec.thrust_limit:g}" if spec.thrust_limit is not None
-                else "") + ".</p>")
+                else "") + "." + robust + "</p>")
     return _page(f"Tuning study {spec.study_name}", figures, intro)
+
+
+def _nominal_figure(objectives: Sequence[str], feasible: Sequence[TrialResult],
+                    on_front: set[int]) -> go.Figure:
+    """Each objective of each feasible trial: nominal (x) against aggregated (y); the
+    diagonal is a trial the scenarios do not hurt."""
+    fig = make_subplots(rows=1, cols=len(objectives), subplot_titles=list(objectives))
+    for i, _ in enumerate(objectives):
+        xs = [r.nominal[i] for r in feasible]
+        ys = [r.values[i] for r in feasible]
+        fig.add_trace(go.Scatter(
+            x=xs, y=ys, mode="markers", showlegend=False, text=[f"trial {r.number}"
+                                                                for r in feasible],
+            marker={"color": ["#d62728" if r.number in on_front else "#1f77b4"
+                              for r in feasible]}), row=1, col=i + 1)
+        lo, hi = min(xs + ys), max(xs + ys)
+        fig.add_trace(go.Scatter(x=[lo, hi], y=[lo, hi], mode="lines", showlegend=False,
+                                 line={"color": "#999", "dash": "dot"}), row=1, col=i + 1)
+        fig.update_xaxes(title_text="nominal", row=1, col=i + 1)
+        fig.update_yaxes(title_text="aggregated", row=1, col=i + 1)
+    fig.update_layout(height=420)
+    return fig

@@ -150,3 +150,25 @@ def draw(base: cfgmod.RunConfig, sample: Sequence[Range], samples: int, seed: in
                 raise BadInputError(f"{err} (scenario {i}: {shown})") from None
             out.append(Scenario(i, values, cfgmod.dumps(cfg)))
     return out
+
+
+def preset_scenarios(presets: Sequence[tuple[str, str]], sample: Sequence[Range], count: int,
+                     seed: int, current: float | None = None, tuned: Sequence[str] = ()
+                     ) -> tuple[tuple[str, str], ...]:
+    """``count`` scenarios of each preset, ``(f"{preset}~{k}", config JSON)``: the same drawn
+    values for every preset (one draw, applied to each), so presets and trials are compared on
+    the same perturbations. A drawn field that is also ``tuned`` is refused."""
+    if count < 1:
+        raise BadInputError(f"--scenarios: need at least 1, got {count}")
+    if not sample and current is None:
+        raise BadInputError("--scenarios: give what to perturb, --sample FIELD=LO:HI or "
+                            "--current SPEED")
+    clash = sorted({r.field.split("[")[0] for r in sample}
+                   & {t.split("[")[0] for t in tuned})
+    if clash:
+        raise BadInputError(f"--sample {clash[0]}: also a tuned parameter")
+    out: list[tuple[str, str]] = []
+    for name, js in presets:
+        for s in draw(cfgmod.loads(js), sample, count, seed, current=current):
+            out.append((f"{name}~{s.index}", s.config_json))
+    return tuple(out)

@@ -4,6 +4,7 @@ driver (``tune``), its report (``report_tune``) and the dashboard's tuning panel
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,13 +42,30 @@ class TuneSpec:
     storage: str | None = None
     """An Optuna storage URL (``sqlite:///path.db``); None keeps the study in memory."""
     study_name: str = "tune"
+    scenarios: tuple[tuple[str, str], ...] = ()
+    """Perturbed copies of the presets, ``(name, config JSON)``, drawn once for the study
+    (``studies.scenarios``): every trial meets the same ones."""
+    aggregate: str = "worst"
+    """How an objective is taken over the presets and the scenarios: ``worst``, ``mean`` or
+    ``cvar:ALPHA`` (the mean of the worst ALPHA fraction)."""
+
+    @property
+    def runs(self) -> tuple[tuple[str, str], ...]:
+        """Every run of a trial: the presets, then the scenarios."""
+        return self.presets + self.scenarios
 
     def signature(self) -> dict[str, Any]:
         """What a continued study must share with the one in storage."""
-        return {"presets": [n for n, _ in self.presets],
-                "params": [[r.field, r.lo, r.hi, r.log] for r in self.params],
-                "objectives": list(self.objectives), "controller": self.controller,
-                "thrust_limit": self.thrust_limit}
+        sig: dict[str, Any] = {
+            "presets": [n for n, _ in self.presets],
+            "params": [[r.field, r.lo, r.hi, r.log] for r in self.params],
+            "objectives": list(self.objectives), "controller": self.controller,
+            "thrust_limit": self.thrust_limit}
+        if self.scenarios:  # absent otherwise: studies stored before scenarios still resume
+            sig["scenarios"] = [[n, hashlib.sha256(js.encode()).hexdigest()[:16]]
+                                for n, js in self.scenarios]
+            sig["aggregate"] = self.aggregate
+        return sig
 
 
 @dataclass(frozen=True)
@@ -65,6 +83,9 @@ class TrialResult:
     """Preset name -> the config JSON that was run (re-runs to the same metrics)."""
     metrics: dict[str, dict[str, Any] | None] = field(repr=False)
     statuses: dict[str, str] = field(default_factory=dict)
+    nominal: tuple[float, ...] = ()
+    """Objective values on the presets alone (worst preset each); equal to ``values`` when
+    the study has no scenarios."""
 
 
 def objective(name: str, m: dict[str, Any] | None) -> float:
@@ -88,6 +109,48 @@ def constraint_values(m: dict[str, Any] | None, thrust_limit: float | None) -> l
     if thrust_limit is not None:
         out.append(min(objective("peak_thrust_norm", m) - thrust_limit, FAILED))
     return out
+
+
+def parse_aggregate(text: str) -> str:
+    """``worst``, ``mean`` or ``cvar:ALPHA`` with 0 < ALPHA <= 1 (ValueError naming it)."""
+    if text in ("worst", "mean"):
+        return text
+    head, _, alpha = text.partition(":")
+    try:
+        ok = head == "cvar" and 0.0 < float(alpha) <= 1.0
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ValueError(f"--aggregate: worst, mean or cvar:ALPHA with 0 < ALPHA <= 1, "
+                         f"got {text!r}")
+    return text
+
+
+def aggregate(values: Sequence[float], how: str) -> float:
+    """``values`` (one per run, minimised) taken together: the largest (``worst``), the mean,
+    or the mean of the ceil(ALPHA n) largest (``cvar:ALPHA``, the conditional value at risk)."""
+    if how == "worst":
+        return max(values)
+    if how == "mean":
+        return math.fsum(values) / len(values)
+    k = max(1, math.ceil(float(how.partition(":")[2]) * len(values) - 1e-9))
+    return math.fsum(sorted(values)[-k:]) / k
+
+
+def score(spec: TuneSpec, metrics: dict[str, dict[str, Any] | None]
+          ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """``(values, nominal, constraints)`` of one trial from its runs' metrics (run name ->
+    metrics, None for a run without): ``nominal`` is each objective over the worst preset,
+    ``values`` the same over presets and scenarios by ``spec.aggregate``; each constraint is
+    the largest over every run (it must hold in every scenario)."""
+    presets = [n for n, _ in spec.presets]
+    runs = [n for n, _ in spec.runs]
+    nominal = tuple(max(objective(o, metrics.get(p)) for p in presets) for o in spec.objectives)
+    values = tuple(aggregate([objective(o, metrics.get(p)) for p in runs], spec.aggregate)
+                   for o in spec.objectives) if spec.scenarios else nominal
+    cons = tuple(max(col) for col in zip(*(constraint_values(metrics.get(p), spec.thrust_limit)
+                                           for p in runs), strict=True))
+    return values, nominal, cons
 
 
 class Scored(Protocol):

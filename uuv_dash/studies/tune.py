@@ -45,6 +45,7 @@ from uuv_dash.studies.command import (
     engine_from_args,
     load_base,
 )
+from uuv_dash.studies.scenarios import parse_sample, preset_scenarios
 from uuv_dash.studies.space import parse_range, search_ranges, suggest
 from uuv_dash.studies.trials import (
     CONSTRAINTS,
@@ -52,9 +53,9 @@ from uuv_dash.studies.trials import (
     OBJECTIVE_METRICS,
     TrialResult,
     TuneSpec,
-    constraint_values,
-    objective,
     pareto_front,
+    parse_aggregate,
+    score,
 )
 
 if TYPE_CHECKING:
@@ -120,7 +121,7 @@ def _start_values(spec: TuneSpec) -> dict[str, Any] | None:
 def trial_configs(spec: TuneSpec, params: dict[str, Any]) -> dict[str, str | None]:
     """Preset name -> the trial's config JSON (None if the schema refuses the values)."""
     out: dict[str, str | None] = {}
-    for name, base in spec.presets:
+    for name, base in spec.runs:
         try:
             out[name] = cfgmod.dumps(cfgmod.with_values(cfgmod.loads(base), params))
         except cfgmod.ConfigError:
@@ -139,17 +140,17 @@ def _finish(study: optuna.Study, trial: optuna.Trial, spec: TuneSpec, params: di
             configs: dict[str, str | None], results: dict[str, dict[str, Any]]) -> TrialResult:
     metrics = {p: results[p]["metrics"] if p in results else None for p in configs}
     statuses = {p: results[p]["status"] if p in results else "error" for p in configs}
-    values = tuple(max(objective(o, metrics[p]) for p in configs) for o in spec.objectives)
-    per_preset = [constraint_values(metrics[p], spec.thrust_limit) for p in configs]
-    cons = tuple(max(col) for col in zip(*per_preset, strict=True))
+    values, nominal, cons = score(spec, metrics)
     # Optuna 5's way (constraints_func is deprecated): the samplers and best_trials read them.
     for name, value in zip(CONSTRAINTS, cons, strict=False):
         trial.set_constraint(name, value)
     trial.set_user_attr("statuses", statuses)
     trial.set_user_attr("metrics", metrics)
+    trial.set_user_attr("nominal", list(nominal))
     study.tell(trial, list(values))
     return TrialResult(trial.number, params, values, cons, all(c <= 0 for c in cons),
-                       {p: c for p, c in configs.items() if c is not None}, metrics, statuses)
+                       {p: c for p, c in configs.items() if c is not None}, metrics, statuses,
+                       nominal)
 
 
 def run_study(spec: TuneSpec, engine: Engine, trials: int,
@@ -275,7 +276,8 @@ def result_of(spec: TuneSpec, ft: optuna.trial.FrozenTrial) -> TrialResult:
     return TrialResult(ft.number, dict(ft.params), tuple(ft.values), cons,
                        bool(cons) and all(c <= 0 for c in cons),
                        {p: c for p, c in configs.items() if c is not None},
-                       ft.user_attrs.get("metrics", {}), ft.user_attrs.get("statuses", {}))
+                       ft.user_attrs.get("metrics", {}), ft.user_attrs.get("statuses", {}),
+                       tuple(ft.user_attrs.get("nominal", ft.values)))
 
 
 def study_results(spec: TuneSpec, study: optuna.Study) -> list[TrialResult]:
@@ -293,15 +295,14 @@ def study_results(spec: TuneSpec, study: optuna.Study) -> list[TrialResult]:
 
 
 def baseline(spec: TuneSpec, engine: Engine) -> dict[str, Any]:
-    """The presets as given (today's defaults): objectives, constraints and metrics."""
-    jobs = [Job(js, spec.controller) for _, js in spec.presets]
+    """The presets as given (today's defaults), on the scenarios too: objectives (aggregated
+    and nominal), constraints and metrics."""
+    jobs = [Job(js, spec.controller) for _, js in spec.runs]
     res = dict(engine.imap(jobs))
-    metrics = {name: res[i]["metrics"] for i, (name, _) in enumerate(spec.presets)}
-    values = [max(objective(o, m) for m in metrics.values()) for o in spec.objectives]
-    cons = [max(col) for col in zip(*(constraint_values(m, spec.thrust_limit)
-                                      for m in metrics.values()), strict=True)]
-    return {"values": values, "constraints": cons, "feasible": all(c <= 0 for c in cons),
-            "metrics": metrics}
+    metrics = {name: res[i]["metrics"] for i, (name, _) in enumerate(spec.runs)}
+    values, nominal, cons = score(spec, metrics)
+    return {"values": list(values), "nominal": list(nominal), "constraints": list(cons),
+            "feasible": all(c <= 0 for c in cons), "metrics": metrics}
 
 
 def config_name(number: int, preset: str) -> str:
@@ -312,24 +313,31 @@ def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
                   front: Sequence[TrialResult], base: dict[str, Any] | None) -> None:
     """pareto.csv, pareto.json, a config per Pareto trial and preset, report.html."""
     names = [r.field for r in spec.params]
+    presets = [n for n, _ in spec.presets]
+    nominal = [f"nominal.{o}" for o in spec.objectives] if spec.scenarios else []
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["trial", *spec.objectives, *names])
+    w.writerow(["trial", *spec.objectives, *nominal, *names])
     for r in front:
-        w.writerow([r.number, *(repr(v) for v in r.values), *(repr(r.params[n]) for n in names)])
+        w.writerow([r.number, *(repr(v) for v in r.values),
+                    *(repr(v) for v in (r.nominal if nominal else ())),
+                    *(repr(r.params[n]) for n in names)])
     write_atomic(out / "pareto.csv", buf.getvalue())
-    for r in front:
-        for preset, js in r.configs.items():
-            write_atomic(out / config_name(r.number, preset), js)
+    for r in front:  # the presets' configs; a scenario's is its preset's with the perturbation
+        for preset in presets:
+            if preset in r.configs:
+                write_atomic(out / config_name(r.number, preset), r.configs[preset])
     doc = {"study": spec.study_name, "objectives": list(spec.objectives),
            "constraints": list(CONSTRAINTS[: len(front[0].constraints)] if front else CONSTRAINTS),
            "params": [{"field": p.field, "lo": p.lo, "hi": p.hi, "log": p.log}
                       for p in spec.params],
-           "presets": [n for n, _ in spec.presets], "trials_complete": len(results),
+           "presets": presets, "trials_complete": len(results),
+           "scenarios": [n for n, _ in spec.scenarios], "aggregate": spec.aggregate,
            "baseline": base,
-           "pareto": [{"trial": r.number, "values": list(r.values), "params": r.params,
-                       "constraints": list(r.constraints),
-                       "configs": {p: config_name(r.number, p) for p in r.configs},
+           "pareto": [{"trial": r.number, "values": list(r.values), "nominal": list(r.nominal),
+                       "params": r.params, "constraints": list(r.constraints),
+                       "configs": {p: config_name(r.number, p) for p in presets
+                                   if p in r.configs},
                        "metrics": r.metrics} for r in front]}
     write_atomic(out / "pareto.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
     from uuv_dash.studies.report_tune import tune_html
@@ -353,6 +361,15 @@ def add_parser(sub: Any) -> None:
     tp.add_argument("--objectives", default=",".join(DEFAULT_OBJECTIVES), metavar="METRIC,...",
                     help=f"metrics to minimise, each over the worst preset (default "
                          f"{','.join(DEFAULT_OBJECTIVES)}; vectors by their largest |element|)")
+    tp.add_argument("--scenarios", type=int, default=0, metavar="K",
+                    help="also score every trial on K perturbed copies of each preset, drawn "
+                         "once for the study (the same K for every trial)")
+    tp.add_argument("--sample", action="append", default=[], metavar="FIELD=LO:HI[:log]",
+                    help="what a scenario perturbs, as robust --sample (repeatable)")
+    tp.add_argument("--current", type=float, metavar="SPEED",
+                    help="a scenario current of this speed (m/s) in a drawn direction")
+    tp.add_argument("--aggregate", default="worst", metavar="worst|mean|cvar:ALPHA",
+                    help="an objective over the presets and scenarios (default worst)")
     tp.add_argument("--thrust-limit", default="1", metavar="X|none",
                     help="constraint max |normalised thrust| <= X (default 1; none drops it)")
     tp.add_argument("--trials", type=int, default=50, help="new trials to run (default 50)")
@@ -395,8 +412,18 @@ def spec_from_args(args: argparse.Namespace) -> TuneSpec:
     limit = None if args.thrust_limit.lower() == "none" else _positive(args.thrust_limit)
     out = Path(args.out)
     storage = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
-    spec = TuneSpec(tuple(presets), tuple(search_ranges(params, narrowed)), objectives,
-                    args.controller, args.sampler, args.seed, limit, storage, args.study)
+    try:
+        how = parse_aggregate(args.aggregate)
+    except ValueError as err:
+        raise BadInputError(str(err)) from None
+    ranges = tuple(search_ranges(params, narrowed))
+    scenarios: tuple[tuple[str, str], ...] = ()
+    if args.scenarios or args.sample or args.current is not None:
+        sample = [r for text in args.sample for r in parse_sample(text)]
+        scenarios = preset_scenarios(presets, sample, args.scenarios, args.seed, args.current,
+                                     [r.field for r in ranges])
+    spec = TuneSpec(tuple(presets), ranges, objectives, args.controller, args.sampler,
+                    args.seed, limit, storage, args.study, scenarios, how)
     for r in spec.params:  # both ends of every range must be valid configs
         for end in (r.lo, r.hi):
             value = int(end) if r.integer else end
@@ -448,7 +475,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     front = pareto_front(results)
     write_outputs(out, spec, results, front, base)
     print(f"tune {spec.study_name}: {len(results)} complete trials in the study, "
-          f"{len(front)} on the Pareto front" + (" (interrupted)" if interrupted else ""))
+          f"{len(front)} on the Pareto front" + (" (interrupted)" if interrupted else "")
+          + (f"; objectives: {spec.aggregate} of {len(spec.presets)} preset(s) and "
+             f"{len(spec.scenarios)} scenario(s)" if spec.scenarios else ""))
     if base is not None:
         print(f"  defaults   : {describe(spec, base['values'])}"
               + ("" if base["feasible"] else " (infeasible)"))
