@@ -306,6 +306,12 @@ def baseline(spec: TuneSpec, engine: Engine) -> dict[str, Any]:
             "feasible": all(c <= 0 for c in cons), "metrics": metrics}
 
 
+def saved_configs(spec: TuneSpec, r: TrialResult) -> dict[str, str]:
+    """The configs a trial leaves behind: its presets' (a scenario's is its preset's with the
+    perturbation added, which is not part of the tuned config)."""
+    return {p: r.configs[p] for p, _ in spec.presets if p in r.configs}
+
+
 def config_name(number: int, preset: str) -> str:
     return f"trial-{number:04d}-{preset}.json"
 
@@ -324,10 +330,9 @@ def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
                     *(repr(v) for v in (r.nominal if nominal else ())),
                     *(repr(r.params[n]) for n in names)])
     write_atomic(out / "pareto.csv", buf.getvalue())
-    for r in front:  # the presets' configs; a scenario's is its preset's with the perturbation
-        for preset in presets:
-            if preset in r.configs:
-                write_atomic(out / config_name(r.number, preset), r.configs[preset])
+    for r in front:
+        for preset, js in saved_configs(spec, r).items():
+            write_atomic(out / config_name(r.number, preset), js)
     doc = {"study": spec.study_name, "objectives": list(spec.objectives),
            "constraints": list(CONSTRAINTS[: len(front[0].constraints)] if front else CONSTRAINTS),
            "params": [{"field": p.field, "lo": p.lo, "hi": p.hi, "log": p.log}
@@ -337,8 +342,8 @@ def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
            "baseline": base,
            "pareto": [{"trial": r.number, "values": list(r.values), "nominal": list(r.nominal),
                        "params": r.params, "constraints": list(r.constraints),
-                       "configs": {p: config_name(r.number, p) for p in presets
-                                   if p in r.configs},
+                       "configs": {p: config_name(r.number, p)
+                                   for p in saved_configs(spec, r)},
                        "metrics": r.metrics} for r in front]}
     write_atomic(out / "pareto.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
     from uuv_dash.studies.report_tune import tune_html
@@ -479,7 +484,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     write_outputs(out, spec, results, front, base)
     if args.record:  # a recording beside each saved config (docs/recording.md)
         record_documents((out / config_name(r.number, p).replace(".json", ".mcap"), js, None)
-                         for r in front for p, js in r.configs.items() if js is not None)
+                         for r in front for p, js in saved_configs(spec, r).items())
     print(f"tune {spec.study_name}: {len(results)} complete trials in the study, "
           f"{len(front)} on the Pareto front" + (" (interrupted)" if interrupted else "")
           + (f"; objectives: {spec.aggregate} of {len(spec.presets)} preset(s) and "
@@ -488,6 +493,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"  defaults   : {describe(spec, base['values'])}"
               + ("" if base["feasible"] else " (infeasible)"))
     for r in front:
-        files = ", ".join(str(out / config_name(r.number, p)) for p in r.configs)
+        files = ", ".join(str(out / config_name(r.number, p)) for p in saved_configs(spec, r))
         print(f"  trial {r.number:>4}: {describe(spec, r.values)}; {files}")
     return EXIT_INTERRUPTED if interrupted else 0
