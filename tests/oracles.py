@@ -12,7 +12,7 @@ from uuv_dash.allocation import Thrusters, allocate_thrust
 from uuv_dash.baselines import Pid, pid_force
 from uuv_dash.jit import floats
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
-from uuv_dash.vehicle import VehicleModel
+from uuv_dash.vehicle import VehicleModel, rk4_step
 
 Array = np.ndarray
 _V = (4,)  # the vectors' shape (a scalar command or rate is broadcast to it)
@@ -96,7 +96,38 @@ def nu_dot(model: VehicleModel, eta: Array, nu: Array, tau: Array,
            current: Array | None = None, tau_d: Array | None = None) -> Array:
     """Acceleration (4,) from eq. 4 with the current as relative velocity."""
     nu_r = nu if current is None else nu - current_body(eta[3], current)
-    force = tau - model.damping(nu_r)
+    force = tau - damping(model, nu_r)
     if tau_d is not None:
         force = force + tau_d
     return force / model.m_diag
+
+
+def damping(model: VehicleModel, nu: Array) -> Array:
+    """D(nu) nu, shape (4,): the diagonal damping of eq. 4 (N, N m)."""
+    return (model.d_lin + model.d_quad * np.abs(nu)) * nu
+
+
+_NO_CURRENT = np.zeros(3)
+
+
+def plant_step(model: VehicleModel, eta: Array, nu: Array, tau: Array, dt: float,
+               current: Array | None = None, tau_d: Array | None = None) -> tuple[Array, Array]:
+    """One RK4 step of the coupled kinematics and dynamics (eqs. 3-4) with tau (4,) held over
+    ``dt`` (s), by the simulator's own ``rk4_step``; returns new (eta, nu), each (4,)."""
+    eta_next, nu_next = np.array(eta, dtype=float), np.array(nu, dtype=float)
+    rk4_step(eta_next, nu_next, floats(tau), float(dt), model.coefficients,
+             _NO_CURRENT if current is None else floats(current), current is not None,
+             np.zeros(4) if tau_d is None else floats(tau_d))
+    return eta_next, nu_next
+
+
+def jacobians(psi_d: Array, nu_d: Array, T: float) -> tuple[Array, Array]:
+    """A_k = I + T df/deta and B_k = T J(psi_d(k)) (eq. 9, corrected), shapes (n, 4, 4) for
+    psi_d (n,) and nu_d (n, 4): the per-step form the MPC's cumulative form must equal."""
+    c, s = np.cos(psi_d), np.sin(psi_d)
+    A = np.tile(np.eye(4), (len(psi_d), 1, 1))
+    A[:, 0, 3] = T * (-nu_d[:, 0] * s - nu_d[:, 1] * c)
+    A[:, 1, 3] = T * (nu_d[:, 0] * c - nu_d[:, 1] * s)
+    B = np.tile(T * np.eye(4), (len(psi_d), 1, 1))
+    B[:, 0, 0], B[:, 0, 1], B[:, 1, 0], B[:, 1, 1] = T * c, -T * s, T * s, T * c
+    return A, B

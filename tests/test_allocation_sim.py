@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from oracles import current_body
+from oracles import current_body, damping
 from support import run_cli
 
 from uuv_dash import cli
@@ -236,7 +236,7 @@ def test_current_step_shows_a_transient_and_the_estimate_converges() -> None:
     # The disturbance the current adds, as the model sees it: D(nu) nu - D(nu_r) nu_r.
     plant = VehicleModel.from_config(step_cfg.vehicle)
     current = np.array(step_cfg.disturbance.schedule[0].current)
-    d = np.array([plant.damping(r.nu) - plant.damping(r.nu - current_body(r.eta[3], current))
+    d = np.array([damping(plant, r.nu) - damping(plant, r.nu - current_body(r.eta[3], current))
                   for r in step])
     est = stack(step, "tau_est")  # converges to -d (smc.py)
     gap = np.abs(est[:, 1] + d[:, 1]) / np.abs(d[:, 1])

@@ -148,3 +148,22 @@ def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
     for name in config:  # the config package reads only itself and the registry
         assert GRAPH[name] <= config | {"uuv_dash.registry"}, name
     assert GRAPH["uuv_dash.config.fields"] == set()
+
+
+def graph_text(graph: dict[str, set[str]] = GRAPH) -> str:
+    """The graph, one line per module with what it imports of the package (prefix dropped),
+    by layer: the listing docs/architecture.md shows (``python tests/test_import_graph.py``)."""
+    order = list(FORBIDDEN)
+
+    def short(name: str) -> str:
+        return name.removeprefix("uuv_dash.") if name != "uuv_dash" else name
+
+    lines = []
+    for name in sorted(graph, key=lambda n: (order.index(layer(n)), n)):
+        deps = ", ".join(sorted(short(d) for d in graph[name]))
+        lines.append(f"{short(name):<22} {deps or '-'}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(graph_text())

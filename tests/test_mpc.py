@@ -8,11 +8,11 @@ from typing import Any
 import numpy as np
 import piqp
 import pytest
-from oracles import eta_dot
+from oracles import eta_dot, jacobians
 from scipy.optimize import Bounds, LinearConstraint, minimize
 
 from uuv_dash.config import LimitsConfig, MpcConfig, SpiralReference, WaypointsReference
-from uuv_dash.mpc import KinematicMpc, MpcResult, QpData, jacobians
+from uuv_dash.mpc import KinematicMpc, MpcResult, QpData
 from uuv_dash.reference import Reference, make_reference
 from uuv_dash.vehicle import rotation
 

@@ -8,6 +8,7 @@ import copy
 
 import numpy as np
 import pytest
+from oracles import plant_step
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
@@ -105,7 +106,7 @@ def test_six_dof_with_roll_pitch_held_and_no_coriolis_is_the_four_dof_plant() ->
     f = np.zeros(5)
     for _ in range(300):
         tau = rng.normal(0.0, [80, 80, 60, 20])
-        eta4, nu4 = four.step(eta4, nu4, tau, 0.01)
+        eta4, nu4 = plant_step(four, eta4, nu4, tau, 0.01)
         tau6 = np.array([tau[0], tau[1], tau[2], 0.0, 0.0, tau[3]])
         eta6, nu6, f = six.step(eta6, nu6, f, np.zeros(5), 0.01, tau_d=tau6)
     assert eta6[3] == 0.0 and eta6[4] == 0.0 and nu6[3] == 0.0 and nu6[4] == 0.0

@@ -33,13 +33,13 @@ from support import PATIENCE, poll
 
 from uuv_dash import config as conf
 from uuv_dash.config import CONTROLLER_NAMES, ConfigError, RunConfig, get_path
-from uuv_dash.dashboard import files as dash_files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
+from uuv_dash.presets import load_preset, preset_names
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ROOT / "presets"
-PRESET_NAMES = dash_files.list_presets(PRESETS)
-START = dash_files.load_preset(PRESETS, "spiral")
+PRESET_NAMES = preset_names(PRESETS)
+START = load_preset("spiral", PRESETS)
 
 
 def revalidates(cfg: RunConfig) -> bool:
@@ -157,7 +157,7 @@ def chaos_worker(runner: SimRunner, seed: int, n: int, tally: Tally, pace: float
                 tally.add("command queued")
             elif roll < 0.95:
                 name = rng.choice(PRESET_NAMES)
-                runner.load_config(dash_files.load_preset(PRESETS, name), preset=name)
+                runner.load_config(load_preset(name, PRESETS), preset=name)
                 tally.add("preset switch queued")
             elif roll < 0.97:
                 runner.set_comparison(rng.choice([None, None, *CONTROLLER_NAMES]))

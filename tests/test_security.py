@@ -23,6 +23,7 @@ import pickle
 import tracemalloc
 import types
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,7 @@ from uuv_dash import cli, files
 from uuv_dash import config as conf
 from uuv_dash.config import ConfigError
 from uuv_dash.dashboard import files as dash_files
+from uuv_dash.presets import load_preset, preset_names
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "uuv_dash"
@@ -238,7 +240,7 @@ def preset_tree(tmp_path: Path) -> Path:
 
 
 def test_only_regular_json_files_inside_the_folder_are_listed(preset_tree: Path) -> None:
-    assert dash_files.list_presets(preset_tree) == ["a", "b", "link-in"]
+    assert preset_names(preset_tree) == ["a", "b", "link-in"]
 
 
 @pytest.mark.parametrize("name", [
@@ -248,17 +250,42 @@ def test_only_regular_json_files_inside_the_folder_are_listed(preset_tree: Path)
 ])
 def test_preset_names_that_are_not_offered_are_refused(preset_tree: Path, name: str) -> None:
     with pytest.raises(ConfigError) as info:
-        dash_files.load_preset(preset_tree, name)
+        load_preset(name, preset_tree)
     assert "no preset called" in info.value.message
 
 
 def test_offered_presets_load(preset_tree: Path) -> None:
-    cfg = dash_files.load_preset(preset_tree, "a")
+    cfg = load_preset("a", preset_tree)
     assert cfg.name == "good" and cfg.meta.preset == "a"
 
 
 def test_the_real_presets_folder_lists_the_shipped_presets() -> None:
-    assert set(dash_files.list_presets(PRESETS)) == {p.stem for p in PRESETS.glob("*.json")}
+    assert set(preset_names(PRESETS)) == {p.stem for p in PRESETS.glob("*.json")}
+
+
+def test_the_dashboard_finds_the_shipped_presets_from_any_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Started elsewhere than the checkout, the preset dropdown still offers the shipped
+    presets (through the package, not the working directory), and choosing one loads it."""
+    from uuv_dash.dashboard.server import Dashboard
+
+    monkeypatch.chdir(tmp_path)
+    with contextlib.redirect_stdout(io.StringIO()):
+        dash = Dashboard(conf.load(str(PRESETS / "spiral.json")), preset="spiral", port=0,
+                         playing=False)
+    try:
+        offered = dash.panels.preset.options
+        assert set(offered) >= {p.stem for p in PRESETS.glob("*.json")} and "spiral" in offered
+        assert dash.panels.preset.value == "spiral"
+        loaded: list[Any] = []
+        monkeypatch.setattr(dash.runner, "load_config", lambda *a, **k: loaded.append(a))
+        dash.panels.preset.value = "polyline"
+        dash.panels._load_preset(FakeClient())
+        shipped = conf.load(str(PRESETS / "polyline.json"))
+        [(cfg, *_)] = loaded
+        assert cfg.meta.preset == "polyline" and replace(cfg, meta=shipped.meta) == shipped
+    finally:
+        dash.stop()
 
 
 class FakeClient:

@@ -11,7 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from oracles import allocate, pid_step, smc_control
+from oracles import allocate, pid_step, plant_step, smc_control
 from support import PlantFault
 
 from uuv_dash import config
@@ -227,8 +227,9 @@ def test_blow_up_sets_diverged_and_further_steps_raise(spiral_cfg: RunConfig) ->
     assert 0 < len(records) < 300  # stopped early
     assert records[-1].status == "diverged" and sim.diverged
     assert all(r.status == "ok" for r in records[:-1])
-    assert not np.all(np.isfinite(np.concatenate([records[-1].eta, records[-1].nu])))
-    with pytest.raises(DivergedError, match="not finite"):
+    # stopped at the first period beyond 1e3 m/s (``divergence``), before the state overflows
+    assert np.max(np.abs(records[-1].nu)) > 1e3 and sim.divergence.startswith("plant state")
+    with pytest.raises(DivergedError, match="plant state"):
         sim.step()
     assert sim.run() == []
     sim.reset()  # reset recovers
@@ -256,7 +257,7 @@ def test_non_finite_plant_output_is_caught(spiral_cfg: RunConfig,
 def stepwise_period(sim: Simulation, before: dict, cmd: np.ndarray) -> dict:
     """The control period ``sim`` has just run, rebuilt from ``before`` (its state then) with
     the array APIs, one inner step at a time: AdaptiveSmc.control or Pid.force,
-    Thrusters.allocate, VehicleModel.step. The noise is drawn per measurement with
+    Thrusters.allocate, the RK4 step. The noise is drawn per measurement with
     ``rng.normal(0, std)``, eta then nu, from a copy of the generator as it was; ``cmd`` is
     the period's outer command."""
     cfg, d = sim.cfg, sim.cfg.disturbance
@@ -295,7 +296,7 @@ def stepwise_period(sim: Simulation, before: dict, cmd: np.ndarray) -> dict:
         taus.append(tau)
         demands.append(alloc.norm_demand)
         saturated = cfg.thrusters.saturate and bool(np.any(np.abs(alloc.norm_demand) > 1.0))
-        eta, nu = sim.plant.step(eta, nu, alloc.tau_applied, dt, sim.current, sim.tau_d)
+        eta, nu = plant_step(sim.plant, eta, nu, alloc.tau_applied, dt, sim.current, sim.tau_d)
     demand = np.array(demands)
     peak_row = np.abs(demand).argmax(axis=0)  # the first of equal magnitudes
     return {"eta": eta, "nu": nu, "tau": np.sum(taus, axis=0) / n, "s": s,

@@ -1,4 +1,4 @@
-"""Adaptive SMC inner loop in a loop built here: AdaptiveSmc -> VehicleModel.step (RK4), dt 0.01.
+"""Adaptive SMC inner loop in a loop built here: AdaptiveSmc -> the RK4 plant step, dt 0.01.
 
 Expected behaviour is derived from the control law (smc.py docstring, docs/paper.md):
 
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from oracles import smc_control
+from oracles import damping, plant_step, smc_control
 from scipy.linalg import expm
 
 from uuv_dash.config import SmcConfig, VehicleConfig
@@ -57,7 +57,7 @@ def closed_loop(cfg: SmcConfig, model: VehicleModel, nu_c: np.ndarray, t_end: fl
             v = 0.5 * np.sum(PLANT.m_diag * out.s**2) + 0.5 * np.sum(
                 np.where(gamma > 0, (state.tau_est + d) ** 2 / gamma, 0.0))
         state = out.state
-        eta, nu = PLANT.step(eta, nu, out.tau, dt, tau_d=tau_d)
+        eta, nu = plant_step(PLANT, eta, nu, out.tau, dt, tau_d=tau_d)
         rows.append((nu_c - nu, out.s, state.tau_est, out.tau, np.array(v)))
     e, s, te, tau, v = (np.array(c) for c in zip(*rows, strict=True))
     return Trace(dt * np.arange(1, len(e) + 1), e, s, te, tau, v)
@@ -198,7 +198,7 @@ def test_mismatch_and_disturbance_leave_no_steady_state_error(mass_scale: float,
     assert np.abs(tr.e[at(tr, 12.0):]).max() < 1e-4
     assert np.abs(tr.e[-1]).max() < 1e-6
     # the estimate holds the disturbance *and* the damping-model error at nu_c
-    expected = -TAU_D - (model.damping(NU_C) - PLANT.damping(NU_C))
+    expected = -TAU_D - (damping(model, NU_C) - damping(PLANT, NU_C))
     np.testing.assert_allclose(tr.tau_est[-1], expected, rtol=1e-5, atol=1e-6)
     assert np.abs(tr.tau_est[-1] + TAU_D).max() > 1.0  # i.e. measurably not just -tau_d
 
@@ -208,7 +208,7 @@ def test_adaptation_is_what_reaches_the_sliding_surface() -> None:
     carries integral action of its own -- but s settles at tau_est_ss / K instead of 0 and
     tau_est stays 0. With Gamma > 0 the estimate takes the lumped uncertainty over and s -> 0."""
     model = VehicleModel.from_config(VCFG, 1.2, 1.2)
-    lumped = -TAU_D - (model.damping(NU_C) - PLANT.damping(NU_C))
+    lumped = -TAU_D - (damping(model, NU_C) - damping(PLANT, NU_C))
     no_adapt = SmcConfig(lam=FAST.lam, k=FAST.k, gamma=(0.0,) * 4)
     off = closed_loop(no_adapt, model, NU_C, 20.0, tau_d=TAU_D)
     on = closed_loop(FAST, model, NU_C, 20.0, tau_d=TAU_D)
@@ -244,7 +244,7 @@ def test_smc_kernel_is_the_law_of_the_docstring(feedforward: bool, saturated: bo
         e = nu_c - nu
         s = e + 2 * lam * sigma1 + lam**2 * sigma2
         ff = nu_c_dot if feedforward else 0.0
-        tau = (model.m_diag * (ff + 2 * lam * e + lam**2 * sigma1) + model.damping(nu)
+        tau = (model.m_diag * (ff + 2 * lam * e + lam**2 * sigma1) + damping(model, nu)
                + tau_est + k * s)
         held = (sigma1, sigma2, tau_est)
         advanced = (sigma1 + dt * e, sigma2 + dt * sigma1, tau_est + dt * gamma * s)

@@ -234,12 +234,12 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
     from playwright.sync_api import sync_playwright
 
     from uuv_dash import config as conf
-    from uuv_dash.dashboard.files import load_preset
     from uuv_dash.dashboard.server import Dashboard
+    from uuv_dash.presets import load_preset
 
     warmup_s = min(60.0, 0.3 * duration_s) if warmup_s is None else warmup_s
     calib_every_s = max(10.0, duration_s / 12) if calib_every_s is None else calib_every_s
-    spiral = conf.with_values(load_preset(PRESETS, "spiral"), {"sim.duration": 1e5})
+    spiral = conf.with_values(load_preset("spiral", PRESETS), {"sim.duration": 1e5})
     proc = psutil.Process()
     with contextlib.redirect_stdout(io.StringIO()):
         dash = Dashboard(spiral, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from oracles import current_body, eta_dot, nu_dot
+from oracles import current_body, damping, eta_dot, nu_dot, plant_step
 from scipy.integrate import solve_ivp
 
 from uuv_dash.config import VehicleConfig
@@ -23,7 +23,7 @@ RNG = np.random.default_rng(20240601)
 def simulate(model: VehicleModel, dt: float, t_end: float, eta: np.ndarray, nu: np.ndarray,
              tau: np.ndarray, **kw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     for _ in range(round(t_end / dt)):
-        eta, nu = model.step(eta, nu, tau, dt, **kw)
+        eta, nu = plant_step(model, eta, nu, tau, dt, **kw)
     return eta, nu
 
 
@@ -171,7 +171,7 @@ def test_step_does_not_mutate_its_inputs() -> None:
     model = VehicleModel.from_config(VehicleConfig())
     eta, nu, tau = np.array([1.0, 2, 3, 0.5]), np.array([0.1, 0.2, 0.3, 0.4]), np.ones(4)
     copies = eta.copy(), nu.copy(), tau.copy()
-    model.step(eta, nu, tau, 0.1, current=np.array([0.1, 0, 0]), tau_d=np.ones(4))
+    plant_step(model, eta, nu, tau, 0.1, current=np.array([0.1, 0, 0]), tau_d=np.ones(4))
     for a, b in zip((eta, nu, tau), copies, strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -199,8 +199,8 @@ def test_damping_is_odd_and_quadratic() -> None:
     nu = np.array([0.5, -0.4, 0.3, -2.0])
     expected = np.array([20 * 0.5 + 150 * 0.25, -(30 * 0.4 + 250 * 0.16), 40 * 0.3 + 350 * 0.09,
                          -(10 * 2.0 + 40 * 4.0)])
-    np.testing.assert_allclose(model.damping(nu), expected, rtol=1e-14)
-    np.testing.assert_allclose(model.damping(-nu), -expected, rtol=1e-14)
+    np.testing.assert_allclose(damping(model, nu), expected, rtol=1e-14)
+    np.testing.assert_allclose(damping(model, -nu), -expected, rtol=1e-14)
 
 
 def _steady_root(lin: float, quad: float, tau: float) -> float:
@@ -280,11 +280,11 @@ def test_force_disturbance_adds_to_tau() -> None:
     np.testing.assert_allclose(nu_dot(model, eta, nu, tau, tau_d=tau_d),
                                nu_dot(model, eta, nu, tau + tau_d), rtol=1e-15)
     np.testing.assert_allclose(nu_dot(model, eta, nu, tau),
-                               (tau - model.damping(nu)) / model.m_diag, rtol=1e-15)
+                               (tau - damping(model, nu)) / model.m_diag, rtol=1e-15)
 
 
 # ---------------------------------------------------------------------------------------------
-# The compiled RK4 kernel (what VehicleModel.step and the simulator's period kernel run)
+# The compiled RK4 kernel (what oracles.plant_step and the simulator's period kernel run)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -325,7 +325,7 @@ def test_rk4_kernel_is_the_classical_rk4_of_eqs_3_and_4(with_current: bool) -> N
         tau, dt = rng.uniform(-300, 300, 4), rng.uniform(1e-3, 0.1)
         current = rng.uniform(-0.5, 0.5, 3) if with_current else None
         tau_d = rng.uniform(-20, 20, 4) if with_current else None
-        got = model.step(eta, nu, tau, dt, current=current, tau_d=tau_d)
+        got = plant_step(model, eta, nu, tau, dt, current=current, tau_d=tau_d)
         want = _numpy_rk4(model, eta, nu, tau, dt, zero3 if current is None else current,
                           zero4 if tau_d is None else tau_d)
         for g, w in zip(got, want, strict=True):
@@ -352,11 +352,11 @@ def test_rk4_kernel_propagates_non_finite_values_without_raising() -> None:
     (Python's math.cos would raise) and NaN flows on, nothing raises."""
     model = VehicleModel.from_config(VehicleConfig())
     nu, tau = np.array([0.1, 0.2, 0.0, 0.1]), np.ones(4)
-    eta, nu_next = model.step(np.array([0.0, 0.0, 0.0, np.inf]), nu, tau, 0.01,
+    eta, nu_next = plant_step(model, np.array([0.0, 0.0, 0.0, np.inf]), nu, tau, 0.01,
                               current=np.array([0.1, 0.0, 0.0]))
     assert np.isnan(eta[:2]).all() and not np.isfinite(eta[3])
     assert np.isnan(nu_next[:2]).all()  # through the relative velocity J(psi)^T V_c
-    eta, nu_next = model.step(np.zeros(4), np.array([np.nan, 0.0, 0.0, 0.0]), tau, 0.01)
+    eta, nu_next = plant_step(model, np.zeros(4), np.array([np.nan, 0.0, 0.0, 0.0]), tau, 0.01)
     assert np.isnan(eta[:2]).all() and np.isnan(nu_next[0])
-    _, nu_next = model.step(np.zeros(4), np.zeros(4), np.array([np.inf, 0, 0, 0]), 0.01)
+    _, nu_next = plant_step(model, np.zeros(4), np.zeros(4), np.array([np.inf, 0, 0, 0]), 0.01)
     assert not np.isfinite(nu_next[0]) and np.isfinite(nu_next[1:]).all()

@@ -2,7 +2,8 @@
 (the dashboard).
 
 Exit codes: 0 success, 2 bad input (unreadable file, bad ``--set``, invalid config: one line
-naming the field, no traceback), 3 the simulation diverged (non-finite plant state).
+naming the field, no traceback), 3 the simulation diverged (``divergence``: the plant state is
+not finite or blew up).
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.csv:
         write_atomic(args.csv, records_csv(records))
     if sim.diverged:
-        print(f"error: the simulation diverged at t = {sim.t:.2f} s (non-finite plant state)",
+        print(f"error: the simulation diverged at t = {sim.t:.2f} s ({sim.divergence})",
               file=sys.stderr)
         return EXIT_DIVERGED
     return 0

@@ -80,18 +80,6 @@ def _frozen(a: Array) -> Array:
     return a
 
 
-def jacobians(psi_d: Array, nu_d: Array, T: float) -> tuple[Array, Array]:
-    """A_k = I + T df/deta and B_k = T J(psi_d(k)) (eq. 9, corrected), shapes (n, 4, 4) for
-    psi_d (n,) and nu_d (n, 4). The reference for tests; ``step`` uses the cumulative form."""
-    c, s = np.cos(psi_d), np.sin(psi_d)
-    A = np.tile(np.eye(4), (len(psi_d), 1, 1))
-    A[:, 0, 3] = T * (-nu_d[:, 0] * s - nu_d[:, 1] * c)
-    A[:, 1, 3] = T * (nu_d[:, 0] * c - nu_d[:, 1] * s)
-    B = np.tile(T * np.eye(4), (len(psi_d), 1, 1))
-    B[:, 0, 0], B[:, 0, 1], B[:, 1, 0], B[:, 1, 1] = T * c, -T * s, T * s, T * c
-    return A, B
-
-
 @kernel
 def _layout(N: int, n: int) -> tuple[int, int, int, int, int, int, int]:
     """Offsets in the controller's flat buffers, for Np = N and n = 4 Nc variables.

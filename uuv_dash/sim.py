@@ -20,7 +20,6 @@ Measurement noise (seeded) corrupts what the controllers see, never the plant's 
 from __future__ import annotations
 
 import bisect
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,6 +31,7 @@ from uuv_dash.baselines import Pid, pid_force, pose_error
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import N_THRUSTERS, RunConfig, for_controller
 from uuv_dash.controllers import OuterController, OuterResult
+from uuv_dash.divergence import divergence
 from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, prune_stale_caches
 from uuv_dash.period import (
@@ -51,7 +51,7 @@ Array = np.ndarray
 
 
 class DivergedError(RuntimeError):
-    """The plant state became non-finite; the run cannot go on (reset recovers)."""
+    """The plant state diverged (``divergence``); the run cannot go on (reset recovers)."""
 
 
 @dataclass(frozen=True)
@@ -202,6 +202,8 @@ class Simulation:
         self._saturated = False
         self.rng = np.random.default_rng(self.cfg.sim.seed)
         self.diverged = False
+        self.divergence = ""
+        """Why the run diverged (``divergence.divergence``; "" while it has not)."""
         if self.pid is not None:
             self.pid.reset()
         if self.outer is not None:
@@ -238,7 +240,7 @@ class Simulation:
     def step(self) -> StepRecord:
         """Advance one control period and return its record."""
         if self.diverged:
-            raise DivergedError(f"plant state is not finite at t = {self.t:.3f} s; reset")
+            raise DivergedError(f"{self.divergence} at t = {self.t:.3f} s; reset")
         # A blow-up is reported through the record's status, not as numpy warnings on stderr.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             return self._step()
@@ -276,7 +278,8 @@ class Simulation:
 
         self.k += 1
         self.t = self._t0 + self.k * (n_inner * dt)
-        if not all(map(math.isfinite, eta.tolist() + nu.tolist())):
+        self.divergence = divergence(eta, nu)  # the one rule (not finite, or blown up)
+        if self.divergence:
             self.diverged = True
             status = "diverged"
         else:

@@ -3,8 +3,8 @@
 State: eta = [x, y, z, psi] (earth frame, m and rad), nu = [u, v, w, r] (body frame, m/s and
 rad/s), tau = [X, Y, Z, N] (N and N m). The functions on arrays are pure. The integrator is
 the compiled ``rk4_step`` (``uuv_dash.jit``), which advances the state arrays it is given in
-place: the simulator's period kernel calls it at every inner step, and ``VehicleModel.step``
-wraps it with new arrays.
+place: the simulator's period kernel calls it at every inner step (the tests' array form is
+``plant_step`` in ``tests/oracles.py``).
 
 Dynamics (Fossen's notation, no Coriolis, neutral buoyancy)::
 
@@ -24,7 +24,7 @@ from math import cos, pi, sin
 import numpy as np
 
 from uuv_dash.config import VehicleConfig
-from uuv_dash.jit import floats, kernel
+from uuv_dash.jit import kernel
 
 Array = np.ndarray
 
@@ -67,28 +67,10 @@ class VehicleModel:
         return cls(m, np.asarray(cfg.linear_damping) * damping_scale,
                    np.asarray(cfg.quadratic_damping) * damping_scale)
 
-    def damping(self, nu: Array) -> Array:
-        """D(nu) nu, shape (4,)."""
-        return (self.d_lin + self.d_quad * np.abs(nu)) * nu
-
     @cached_property
     def coefficients(self) -> Array:
         """(3, 4): rows M, D_lin, D_quad (the diagonals), as the kernels take them."""
         return np.array([self.m_diag, self.d_lin, self.d_quad], dtype=float)
-
-    def step(self, eta: Array, nu: Array, tau: Array, dt: float, current: Array | None = None,
-             tau_d: Array | None = None) -> tuple[Array, Array]:
-        """One RK4 step of the coupled kinematics and dynamics with tau held over ``dt``
-        (:func:`rk4_step`); returns new (eta, nu), each (4,)."""
-        eta_next, nu_next = np.array(eta, dtype=float), np.array(nu, dtype=float)
-        rk4_step(eta_next, nu_next, floats(tau), float(dt), self.coefficients,
-                 _NO_CURRENT if current is None else floats(current), current is not None,
-                 _ZEROS if tau_d is None else floats(tau_d))
-        return eta_next, nu_next
-
-
-_NO_CURRENT = np.zeros(3)
-_ZEROS = np.zeros(4)
 
 
 @kernel

@@ -24,7 +24,7 @@ import pytest
 from support import PATIENCE, holds, poll
 
 from uuv_dash import config
-from uuv_dash.dashboard.files import load_preset
+from uuv_dash.presets import load_preset
 
 CHROMIUM = Path("/usr/bin/chromium")
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,7 +57,7 @@ def dash() -> Iterator[Any]:
     from uuv_dash.dashboard.server import Dashboard
 
     # Long enough not to reach the end (and pause) while a slow software-rendered page works.
-    cfg = config.with_values(load_preset(PRESETS, "spiral"), {"sim.duration": 600.0})
+    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
     # A 10 Hz scene: headless Chromium renders WebGL in software, and 30 frames/s of it starve
     # the page (every Playwright action then waits); what is tested does not depend on it.
     d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
@@ -132,7 +132,7 @@ def test_switching_preset_resets_to_it(page: Any, dash: Any) -> None:
     poll("some progress", lambda: dash.runner.snapshot().t > 0.5)
     run_id = dash.runner.snapshot().run_id
     choose(page, "Preset", "polyline")
-    expected = load_preset(PRESETS, "polyline")
+    expected = load_preset("polyline", PRESETS)
     snap = poll("the polyline preset", lambda: (s := dash.runner.snapshot()).preset == "polyline"
                 and s.run_id > run_id and s)
     # Restarted from the preset's initial state (the trail holds the whole run so far; how far

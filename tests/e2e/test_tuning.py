@@ -18,7 +18,7 @@ from test_browser import CHROMIUM, PRESETS, VIEWPORT, control_id
 
 from uuv_dash import config
 from uuv_dash.config import to_dict
-from uuv_dash.dashboard.files import load_preset
+from uuv_dash.presets import load_preset
 
 pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
 pytestmark = [
@@ -47,7 +47,7 @@ PLOT_JS = """(title) => {
 def dash() -> Iterator[Any]:
     from uuv_dash.dashboard.server import Dashboard
 
-    cfg = load_preset(PRESETS, "spiral")  # the paper's 30 s run: what the preview covers
+    cfg = load_preset("spiral", PRESETS)  # the paper's 30 s run: what the preview covers
     d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
                   scene_hz=10.0)
     d.start()

@@ -14,20 +14,20 @@ from pathlib import Path
 
 from uuv_dash import config
 from uuv_dash.dashboard.server import Dashboard
-from uuv_dash.presets import PRESET_DIR, preset_path
+from uuv_dash.presets import PRESET_DIR, load_preset, preset_path
 
 DEFAULT_PRESET = "spiral"
 
 
 def run(args: argparse.Namespace) -> int:
     """Serve until interrupted; 2 (one line on stderr) for a bad preset."""
+    name = args.preset or DEFAULT_PRESET
     try:
-        path = preset_path(args.preset or DEFAULT_PRESET)
-        cfg = config.load(str(path))
+        cfg = load_preset(name)
     except config.ConfigError as err:
-        print(f"error: {args.preset or DEFAULT_PRESET}: {err}", file=sys.stderr)
+        print(f"error: {name}: {err}", file=sys.stderr)
         return 2
-    preset = cfg.meta.preset or path.stem
+    preset = cfg.meta.preset or preset_path(name).stem
     # The page is served at once; the simulation thread compiles (or loads) the kernels before
     # its first step, and the status says so meanwhile.
     print("preparing the numeric kernels: about 30 s once after an install, then cached",

@@ -1,7 +1,7 @@
-"""Presets folder access and config export/import for the dashboard.
+"""Config export and import for the dashboard (its presets: ``uuv_dash.presets``, which offers
+only the ``*.json`` files directly inside the folder and loads a name only if it is one of
+those).
 
-Presets: only ``*.json`` files directly inside the presets folder are offered, and a name is
-loaded only if it is one of those (no path from a browser ever reaches ``open``).
 Export: the whole config as JSON with ``meta`` filled (preset, time, library versions), which
 ``config.loads`` and ``python -m uuv_dash run FILE`` accept; ``meta`` does not affect a run.
 """
@@ -11,32 +11,12 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 from importlib import metadata
-from pathlib import Path
 
 from uuv_dash import config
 from uuv_dash.config import ConfigError, MetaConfig, RunConfig
 
 MAX_UPLOAD_BYTES = 1_000_000
 VERSIONED = ("uuv_dash", "numpy", "scipy", "piqp", "viser", "plotly")
-
-
-def list_presets(folder: Path) -> list[str]:
-    """Names (file stems) of the regular ``*.json`` files directly in ``folder``, sorted."""
-    if not folder.is_dir():
-        return []
-    root = folder.resolve()
-    return sorted(p.stem for p in folder.glob("*.json")
-                  if p.is_file() and p.resolve().parent == root)
-
-
-def load_preset(folder: Path, name: str) -> RunConfig:
-    """The preset called ``name``; raises ConfigError if it is not offered or is invalid."""
-    if name not in list_presets(folder):
-        raise ConfigError("", f"no preset called {name!r} in {folder}")
-    cfg = config.load(str(folder / f"{name}.json"))
-    if not cfg.meta.preset:
-        cfg = dataclasses.replace(cfg, meta=dataclasses.replace(cfg.meta, preset=name))
-    return cfg
 
 
 def versions() -> tuple[tuple[str, str], ...]:

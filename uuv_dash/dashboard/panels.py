@@ -33,6 +33,7 @@ from uuv_dash.config import CONTROLLER_NAMES, N_THRUSTERS, ConfigError, RunConfi
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
 from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, pair, slider
+from uuv_dash.presets import load_preset, preset_names
 
 DOF_LABELS = ("u", "v", "w", "r")
 POSE_LABELS = ("x", "y", "z", "psi")
@@ -126,7 +127,7 @@ class Panels:
         self.loop.on_update(self._on_loop)
 
     def _build_scenario(self, gui: viser.GuiApi, cfg: RunConfig, snap: Snapshot) -> None:
-        names = files.list_presets(self.presets_dir)
+        names = preset_names(self.presets_dir)
         options = (*names, UPLOADED)
         self.preset = gui.add_dropdown("Preset", options,
                                        initial_value=snap.preset if snap.preset in names
@@ -253,7 +254,7 @@ class Panels:
                 self._reverts.add("preset")
             return
         try:
-            cfg = files.load_preset(self.presets_dir, self.preset.value)
+            cfg = load_preset(self.preset.value, self.presets_dir)
         except ConfigError as err:
             notify(client, "Preset not loaded", str(err), "error")
             with self._lock:

@@ -387,11 +387,6 @@ def force_frame(snap: Snapshot) -> Frame:
     return Frame(traces)
 
 
-def fill_force(fig: go.Figure, snap: Snapshot) -> go.Figure:
-    """Write ``snap`` into a figure from :func:`new_force`."""
-    return fill(fig, force_frame(snap))
-
-
 # --- convenience -------------------------------------------------------------------------------
 
 PLOTS: dict[str, tuple[Callable[[], go.Figure], Callable[[Snapshot], Frame]]] = {

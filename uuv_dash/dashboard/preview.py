@@ -28,7 +28,6 @@ import numpy as np
 
 from uuv_dash.config import RunConfig
 from uuv_dash.dashboard.history import RunHistory, RunView
-from uuv_dash.dashboard.runner import implausible
 from uuv_dash.metrics import json_safe, metrics
 from uuv_dash.sim import Simulation, StepRecord
 
@@ -65,9 +64,10 @@ def whole_run(cfg: RunConfig, controller: str | None = None,
               cancelled: Callable[[], bool] = lambda: False) -> tuple[RunView, dict[str, Any]]:
     """Simulate ``cfg`` from its initial state to its duration; (the run's view, its metrics).
 
-    Stops early (with the records so far) where the live run would halt: a non-finite or
-    blown-up state. Raises :class:`SupersededError` once ``cancelled()`` is true (checked every
-    control period). The one place a preview is computed: a batch engine can replace it.
+    Stops early (with the records so far) where the live run would halt: where the simulator
+    finds the state diverged (``divergence``). Raises :class:`SupersededError` once
+    ``cancelled()`` is true (checked every control period). The one place a preview is
+    computed: a batch engine can replace it.
     """
     sim = Simulation(cfg, controller)
     n = max(1, int(np.ceil(cfg.sim.duration / cfg.mpc.sample_time - 1e-9)))
@@ -80,10 +80,8 @@ def whole_run(cfg: RunConfig, controller: str | None = None,
         rec = sim.step()
         records.append(rec)
         history.add(rec, cfg, sim.failures)
-        problem = implausible(rec)  # the live run's own test of a blow-up
-        if problem:
-            history.halted = f"{problem} at t = {rec.t:.2f} s"
-            break
+        if sim.divergence:  # the core's one rule, as in the live run
+            history.halted = f"{sim.divergence} at t = {rec.t:.2f} s"
     return history.view(), json_safe(metrics(records, cfg, sim.controller))
 
 

@@ -9,13 +9,14 @@ Threads and ownership:
   config never becomes invalid) and the command methods (:meth:`play`, :meth:`pause`, ...),
   which only queue a typed command. The thread applies both at a step boundary.
 * The thread publishes an immutable :class:`Snapshot`; readers take it with :meth:`snapshot`.
-  It never touches the GUI, so it can never fire a widget callback.
+  It never touches the GUI, so it can never fire a widget callback. (``Snapshot``, ``Notice``
+  and the commands are in ``messages``; ``Snapshot`` and ``Notice`` are importable from here.)
 
 Behaviour at the end of a run: with ``loop`` on (the dashboard's default) the runner replays
 the scenario from t = 0, so the vehicle never sits still while the user tunes; with it off it
 pauses when the simulation reaches ``sim.duration`` (a notice says so), and *Play* restarts
-from t = 0. A non-finite plant state or an exception in a step pauses the run with a notice;
-*Reset* recovers.
+from t = 0. A diverged plant state (``divergence``) or an exception in a step pauses the run
+with a notice; *Reset* recovers.
 """
 
 from __future__ import annotations
@@ -27,136 +28,24 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import CONTROLLER_NAMES, RunConfig, with_values
-from uuv_dash.dashboard.history import RunHistory, RunView
-from uuv_dash.sim import Simulation, StepRecord
+from uuv_dash.dashboard import messages as msg
+from uuv_dash.dashboard.history import RunHistory
+from uuv_dash.dashboard.messages import Notice, Snapshot
+from uuv_dash.sim import Simulation
 
 Array = np.ndarray
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0)
 """Allowed real-time multipliers; ``None`` means as fast as possible."""
 
 
-@dataclass(frozen=True)
-class Notice:
-    """A message for every watching browser (the render loop turns it into a notification)."""
-
-    title: str
-    body: str
-    level: str = "info"
-    """``info``, ``warning`` or ``error``."""
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """Everything the render loop draws, published by the simulation thread; never mutated."""
-
-    seq: int
-    """Increases with every publish; equal seq means nothing changed."""
-    run_id: int
-    """Increases on every reset or config load (the scene clears its trails)."""
-    cfg: RunConfig
-    """The config the main run is running with."""
-    cfg_version: int
-    """Increases whenever the running config changes."""
-    preset: str
-    t: float
-    """Simulation time, s."""
-    playing: bool
-    done: bool
-    speed: float | None
-    """Real-time multiplier, None for as fast as possible."""
-    rtf: float
-    """Achieved real-time factor over the last ~2 s of wall time (0 when paused)."""
-    main: RunView
-    ghost: RunView | None
-    reference_path: Array
-    """(n, 3) the whole reference path, sampled evenly from 0 to the duration (earth frame, m)."""
-    halted: str
-    """Why the main run stopped ("" while healthy)."""
-    last_rtf: float = float("nan")
-    """The achieved real-time factor when the run last played (NaN if it never has)."""
-    loop: bool = False
-    """Replay from t = 0 at the end of the run."""
-    compiling: bool = False
-    """The numeric kernels are being compiled (or loaded) before the first step."""
-
-    @property
-    def control_period(self) -> float:
-        """The outer-loop period T, s."""
-        return self.cfg.mpc.sample_time
-
-
-# --- commands: queued by any thread, applied by the simulation thread at a step boundary -------
-
-
-@dataclass(frozen=True)
-class _Play:
-    pass
-
-
-@dataclass(frozen=True)
-class _Pause:
-    pass
-
-
-@dataclass(frozen=True)
-class _Step:
-    n: int = 1
-
-
-@dataclass(frozen=True)
-class _Reset:
-    pass
-
-
-@dataclass(frozen=True)
-class _Speed:
-    speed: float | None
-
-
-@dataclass(frozen=True)
-class _Load:
-    cfg: RunConfig
-    preset: str
-
-
-@dataclass(frozen=True)
-class _Compare:
-    controller: str | None
-
-
-@dataclass(frozen=True)
-class _Loop:
-    on: bool
-
-
-Command = _Play | _Pause | _Step | _Reset | _Speed | _Load | _Compare | _Loop
-
-
 MAX_STEP = 1000
 """Largest single-step burst: 100 s of simulation, a fraction of a second of compute."""
-MAX_DISTANCE = 1e5
-"""m: a pose farther than this from the origin is treated as a blown-up run."""
-MAX_SPEED = 1e3
-"""m/s or rad/s: likewise for a velocity (an unstable gain can grow the state without overflow)."""
-
-
-def implausible(rec: StepRecord) -> str:
-    """Why a step's plant state cannot be trusted ("" if it can)."""
-    if rec.status == "diverged" or not (np.all(np.isfinite(rec.eta))
-                                         and np.all(np.isfinite(rec.nu))):
-        return "plant state is not finite"
-    if np.max(np.abs(rec.eta[:3])) > MAX_DISTANCE or np.max(np.abs(rec.nu)) > MAX_SPEED:
-        return "plant state blew up (beyond 1e5 m or 1e3 m/s)"
-    return ""
-
-
 REFERENCE_POINTS_MIN, REFERENCE_POINTS_MAX = 200, 4000
 """Bounds of :func:`reference_points` (the scene's reference buffer holds the maximum)."""
 
@@ -192,7 +81,7 @@ class SimRunner:
         self._check_comparison(comparison)
         self._window, self._trail_len = window, trail
         self._publish_period = 1.0 / publish_hz
-        self._commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self._commands: queue.SimpleQueue[msg.Command] = queue.SimpleQueue()
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._lock = threading.Lock()  # guards _running, _pending, _snapshot, _notices
@@ -266,38 +155,38 @@ class SimRunner:
         return new
 
     def play(self) -> None:
-        self._send(_Play())
+        self._send(msg.Play())
 
     def pause(self) -> None:
-        self._send(_Pause())
+        self._send(msg.Pause())
 
     def step(self, n: int = 1) -> None:
         """Pause, then advance ``n`` control periods (1..MAX_STEP, so the loop stays responsive)."""
         if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_STEP:
             raise ValueError(f"n must be an integer in 1..{MAX_STEP}, got {n!r}")
-        self._send(_Step(n))
+        self._send(msg.Step(n))
 
     def reset(self) -> None:
         """Back to the config's initial state at t = 0 (the play state is kept)."""
-        self._send(_Reset())
+        self._send(msg.Reset())
 
     def set_speed(self, speed: float | None) -> None:
         """Real-time multiplier from :data:`SPEEDS`, or None for as fast as possible."""
         self._check_speed(speed)
-        self._send(_Speed(speed))
+        self._send(msg.Speed(speed))
 
     def load_config(self, cfg: RunConfig, preset: str = "") -> None:
         """Replace the whole config (a preset or an upload) and restart from t = 0."""
-        self._send(_Load(cfg, preset))
+        self._send(msg.Load(cfg, preset))
 
     def set_loop(self, on: bool) -> None:
         """Replay from t = 0 at the end of the run (True) or pause there (False)."""
-        self._send(_Loop(bool(on)))
+        self._send(msg.Loop(bool(on)))
 
     def set_comparison(self, controller: str | None) -> None:
         """Run ``controller`` (a baseline) beside the main run, or None; restarts both at t = 0."""
         self._check_comparison(controller)
-        self._send(_Compare(controller))
+        self._send(msg.Compare(controller))
 
     def drain_notices(self) -> list[Notice]:
         """Notices since the last call, oldest first."""
@@ -308,7 +197,7 @@ class SimRunner:
 
     # --- simulation thread -----------------------------------------------------------------
 
-    def _send(self, cmd: Command) -> None:
+    def _send(self, cmd: msg.Command) -> None:
         self._commands.put(cmd)
         self._wake.set()
 
@@ -384,8 +273,8 @@ class SimRunner:
             self._ref_path = self._reference_path(new)
         return True
 
-    def _apply(self, cmd: Command) -> None:
-        if isinstance(cmd, _Play):
+    def _apply(self, cmd: msg.Command) -> None:
+        if isinstance(cmd, msg.Play):
             if self._halted:
                 self._notify("Cannot play", self._halted + ". Press Reset first.", "warning")
                 return
@@ -393,29 +282,29 @@ class SimRunner:
                 self._reset()
             self._playing = True
             self._reanchor()
-        elif isinstance(cmd, _Pause):
+        elif isinstance(cmd, msg.Pause):
             self._playing = False
-        elif isinstance(cmd, _Step):
+        elif isinstance(cmd, msg.Step):
             self._playing = False
             for _ in range(cmd.n):
                 if self._sim.done or self._halted or self._stop.is_set():
                     break
                 self._step_once()
-        elif isinstance(cmd, _Reset):
+        elif isinstance(cmd, msg.Reset):
             self._reset()
-        elif isinstance(cmd, _Speed):
+        elif isinstance(cmd, msg.Speed):
             self._speed = cmd.speed
             self._reanchor()
-        elif isinstance(cmd, _Load):
+        elif isinstance(cmd, msg.Load):
             with self._lock:
                 self._pending = None  # edits made against the old config no longer apply
                 self._running = cmd.cfg
             self._preset = cmd.preset
             self._cfg_version += 1
             self._build(cmd.cfg)
-        elif isinstance(cmd, _Loop):
+        elif isinstance(cmd, msg.Loop):
             self._loop_on = cmd.on
-        elif isinstance(cmd, _Compare):
+        elif isinstance(cmd, msg.Compare):
             self._comparison = cmd.controller
             self._build(self._running)
             if cmd.controller:
@@ -461,9 +350,8 @@ class SimRunner:
             traceback.print_exc(file=sys.stderr)
             return
         self._history.add(rec, self._running, self._sim.failures - self._fail0[0])
-        problem = implausible(rec)
-        if problem:
-            self._halt(f"{problem} at t = {rec.t:.2f} s")
+        if self._sim.divergence:  # the core's one rule, as in every other run
+            self._halt(f"{self._sim.divergence} at t = {rec.t:.2f} s")
         self._step_ghost()
         self._rtf_samples.append((time.perf_counter(), self._sim.t))
         if self._sim.done and self._playing and self._loop_on and not self._halted:
@@ -483,9 +371,8 @@ class SimRunner:
         try:
             rec = ghost.step()
             history.add(rec, self._running, ghost.failures - self._fail0[1])
-            problem = implausible(rec)
-            if problem:
-                history.halted = f"{problem} at t = {rec.t:.2f} s"
+            if ghost.divergence:
+                history.halted = f"{ghost.divergence} at t = {rec.t:.2f} s"
         except Exception as err:
             history.halted = str(err)
         if history.halted:

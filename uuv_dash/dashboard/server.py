@@ -35,6 +35,7 @@ from uuv_dash.dashboard.tuning import (
     objective_functions,
     optuna_tuner,
 )
+from uuv_dash.presets import PRESET_DIR
 from uuv_dash.studies.space import DEFAULT_GROUPS
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
@@ -52,7 +53,8 @@ class Dashboard:
 
     Args:
         cfg: Initial config; ``preset`` names the preset it came from.
-        presets_dir: Folder whose ``*.json`` files the preset dropdown offers.
+        presets_dir: Folder whose ``*.json`` files the preset dropdown offers (default: the
+            shipped presets, found through the package, whatever the working directory).
         host, port: Where to listen (port 0: any free port, see :attr:`port`).
         comparison: Start with this baseline running beside the main controller.
         speed, playing: Initial pacing (see :class:`SimRunner`).
@@ -65,7 +67,7 @@ class Dashboard:
             process pool).
     """
 
-    def __init__(self, cfg: RunConfig, *, preset: str = "", presets_dir: Path = Path("presets"),
+    def __init__(self, cfg: RunConfig, *, preset: str = "", presets_dir: Path = PRESET_DIR,
                  host: str = "127.0.0.1", port: int = 8080, comparison: str | None = None,
                  speed: float | None = 1.0, playing: bool = True, scene_hz: float = 30.0,
                  plot_hz: float = 5.0, plot_path: str = "stream", loop: bool = True,

@@ -41,14 +41,15 @@ OBJECTIVE = (f"mean over the fitted entries of r^2 + {SIGN_PENALTY:g} [wrong sig
 def evaluate_all(jobs: Sequence[tuple[str, str]], engine: Engine | None
                  ) -> list[dict[str, Any] | None]:
     """The metrics of every (config_json, controller) job, in order (None for a run that
-    failed): ``batch.evaluate`` on ``engine``'s workers, or here if there is none."""
+    failed or diverged: it has no table and fails the claims): ``batch.evaluate`` on
+    ``engine``'s workers, or here if there is none."""
     if engine is None or not jobs:
         results = [evaluate(c, k) for c, k in jobs]
     else:
         results = [{}] * len(jobs)
         for i, r in engine.imap([Job(c, k) for c, k in jobs]):
             results[i] = r
-    return [_plain_floats(r["metrics"]) for r in results]
+    return [_plain_floats(r["metrics"]) if r["status"] == "ok" else None for r in results]
 
 
 def _plain_floats(m: dict[str, Any] | None) -> dict[str, Any] | None:

@@ -93,7 +93,8 @@ def evaluate(config_json: str, controller: str | None = None) -> dict[str, Any]:
     """Simulate one config; never raises.
 
     Returns ``{"status", "error", "metrics", "timing", "wall_s"}``: ``status`` is ``"ok"``,
-    ``"diverged"`` (non-finite plant state; the metrics describe the run up to there) or
+    ``"diverged"`` (the simulator's ``divergence`` verdict; the metrics describe the run up to
+    there) or
     ``"error"`` (the config was refused or the run raised; ``error`` says why, ``metrics`` is
     None); ``metrics`` is ``uuv_dash.metrics.metrics`` with non-finite floats as None and
     without the ``TIMING_KEYS``, which are in ``timing``; ``wall_s`` is the run's wall time.

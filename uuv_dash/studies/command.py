@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.presets import preset_names, preset_path
+from uuv_dash.presets import load_preset, preset_names, preset_path
 from uuv_dash.studies.batch import ENGINES, Engine, make_engine
 
 EXIT_FAILED = 1
@@ -50,7 +50,7 @@ def load_base(preset: str, assignments: Sequence[str] = (), controller: str | No
     """A preset with ``--set`` assignments and a controller override applied."""
     name, path = resolve_preset(preset)
     try:
-        cfg = cfgmod.load(str(path))
+        cfg = load_preset(str(path))
         values: dict[str, Any] = dict(cfgmod.parse_assignment(a) for a in assignments)
         if controller is not None:
             values["controller"] = controller
