@@ -117,7 +117,8 @@ def cmd_dash(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__,
+                                     allow_abbrev=False)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate one config and print its metrics")
     run.add_argument("preset", help="a shipped preset's name (spiral, polyline, ...) or a config "
@@ -162,11 +163,17 @@ def build_parser() -> argparse.ArgumentParser:
     dash.set_defaults(func=cmd_dash)
     # their options and commands live in their modules
     from uuv_dash.paper import calibrate
-    from uuv_dash.studies import sweep, tune
+    from uuv_dash.studies import robust, sweep, tune
 
     sweep.add_parser(sub)
     tune.add_parser(sub)
+    robust.add_parser(sub)
     calibrate.add_parser(sub)
+    # No abbreviated options: a prefix read as another option (``tune --samp`` taken for
+    # ``--sampler``) runs something other than what was asked.
+    parser.allow_abbrev = False
+    for command in sub.choices.values():
+        command.allow_abbrev = False
     return parser
 
 

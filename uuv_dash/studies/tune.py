@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
 from uuv_dash.files import write_atomic
+from uuv_dash.recording.runs import record_documents
 from uuv_dash.studies.batch import Engine, Job, ctrl_c
 from uuv_dash.studies.command import (
     EXIT_INTERRUPTED,
@@ -45,6 +46,7 @@ from uuv_dash.studies.command import (
     engine_from_args,
     load_base,
 )
+from uuv_dash.studies.scenarios import parse_sample, preset_scenarios
 from uuv_dash.studies.space import parse_range, search_ranges, suggest
 from uuv_dash.studies.trials import (
     CONSTRAINTS,
@@ -52,9 +54,9 @@ from uuv_dash.studies.trials import (
     OBJECTIVE_METRICS,
     TrialResult,
     TuneSpec,
-    constraint_values,
-    objective,
     pareto_front,
+    parse_aggregate,
+    score,
 )
 
 if TYPE_CHECKING:
@@ -120,7 +122,7 @@ def _start_values(spec: TuneSpec) -> dict[str, Any] | None:
 def trial_configs(spec: TuneSpec, params: dict[str, Any]) -> dict[str, str | None]:
     """Preset name -> the trial's config JSON (None if the schema refuses the values)."""
     out: dict[str, str | None] = {}
-    for name, base in spec.presets:
+    for name, base in spec.runs:
         try:
             out[name] = cfgmod.dumps(cfgmod.with_values(cfgmod.loads(base), params))
         except cfgmod.ConfigError:
@@ -139,17 +141,17 @@ def _finish(study: optuna.Study, trial: optuna.Trial, spec: TuneSpec, params: di
             configs: dict[str, str | None], results: dict[str, dict[str, Any]]) -> TrialResult:
     metrics = {p: results[p]["metrics"] if p in results else None for p in configs}
     statuses = {p: results[p]["status"] if p in results else "error" for p in configs}
-    values = tuple(max(objective(o, metrics[p]) for p in configs) for o in spec.objectives)
-    per_preset = [constraint_values(metrics[p], spec.thrust_limit) for p in configs]
-    cons = tuple(max(col) for col in zip(*per_preset, strict=True))
+    values, nominal, cons = score(spec, metrics)
     # Optuna 5's way (constraints_func is deprecated): the samplers and best_trials read them.
     for name, value in zip(CONSTRAINTS, cons, strict=False):
         trial.set_constraint(name, value)
     trial.set_user_attr("statuses", statuses)
     trial.set_user_attr("metrics", metrics)
+    trial.set_user_attr("nominal", list(nominal))
     study.tell(trial, list(values))
     return TrialResult(trial.number, params, values, cons, all(c <= 0 for c in cons),
-                       {p: c for p, c in configs.items() if c is not None}, metrics, statuses)
+                       {p: c for p, c in configs.items() if c is not None}, metrics, statuses,
+                       nominal)
 
 
 def run_study(spec: TuneSpec, engine: Engine, trials: int,
@@ -275,7 +277,8 @@ def result_of(spec: TuneSpec, ft: optuna.trial.FrozenTrial) -> TrialResult:
     return TrialResult(ft.number, dict(ft.params), tuple(ft.values), cons,
                        bool(cons) and all(c <= 0 for c in cons),
                        {p: c for p, c in configs.items() if c is not None},
-                       ft.user_attrs.get("metrics", {}), ft.user_attrs.get("statuses", {}))
+                       ft.user_attrs.get("metrics", {}), ft.user_attrs.get("statuses", {}),
+                       tuple(ft.user_attrs.get("nominal", ft.values)))
 
 
 def study_results(spec: TuneSpec, study: optuna.Study) -> list[TrialResult]:
@@ -293,15 +296,20 @@ def study_results(spec: TuneSpec, study: optuna.Study) -> list[TrialResult]:
 
 
 def baseline(spec: TuneSpec, engine: Engine) -> dict[str, Any]:
-    """The presets as given (today's defaults): objectives, constraints and metrics."""
-    jobs = [Job(js, spec.controller) for _, js in spec.presets]
+    """The presets as given (today's defaults), on the scenarios too: objectives (aggregated
+    and nominal), constraints and metrics."""
+    jobs = [Job(js, spec.controller) for _, js in spec.runs]
     res = dict(engine.imap(jobs))
-    metrics = {name: res[i]["metrics"] for i, (name, _) in enumerate(spec.presets)}
-    values = [max(objective(o, m) for m in metrics.values()) for o in spec.objectives]
-    cons = [max(col) for col in zip(*(constraint_values(m, spec.thrust_limit)
-                                      for m in metrics.values()), strict=True)]
-    return {"values": values, "constraints": cons, "feasible": all(c <= 0 for c in cons),
-            "metrics": metrics}
+    metrics = {name: res[i]["metrics"] for i, (name, _) in enumerate(spec.runs)}
+    values, nominal, cons = score(spec, metrics)
+    return {"values": list(values), "nominal": list(nominal), "constraints": list(cons),
+            "feasible": all(c <= 0 for c in cons), "metrics": metrics}
+
+
+def saved_configs(spec: TuneSpec, r: TrialResult) -> dict[str, str]:
+    """The configs a trial leaves behind: its presets' (a scenario's is its preset's with the
+    perturbation added, which is not part of the tuned config)."""
+    return {p: r.configs[p] for p, _ in spec.presets if p in r.configs}
 
 
 def config_name(number: int, preset: str) -> str:
@@ -312,24 +320,30 @@ def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
                   front: Sequence[TrialResult], base: dict[str, Any] | None) -> None:
     """pareto.csv, pareto.json, a config per Pareto trial and preset, report.html."""
     names = [r.field for r in spec.params]
+    presets = [n for n, _ in spec.presets]
+    nominal = [f"nominal.{o}" for o in spec.objectives] if spec.scenarios else []
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["trial", *spec.objectives, *names])
+    w.writerow(["trial", *spec.objectives, *nominal, *names])
     for r in front:
-        w.writerow([r.number, *(repr(v) for v in r.values), *(repr(r.params[n]) for n in names)])
+        w.writerow([r.number, *(repr(v) for v in r.values),
+                    *(repr(v) for v in (r.nominal if nominal else ())),
+                    *(repr(r.params[n]) for n in names)])
     write_atomic(out / "pareto.csv", buf.getvalue())
     for r in front:
-        for preset, js in r.configs.items():
+        for preset, js in saved_configs(spec, r).items():
             write_atomic(out / config_name(r.number, preset), js)
     doc = {"study": spec.study_name, "objectives": list(spec.objectives),
            "constraints": list(CONSTRAINTS[: len(front[0].constraints)] if front else CONSTRAINTS),
            "params": [{"field": p.field, "lo": p.lo, "hi": p.hi, "log": p.log}
                       for p in spec.params],
-           "presets": [n for n, _ in spec.presets], "trials_complete": len(results),
+           "presets": presets, "trials_complete": len(results),
+           "scenarios": [n for n, _ in spec.scenarios], "aggregate": spec.aggregate,
            "baseline": base,
-           "pareto": [{"trial": r.number, "values": list(r.values), "params": r.params,
-                       "constraints": list(r.constraints),
-                       "configs": {p: config_name(r.number, p) for p in r.configs},
+           "pareto": [{"trial": r.number, "values": list(r.values), "nominal": list(r.nominal),
+                       "params": r.params, "constraints": list(r.constraints),
+                       "configs": {p: config_name(r.number, p)
+                                   for p in saved_configs(spec, r)},
                        "metrics": r.metrics} for r in front]}
     write_atomic(out / "pareto.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
     from uuv_dash.studies.report_tune import tune_html
@@ -353,6 +367,15 @@ def add_parser(sub: Any) -> None:
     tp.add_argument("--objectives", default=",".join(DEFAULT_OBJECTIVES), metavar="METRIC,...",
                     help=f"metrics to minimise, each over the worst preset (default "
                          f"{','.join(DEFAULT_OBJECTIVES)}; vectors by their largest |element|)")
+    tp.add_argument("--scenarios", type=int, default=0, metavar="K",
+                    help="also score every trial on K perturbed copies of each preset, drawn "
+                         "once for the study (the same K for every trial)")
+    tp.add_argument("--sample", action="append", default=[], metavar="FIELD=LO:HI[:log]",
+                    help="what a scenario perturbs, as robust --sample (repeatable)")
+    tp.add_argument("--current", type=float, metavar="SPEED",
+                    help="a scenario current of this speed (m/s) in a drawn direction")
+    tp.add_argument("--aggregate", default="worst", metavar="worst|mean|cvar:ALPHA",
+                    help="an objective over the presets and scenarios (default worst)")
     tp.add_argument("--thrust-limit", default="1", metavar="X|none",
                     help="constraint max |normalised thrust| <= X (default 1; none drops it)")
     tp.add_argument("--trials", type=int, default=50, help="new trials to run (default 50)")
@@ -364,6 +387,8 @@ def add_parser(sub: Any) -> None:
                     help="override one field of every preset (repeatable)")
     add_engine_options(tp)
     tp.add_argument("--out", default="tune-out", help="output folder (default tune-out)")
+    tp.add_argument("--record", action="store_true",
+                    help="also record each saved config's run (trial-N-PRESET.mcap)")
     tp.add_argument("--storage", metavar="URL",
                     help="Optuna storage (default sqlite:///OUT/study.db)")
     tp.add_argument("--study", default="tune", metavar="NAME", help="study name (default tune)")
@@ -395,8 +420,18 @@ def spec_from_args(args: argparse.Namespace) -> TuneSpec:
     limit = None if args.thrust_limit.lower() == "none" else _positive(args.thrust_limit)
     out = Path(args.out)
     storage = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
-    spec = TuneSpec(tuple(presets), tuple(search_ranges(params, narrowed)), objectives,
-                    args.controller, args.sampler, args.seed, limit, storage, args.study)
+    try:
+        how = parse_aggregate(args.aggregate)
+    except ValueError as err:
+        raise BadInputError(str(err)) from None
+    ranges = tuple(search_ranges(params, narrowed))
+    scenarios: tuple[tuple[str, str], ...] = ()
+    if args.scenarios or args.sample or args.current is not None:
+        sample = [r for text in args.sample for r in parse_sample(text)]
+        scenarios = preset_scenarios(presets, sample, args.scenarios, args.seed, args.current,
+                                     [r.field for r in ranges])
+    spec = TuneSpec(tuple(presets), ranges, objectives, args.controller, args.sampler,
+                    args.seed, limit, storage, args.study, scenarios, how)
     for r in spec.params:  # both ends of every range must be valid configs
         for end in (r.lo, r.hi):
             value = int(end) if r.integer else end
@@ -447,12 +482,17 @@ def cmd_tune(args: argparse.Namespace) -> int:
     results = study_results(spec, study)
     front = pareto_front(results)
     write_outputs(out, spec, results, front, base)
+    if args.record:  # a recording beside each saved config (docs/recording.md)
+        record_documents((out / config_name(r.number, p).replace(".json", ".mcap"), js, None)
+                         for r in front for p, js in saved_configs(spec, r).items())
     print(f"tune {spec.study_name}: {len(results)} complete trials in the study, "
-          f"{len(front)} on the Pareto front" + (" (interrupted)" if interrupted else ""))
+          f"{len(front)} on the Pareto front" + (" (interrupted)" if interrupted else "")
+          + (f"; objectives: {spec.aggregate} of {len(spec.presets)} preset(s) and "
+             f"{len(spec.scenarios)} scenario(s)" if spec.scenarios else ""))
     if base is not None:
         print(f"  defaults   : {describe(spec, base['values'])}"
               + ("" if base["feasible"] else " (infeasible)"))
     for r in front:
-        files = ", ".join(str(out / config_name(r.number, p)) for p in r.configs)
+        files = ", ".join(str(out / config_name(r.number, p)) for p in saved_configs(spec, r))
         print(f"  trial {r.number:>4}: {describe(spec, r.values)}; {files}")
     return EXIT_INTERRUPTED if interrupted else 0
