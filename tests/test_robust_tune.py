@@ -107,7 +107,7 @@ def test_aggregated_objectives_and_constraints_cover_every_scenario(
 def test_study_outputs_carry_nominal_and_aggregated(tmp_path: Path) -> None:
     code = main(["tune", "spiral", "--set", "sim.duration=8", "--params", "smc.k[0]",
                  "--scenarios", "2", "--sample", "disturbance.mass_mismatch=-0.2:0.2",
-                 "--aggregate", "cvar:0.5", "--trials", "3", "--workers", "1",
+                 "--aggregate", "cvar:0.5", "--trials", "4", "--workers", "1",
                  "--thrust-limit", "none", "--out", str(tmp_path)])
     assert code == 0
     doc = json.loads((tmp_path / "pareto.json").read_text())
@@ -117,7 +117,10 @@ def test_study_outputs_carry_nominal_and_aggregated(tmp_path: Path) -> None:
     assert header[:5] == ["trial", *trials.DEFAULT_OBJECTIVES,
                           *(f"nominal.{o}" for o in trials.DEFAULT_OBJECTIVES)]
     assert not list(tmp_path.glob("*~*.json"))  # only the presets' configs are written
-    assert "Nominal against cvar:0.5" in (tmp_path / "report.html").read_text()
+    page = (tmp_path / "report.html").read_text()
+    assert "Nominal against cvar:0.5" in page and "Which parameters matter" in page
+    assert set(doc["importance"]) == set(trials.DEFAULT_OBJECTIVES)
+    assert all(set(v) == {"smc.k[0]"} for v in doc["importance"].values())
 
 
 @pytest.mark.parametrize(("extra", "named"), [
@@ -135,3 +138,23 @@ def test_bad_robust_options_exit_2_naming_them(tmp_path: Path,
     assert code == 2
     assert named in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_importance_finds_the_parameter_each_objective_depends_on() -> None:
+    import optuna
+
+    from uuv_dash.studies.space import Range
+    from uuv_dash.studies.tune_outputs import importances
+
+    spec = trials.TuneSpec(presets=(("p", "{}"),), params=(Range("a", 0, 1), Range("b", 0, 1)),
+                           objectives=("o1", "o2"))
+    study = optuna.create_study(directions=["minimize", "minimize"],
+                                sampler=optuna.samplers.RandomSampler(seed=0))
+    study.optimize(lambda t: (t.suggest_float("a", 0, 1) ** 2 + 0.01 * t.suggest_float("b", 0, 1),
+                              abs(t.params["b"] - 0.3)), n_trials=40)
+    imp = importances(spec, study)
+    assert imp["o1"]["a"] > 0.8 and imp["o2"]["b"] > 0.8
+    assert all(sum(v.values()) == pytest.approx(1.0) for v in imp.values())
+    few = optuna.create_study(directions=["minimize", "minimize"])
+    few.optimize(lambda t: (t.suggest_float("a", 0, 1), t.suggest_float("b", 0, 1)), n_trials=3)
+    assert importances(spec, few) == {}

@@ -110,7 +110,8 @@ def sweep_figures(rows: Sequence[dict[str, Any]], fields: Sequence[str]
 
 
 def tune_html(spec: TuneSpec, results: Sequence[TrialResult], front: Sequence[TrialResult],
-              base: dict[str, Any] | None) -> str:
+              base: dict[str, Any] | None,
+              importance: dict[str, dict[str, float]] | None = None) -> str:
     """The Pareto front (infeasible trials grey, today's defaults marked), parallel coordinates
     of the feasible trials, and each objective over the trials."""
     objectives = list(spec.objectives)
@@ -144,6 +145,12 @@ def tune_html(spec: TuneSpec, results: Sequence[TrialResult], front: Sequence[Tr
             "color": [r.values[0] for r in feasible], "colorscale": "Viridis"}))
         fig.update_layout(height=520)
         figures.append(("Parallel coordinates (feasible trials)", fig))
+    if importance:
+        fig = go.Figure([go.Bar(name=o, x=list(imp), y=list(imp.values()))
+                         for o, imp in importance.items()])
+        fig.update_layout(barmode="group", yaxis_title="importance (PED-ANOVA, sums to 1)",
+                          height=380)
+        figures.append(("Which parameters matter", fig))
     if spec.scenarios and feasible:
         figures.append((f"Nominal against {spec.aggregate} over the scenarios",
                         _nominal_figure(objectives, feasible, on_front)))

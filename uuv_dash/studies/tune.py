@@ -20,8 +20,6 @@ killed driver left running are evaluated again first.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import sys
@@ -33,7 +31,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uuv_dash import config as cfgmod
-from uuv_dash.files import write_atomic
 from uuv_dash.recording.runs import record_documents
 from uuv_dash.studies.batch import Engine, Job, ctrl_c
 from uuv_dash.studies.command import (
@@ -58,6 +55,7 @@ from uuv_dash.studies.trials import (
     parse_aggregate,
     score,
 )
+from uuv_dash.studies.tune_outputs import config_name, importances, saved_configs, write_outputs
 
 if TYPE_CHECKING:
     import optuna
@@ -306,51 +304,6 @@ def baseline(spec: TuneSpec, engine: Engine) -> dict[str, Any]:
             "feasible": all(c <= 0 for c in cons), "metrics": metrics}
 
 
-def saved_configs(spec: TuneSpec, r: TrialResult) -> dict[str, str]:
-    """The configs a trial leaves behind: its presets' (a scenario's is its preset's with the
-    perturbation added, which is not part of the tuned config)."""
-    return {p: r.configs[p] for p, _ in spec.presets if p in r.configs}
-
-
-def config_name(number: int, preset: str) -> str:
-    return f"trial-{number:04d}-{preset}.json"
-
-
-def write_outputs(out: Path, spec: TuneSpec, results: Sequence[TrialResult],
-                  front: Sequence[TrialResult], base: dict[str, Any] | None) -> None:
-    """pareto.csv, pareto.json, a config per Pareto trial and preset, report.html."""
-    names = [r.field for r in spec.params]
-    presets = [n for n, _ in spec.presets]
-    nominal = [f"nominal.{o}" for o in spec.objectives] if spec.scenarios else []
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["trial", *spec.objectives, *nominal, *names])
-    for r in front:
-        w.writerow([r.number, *(repr(v) for v in r.values),
-                    *(repr(v) for v in (r.nominal if nominal else ())),
-                    *(repr(r.params[n]) for n in names)])
-    write_atomic(out / "pareto.csv", buf.getvalue())
-    for r in front:
-        for preset, js in saved_configs(spec, r).items():
-            write_atomic(out / config_name(r.number, preset), js)
-    doc = {"study": spec.study_name, "objectives": list(spec.objectives),
-           "constraints": list(CONSTRAINTS[: len(front[0].constraints)] if front else CONSTRAINTS),
-           "params": [{"field": p.field, "lo": p.lo, "hi": p.hi, "log": p.log}
-                      for p in spec.params],
-           "presets": presets, "trials_complete": len(results),
-           "scenarios": [n for n, _ in spec.scenarios], "aggregate": spec.aggregate,
-           "baseline": base,
-           "pareto": [{"trial": r.number, "values": list(r.values), "nominal": list(r.nominal),
-                       "params": r.params, "constraints": list(r.constraints),
-                       "configs": {p: config_name(r.number, p)
-                                   for p in saved_configs(spec, r)},
-                       "metrics": r.metrics} for r in front]}
-    write_atomic(out / "pareto.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    from uuv_dash.studies.report_tune import tune_html
-
-    write_atomic(out / "report.html", tune_html(spec, results, front, base))
-
-
 # --- command line -----------------------------------------------------------------------------
 
 
@@ -481,7 +434,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         interrupted = interrupted or stop.is_set()
     results = study_results(spec, study)
     front = pareto_front(results)
-    write_outputs(out, spec, results, front, base)
+    write_outputs(out, spec, results, front, base, importances(spec, study))
     if args.record:  # a recording beside each saved config (docs/recording.md)
         record_documents((out / config_name(r.number, p).replace(".json", ".mcap"), js, None)
                          for r in front for p, js in saved_configs(spec, r).items())
