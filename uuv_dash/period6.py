@@ -14,13 +14,19 @@ tau_d (4,) acts on X, Y, Z, N.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from uuv_dash.allocation import allocate_units, normalised_thrust
 from uuv_dash.baselines import pid_force
 from uuv_dash.jit import kernel
-from uuv_dash.plant6 import rk4_step6
+from uuv_dash.period import PeriodInput, PeriodOutput, PeriodParams, PeriodState
+from uuv_dash.plant6 import Plant6, rk4_step6
 from uuv_dash.smc import smc_law
+
+if TYPE_CHECKING:
+    from uuv_dash.allocation import Thrusters
 
 Array = np.ndarray
 POSE4 = np.array([0, 1, 2, 5], dtype=np.int64)
@@ -104,3 +110,17 @@ def period6_steps(x: Array, sigma1: Array, sigma2: Array, tau_est: Array, integr
         roll_pitch[1] = max(roll_pitch[1], abs(x[4]))
     return (x, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps,
             delivered_sum, error_sq, delivered_peak, roll_pitch)
+
+
+def period6(x6: Array, plant: Plant6, th: Thrusters, p: PeriodParams, state: PeriodState,
+            inputs: PeriodInput) -> tuple[Array, PeriodOutput, dict[str, Any]]:
+    """One period on the 6-DOF plant from the state ``x6`` (12 + N,): the advanced state, the
+    kernel's output in the 4-DOF kernel's form (``state.eta``/``nu`` are ignored: the plant
+    state is ``x6``) and the record's 6-DOF fields (``eta6``, ``nu6``, ``roll_pitch``)."""
+    out = period6_steps(x6, *state[2:], *inputs, p.n_inner, p.dt, p.pid, p.ramp,
+                        p.feedforward, p.smc_gains, p.pid_gains, plant.params, plant.coriolis,
+                        th.B, th.slots, th.f_lo, th.f_hi, p.saturate, p.scaled)
+    x = out[0]
+    new = PeriodState(x[POSE4], x[6 + POSE4], *out[1:6])
+    return x, PeriodOutput(new, *out[6:13]), {"eta6": x[:6].copy(), "nu6": x[6:12].copy(),
+                                              "roll_pitch": out[13]}

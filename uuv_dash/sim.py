@@ -36,14 +36,13 @@ from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, prune_stale_caches
 from uuv_dash.period import (
     PeriodInput,
-    PeriodOutput,
     PeriodParams,
     PeriodState,
     _period_steps,
     period_kernel,
     thrust_summary,
 )
-from uuv_dash.period6 import POSE4, period6_steps
+from uuv_dash.period6 import period6
 from uuv_dash.plant6 import Plant6
 from uuv_dash.reference import make_reference
 from uuv_dash.registry import CONTROLLERS
@@ -290,7 +289,8 @@ class Simulation:
                              dnu, cmd, currents, taus_d, pinvs, health)
         six: dict[str, Any] = {}
         if self.plant6 is not None:
-            out, six = self._period6(state, inputs)
+            self.x6, out, six = period6(self.x6, self.plant6, self.thrusters, self._params,
+                                        state, inputs)
         else:
             out = period_kernel(state, inputs, self._params, self._steps)
         new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps
@@ -436,23 +436,6 @@ class Simulation:
         peak, sat_steps = thrust_summary(demands)
         return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak,
                 sat_steps, delivered_sum, error_sq, thrust_summary(delivered)[0])
-
-    def _period6(self, state: PeriodState, inputs: PeriodInput
-                 ) -> tuple[PeriodOutput, dict[str, Any]]:
-        """One period on the 6-DOF plant (:func:`~uuv_dash.period6.period6_steps`): the
-        kernel's output as the 4-DOF kernel's, and the record's 6-DOF fields; advances
-        ``x6``."""
-        p, th, plant = self._params, self.thrusters, self.plant6
-        assert plant is not None and self.x6 is not None
-        out = period6_steps(self.x6, *state[2:], *inputs, p.n_inner, p.dt, p.pid, p.ramp,
-                            p.feedforward, p.smc_gains, p.pid_gains, plant.params,
-                            plant.coriolis, th.B, th.slots, th.f_lo, th.f_hi, p.saturate,
-                            p.scaled)
-        x = out[0]
-        self.x6 = x
-        eta, nu = x[POSE4], x[6 + POSE4]
-        return (PeriodOutput(PeriodState(eta, nu, *out[1:6]), *out[6:13]),
-                {"eta6": x[:6].copy(), "nu6": x[6:12].copy(), "roll_pitch": out[13]})
 
     def run(self, duration: float | None = None) -> list[StepRecord]:
         """Step until ``duration`` (default: the config's) or divergence; returns the records."""
