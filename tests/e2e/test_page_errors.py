@@ -19,7 +19,7 @@ from support import PATIENCE, extra, poll
 from test_browser import LOAD_MS, PRESETS, choose, open_page
 from test_tuning import fill_number, open_folder, plot
 
-from uuv_dash.dashboard.files import list_presets, load_preset
+from uuv_dash.presets import load_preset, preset_names
 
 extra("playwright.sync_api")
 pytestmark = [
@@ -42,7 +42,7 @@ def dash() -> Iterator[Any]:
     from uuv_dash.dashboard.server import Dashboard
 
     # The paper's 30 s spiral: what the tuning job's trials simulate in full.
-    d = Dashboard(load_preset(PRESETS, "spiral"), preset="spiral", presets_dir=PRESETS,
+    d = Dashboard(load_preset("spiral", PRESETS), preset="spiral", presets_dir=PRESETS,
                   host="127.0.0.1", port=0, scene_hz=10.0)
     d.start()
     yield d
@@ -161,7 +161,7 @@ def test_a_session_of_every_folder_preset_tuning_job_and_a_second_page_has_no_pa
         toggle_folder(page, label, was_open)
     page_errors.check("the folder toggles")
 
-    others = [n for n in list_presets(PRESETS) if n != "spiral"]
+    others = [n for n in preset_names(PRESETS) if n != "spiral"]
     assert others
     for name in [*others, "spiral"]:
         run_id = dash.runner.snapshot().run_id
