@@ -2,7 +2,8 @@
 (the dashboard).
 
 Exit codes: 0 success, 2 bad input (unreadable file, bad ``--set``, invalid config: one line
-naming the field, no traceback), 3 the simulation diverged (non-finite plant state).
+naming the field, no traceback), 3 the simulation diverged (``divergence``: the plant state is
+not finite or blew up).
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.csv:
         write_atomic(args.csv, records_csv(records))
     if sim.diverged:
-        print(f"error: the simulation diverged at t = {sim.t:.2f} s (non-finite plant state)",
+        print(f"error: the simulation diverged at t = {sim.t:.2f} s ({sim.divergence})",
               file=sys.stderr)
         return EXIT_DIVERGED
     return 0
@@ -116,7 +117,8 @@ def cmd_dash(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m uuv_dash", description=__doc__,
+                                     allow_abbrev=False)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate one config and print its metrics")
     run.add_argument("preset", help="a shipped preset's name (spiral, polyline, ...) or a config "
@@ -161,11 +163,17 @@ def build_parser() -> argparse.ArgumentParser:
     dash.set_defaults(func=cmd_dash)
     # their options and commands live in their modules
     from uuv_dash.paper import calibrate
-    from uuv_dash.studies import sweep, tune
+    from uuv_dash.studies import robust, sweep, tune
 
     sweep.add_parser(sub)
     tune.add_parser(sub)
+    robust.add_parser(sub)
     calibrate.add_parser(sub)
+    # No abbreviated options: a prefix read as another option (``tune --samp`` taken for
+    # ``--sampler``) runs something other than what was asked.
+    parser.allow_abbrev = False
+    for command in sub.choices.values():
+        command.allow_abbrev = False
     return parser
 
 

@@ -26,8 +26,8 @@ from test_browser import PRESETS, choose, choose_file, open_page
 from uuv_dash import config
 from uuv_dash.config import get_path
 from uuv_dash.dashboard import camera
-from uuv_dash.dashboard.files import load_preset
 from uuv_dash.dashboard.scene import to_display
+from uuv_dash.presets import load_preset
 
 extra("playwright.sync_api")
 pytestmark = [
@@ -37,7 +37,7 @@ pytestmark = [
 ]
 WIDE = {"width": 1500, "height": 950}
 POLYLINE_PRESETS = tuple(p.stem for p in sorted(PRESETS.glob("*.json"))
-                         if load_preset(PRESETS, p.stem).reference.kind == "waypoints")
+                         if load_preset(p.stem, PRESETS).reference.kind == "waypoints")
 PLOT_RECT_JS = """(title) => {
   // A live plot's box on the page, found by its title (plotly's or uPlot's).
   for (const el of document.querySelectorAll('.js-plotly-plot, .uplot')) {
@@ -80,7 +80,7 @@ def chart_lines(page: Any, dash: Any, title: str) -> dict[str, dict[str, Any]] |
 def dash() -> Iterator[Any]:
     from uuv_dash.dashboard.server import Dashboard
 
-    cfg = config.with_values(load_preset(PRESETS, "spiral"), {"sim.duration": 600.0})
+    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
     d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
                   scene_hz=10.0)
     d.start()
@@ -258,7 +258,7 @@ def test_a_drag_is_a_few_proposals_and_the_last_value_is_applied_and_previewed(
 
 def test_an_imported_value_beyond_the_sliders_survives(page: Any, dash: Any,
                                                        tmp_path: Path) -> None:
-    cfg = load_preset(PRESETS, "spiral")
+    cfg = load_preset("spiral", PRESETS)
     r_lo, r_hi = binding(dash, "mpc.r[0]").handle.min, binding(dash, "mpc.r[0]").handle.max
     big_r = float(f"{10 ** (r_hi + 1):.6g}")  # a decade beyond the slider's end
     u_max = float(binding(dash, "limits.nu_max[0]").handle.max) + 1.5

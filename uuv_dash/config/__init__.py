@@ -79,6 +79,7 @@ from uuv_dash.config.schema import (
     parse_override,
     path_meta,
 )
+from uuv_dash.config.vehicle import PlantConfig, ThrusterUnitConfig
 
 __all__ = [
     "ALLOCATIONS",
@@ -102,6 +103,7 @@ __all__ = [
     "MetaConfig",
     "MpcConfig",
     "PidConfig",
+    "PlantConfig",
     "RecordedReference",
     "ReferenceConfig",
     "RunConfig",
@@ -110,6 +112,7 @@ __all__ = [
     "SmcConfig",
     "SpiralReference",
     "ThrusterConfig",
+    "ThrusterUnitConfig",
     "Vec3",
     "Vec4",
     "Vec5",

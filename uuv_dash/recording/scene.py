@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from uuv_dash.config import ThrusterConfig
+from uuv_dash.config.vehicle import thruster_units
 from uuv_dash.recording import foxglove as fg
-from uuv_dash.vehicles import falcon_units
 
 Array = np.ndarray
 HULL = (1.0, 0.6, 0.5)
@@ -34,7 +34,7 @@ LAYOUT_FILE = "foxglove-layout.json"
 def thruster_layout(cfg: ThrusterConfig) -> tuple[Array, Array]:
     """Body-frame positions (n, 3) and unit force directions (n, 3) of the thrusters, from the
     vehicle's thruster units (``uuv_dash.vehicles``)."""
-    units = falcon_units(cfg.alpha_deg, cfg.lx, cfg.ly, cfg.f_max)
+    units = thruster_units(cfg.units, cfg.alpha_deg, cfg.lx, cfg.ly, cfg.f_max)
     return (np.array([u.position for u in units], dtype=float),
             np.array([u.direction for u in units], dtype=float))
 
