@@ -58,7 +58,10 @@ class _Child:
 
     def stop(self) -> None:
         self._send("stop")
-        self.proc.wait(10)
+        try:
+            self.proc.wait(120)  # a starved machine takes long to stop a dashboard
+        except subprocess.TimeoutExpired:
+            self.kill()
 
     def kill(self) -> None:
         self.proc.kill()

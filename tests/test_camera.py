@@ -45,3 +45,19 @@ def test_fits_detects_points_outside_and_behind() -> None:
 def test_a_point_path_is_framed_at_a_minimum_size() -> None:
     position, look_at = camera.frame(np.zeros((1, 3)))
     assert np.linalg.norm(position - look_at) > 2.0
+
+
+def test_a_flat_path_with_the_vehicle_off_it_is_targeted_inside_the_path_box() -> None:
+    # A polyline at 5 m depth (a flat box: zero height) and the vehicle 5 m above it, as at
+    # the start of the polyline presets: the target stays inside the path's box, and the
+    # path and the vehicle are both in view.
+    path = np.array([[0.0, 0.0, -5.0], [60.0, 0.0, -5.0], [60.0, 40.0, -5.0], [0.0, 40.0, -5.0]])
+    vehicle = np.array([[-10.0, -4.0, 0.0]])
+    fov, aspect = np.radians(50.0), 1.4
+    points = np.vstack([path, vehicle])
+    _, centre = camera.frame(points, fov, aspect)
+    assert centre[2] != -5.0  # centred on both, the target leaves the flat path's box
+    position, look_at = camera.frame(points, fov, aspect, centre_on=path)
+    assert np.all(path.min(axis=0) <= look_at) and np.all(look_at <= path.max(axis=0))
+    assert camera.fits(camera.box_corners(path), position, look_at, fov, aspect)
+    assert camera.fits(points, position, look_at, fov, aspect)

@@ -24,25 +24,31 @@ MIN_RADIUS = 1.0
 
 
 def frame(points: Array, fov: float = DEFAULT_FOV, aspect: float = 1.0,
-          direction: Array = VIEW_DIRECTION) -> tuple[Array, Array]:
+          direction: Array = VIEW_DIRECTION, centre_on: Array | None = None
+          ) -> tuple[Array, Array]:
     """(position, look_at) of a camera that sees every one of ``points``.
 
-    The target is the centre of the points' bounding box; the distance is that of the sphere
-    around the box (radius ``r``: half its diagonal) seen under the narrower of the two
-    half-angles of the view,
-    ``r / sin(half angle)``, times :data:`MARGIN`: the sphere, and so the whole box, is then
-    inside the view whatever the direction.
+    The target is the centre of the bounding box of ``centre_on`` (default: ``points``; the
+    dashboard passes the reference path, so the target lies inside the path's box even when
+    the vehicle is off the path, e.g. at another depth); the distance is that of a sphere
+    around the target holding that whole box and every point (radius ``r``), seen under the
+    narrower of the two half-angles of the view, ``r / sin(half angle)``, times
+    :data:`MARGIN`: the sphere, and so every point and the whole box, is then inside the view
+    whatever the direction.
 
     Args:
         points: (n, 3) display coordinates (m), n >= 1.
         fov: Vertical field of view (rad).
         aspect: Canvas width / height.
         direction: (3,) from the target towards the camera (normalised here).
+        centre_on: (m, 3) display coordinates whose box centre is the target, m >= 1.
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    box = pts if centre_on is None else np.asarray(centre_on, dtype=float).reshape(-1, 3)
+    lo, hi = box.min(axis=0), box.max(axis=0)
     centre = (lo + hi) / 2.0
-    radius = max(float(np.linalg.norm(hi - lo)) / 2.0, MIN_RADIUS)
+    reach = float(np.max(np.linalg.norm(pts - centre, axis=1)))
+    radius = max(float(np.linalg.norm(hi - lo)) / 2.0, reach, MIN_RADIUS)
     half_v = fov / 2.0
     half_h = np.arctan(np.tan(half_v) * max(aspect, 1e-3))
     distance = MARGIN * radius / np.sin(min(half_v, half_h))

@@ -27,7 +27,7 @@ from uuv_dash.dashboard import camera, loop_safe, plotly_page
 from uuv_dash.dashboard.panels import Panels, notify
 from uuv_dash.dashboard.plots import PLOTS, fill
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
-from uuv_dash.dashboard.scene import SceneView
+from uuv_dash.dashboard.scene import SceneView, to_display
 from uuv_dash.dashboard.status import status_markdown
 from uuv_dash.dashboard.stream import LivePlot
 from uuv_dash.dashboard.tune_panel import TuneUi
@@ -193,7 +193,8 @@ class Dashboard:
     # --- render loop -----------------------------------------------------------------------------
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        frame_camera(client, self.scene.framed_points(self.runner.snapshot()))
+        snap = self.runner.snapshot()
+        frame_camera(client, self.scene.framed_points(snap), to_display(snap.reference_path))
 
     def _render_loop(self) -> None:
         self._next_plot = time.monotonic()
@@ -286,21 +287,23 @@ class Dashboard:
                 self._framed = (snap.run_id, snap.cfg_version, framed_key)
             return
         self._framed = (snap.run_id, snap.cfg_version, key)
-        points = self.scene.framed_points(snap)
+        points, path = self.scene.framed_points(snap), to_display(snap.reference_path)
         for client in list(self.server.get_clients().values()):
-            frame_camera(client, points)
+            frame_camera(client, points, path)
 
 
-def frame_camera(client: viser.ClientHandle, points: np.ndarray) -> None:
-    """Point ``client``'s camera at ``points`` (display coordinates), with the field of view
-    and canvas aspect the page last reported (viser's defaults before it has)."""
+def frame_camera(client: viser.ClientHandle, points: np.ndarray,
+                 centre_on: np.ndarray | None = None) -> None:
+    """Point ``client``'s camera at ``points`` (display coordinates; the target at the centre
+    of ``centre_on``'s box, see ``camera.frame``), with the field of view and canvas aspect the
+    page last reported (viser's defaults before it has)."""
     try:
         fov, aspect = float(client.camera.fov), float(client.camera.aspect)
     except (AssertionError, ZeroDivisionError):  # no camera report from the page yet
         fov, aspect = camera.DEFAULT_FOV, 1.0
     if not (np.isfinite(fov) and np.isfinite(aspect)) or fov <= 0 or aspect <= 0:
         fov, aspect = camera.DEFAULT_FOV, 1.0
-    position, look_at = camera.frame(points, fov, aspect)
+    position, look_at = camera.frame(points, fov, aspect, centre_on=centre_on)
     with contextlib.suppress(Exception):  # a page that left meanwhile has no camera
         client.camera.up_direction = (0.0, 0.0, 1.0)
         client.camera.position = position
