@@ -158,6 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     dash.add_argument("--speed", default="1", choices=[f"{s:g}" for s in SPEEDS] + ["max"],
                       help="real-time multiplier")
     dash.add_argument("--paused", action="store_true", help="start paused at t = 0")
+    dash.add_argument("--replay", metavar="FILE.mcap", default=None,
+                      help="open a recording (docs/recording.md) and show it first")
     dash.set_defaults(func=cmd_dash)
     # their options and commands live in their modules
     from uuv_dash.paper import calibrate

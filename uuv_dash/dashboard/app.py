@@ -13,8 +13,10 @@ import sys
 from pathlib import Path
 
 from uuv_dash import config
+from uuv_dash.dashboard.replay import ReplayData
 from uuv_dash.dashboard.server import Dashboard
 from uuv_dash.presets import PRESET_DIR, preset_path
+from uuv_dash.recording.reader import RecordingError
 
 DEFAULT_PRESET = "spiral"
 
@@ -28,6 +30,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: {args.preset or DEFAULT_PRESET}: {err}", file=sys.stderr)
         return 2
     preset = cfg.meta.preset or path.stem
+    replay = None
+    if getattr(args, "replay", None):
+        try:
+            replay = ReplayData(args.replay)
+        except (RecordingError, OSError) as err:
+            print(f"error: --replay: {err}", file=sys.stderr)
+            return 2
     # The page is served at once; the simulation thread compiles (or loads) the kernels before
     # its first step, and the status says so meanwhile.
     print("preparing the numeric kernels: about 30 s once after an install, then cached",
@@ -36,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     dash = Dashboard(cfg, preset=preset, presets_dir=presets_dir, host=args.host,
                      port=args.port, comparison=args.compare,
                      speed=None if args.speed == "max" else float(args.speed),
-                     playing=not args.paused, compile_first=True)
+                     playing=not args.paused, compile_first=True, replay=replay)
     if args.port and dash.port != args.port:
         print(f"port {args.port} is busy: using {dash.port}", file=sys.stderr)
     print(f"serving http://{args.host}:{dash.port}", file=sys.stderr, flush=True)

@@ -215,6 +215,9 @@ class SimRunner:
         self._rtf_samples: deque[tuple[float, float]] = deque(maxlen=400)
         self._anchor = (time.perf_counter(), 0.0)
         self._last_publish = 0.0
+        self.period_hook: Callable[[Any, RunConfig], None] | None = None
+        """Called in the simulation thread with each main-run record and its config (the
+        dashboard's Record toggle); it must not raise."""
         self._build(cfg)
         self._publish()
 
@@ -461,6 +464,8 @@ class SimRunner:
             traceback.print_exc(file=sys.stderr)
             return
         self._history.add(rec, self._running, self._sim.failures - self._fail0[0])
+        if self.period_hook is not None:
+            self.period_hook(rec, self._running)
         problem = implausible(rec)
         if problem:
             self._halt(f"{problem} at t = {rec.t:.2f} s")

@@ -24,6 +24,8 @@ from uuv_dash.config import RunConfig
 from uuv_dash.dashboard import loop_safe
 from uuv_dash.dashboard.panels import Panels, notify
 from uuv_dash.dashboard.plots import PLOTS, fill
+from uuv_dash.dashboard.replay import ReplayData
+from uuv_dash.dashboard.replay_panel import RecordingsUi
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.dashboard.scene import SceneView
 from uuv_dash.dashboard.status import status_markdown
@@ -63,13 +65,16 @@ class Dashboard:
             served (the status says so meanwhile), instead of before.
         tuner: The search behind ``Start tuning`` (default: ``uuv_dash.studies.tune`` on the local
             process pool).
+        replay: A recording to show at the start (``dash --replay FILE``; the live run waits
+            paused until ``Back to live``).
     """
 
     def __init__(self, cfg: RunConfig, *, preset: str = "", presets_dir: Path = Path("presets"),
                  host: str = "127.0.0.1", port: int = 8080, comparison: str | None = None,
                  speed: float | None = 1.0, playing: bool = True, scene_hz: float = 30.0,
                  plot_hz: float = 5.0, plot_path: str = "stream", loop: bool = True,
-                 compile_first: bool = False, tuner: Tuner | None = None) -> None:
+                 compile_first: bool = False, tuner: Tuner | None = None,
+                 replay: str | ReplayData | None = None) -> None:
         if plot_path not in PLOT_PATHS:
             raise ValueError(f"plot_path must be one of {', '.join(PLOT_PATHS)}, "
                              f"not {plot_path!r}")
@@ -100,6 +105,7 @@ class Dashboard:
         self.tune = TuneUi(self.server, self.runner, tuner or optuna_tuner, DEFAULT_GROUPS,
                            objective_functions(), DEFAULT_OBJECTIVES)
         self.tune.build_left(self.server.gui)
+        self.recordings = RecordingsUi(self.server, self.runner, replay)
         self._build_plot_panel()
         self.scene = SceneView(self.server, cfg)
         self.tune.attach(self.live)
@@ -186,16 +192,18 @@ class Dashboard:
 
     def _tick(self, start: float) -> None:
         """One render-loop turn: edits, notices, scene, the plots at ``plot_hz``, the status."""
-        snap = self.runner.snapshot()
-        self.panels.tick(snap, start)
+        live = self.runner.snapshot()
+        self.panels.tick(live, start)
+        self.recordings.tick()
         for notice in self.runner.drain_notices():
             for client in list(self.server.get_clients().values()):
                 notify(client, notice.title, notice.body, notice.level)
         if not self.server.get_clients():
             return  # nobody is watching: a browser that connects gets the state replayed
+        snap = self.recordings.present(live, start)  # live, a replay, or a recording as ghost
         self._frame_cameras(snap)
         self.scene.update(snap)
-        self.tune.tick(snap, start)
+        self.tune.tick(live, start)
         if start >= self._next_plot:
             # Every plot in one turn and one message batch, so that a page draws them all in one
             # frame: a page whose frames come slower than the plots' period then still draws
