@@ -144,11 +144,14 @@ def test_cycles_through_function_level_and_type_only_imports_are_found(tmp_path:
 
 def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
     assert GRAPH["uuv_dash.registry"] == set()  # config reads its names
+    assert GRAPH["uuv_dash.vehicles"] == set()  # config reads its vehicle data and checks
     config = {n for n in MODULES if n == "uuv_dash.config" or n.startswith("uuv_dash.config.")}
-    # the config package reads only itself, the registry and, to check a recorded reference's
-    # file when the config is made, the trajectory readers, which read no config
+    # the config package reads only itself, the registry, the vehicle data and, to check a
+    # recorded reference's file when the config is made, the trajectory readers, which read no
+    # config
     for name in config:
-        assert GRAPH[name] <= config | {"uuv_dash.registry", "uuv_dash.trajectory"}, name
+        assert GRAPH[name] <= config | {"uuv_dash.registry", "uuv_dash.trajectory",
+                                        "uuv_dash.vehicles"}, name
     readers = {"uuv_dash.trajectory", "uuv_dash.recording", "uuv_dash.recording.reader",
                "uuv_dash.recording.state"}
     reached, todo = set(), ["uuv_dash.trajectory"]
@@ -159,3 +162,22 @@ def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
             todo.extend(GRAPH[name])
     assert reached <= readers, reached - readers
     assert GRAPH["uuv_dash.config.fields"] == set()
+
+
+def graph_text(graph: dict[str, set[str]] = GRAPH) -> str:
+    """The graph, one line per module with what it imports of the package (prefix dropped),
+    by layer: the listing docs/architecture.md shows (``python tests/test_import_graph.py``)."""
+    order = list(FORBIDDEN)
+
+    def short(name: str) -> str:
+        return name.removeprefix("uuv_dash.") if name != "uuv_dash" else name
+
+    lines = []
+    for name in sorted(graph, key=lambda n: (order.index(layer(n)), n)):
+        deps = ", ".join(sorted(short(d) for d in graph[name]))
+        lines.append(f"{short(name):<22} {deps or '-'}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(graph_text())
