@@ -190,7 +190,7 @@ def test_the_cli_records_reproducibly_and_reads_back(tmp_path: Path) -> None:
         code, _, err = run_cli([*args, "--record", str(tmp_path / f"{name}.mcap")])
         assert code == 0, err
     assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
-    assert not list(tmp_path.glob("*.part"))
+    assert not list(tmp_path.glob(".*.tmp"))  # no temporary file left beside it
     code, out, err = run_cli(["run", "spiral", "--set", "sim.duration=2", "--csv",
                               str(tmp_path / "run.csv"), "--record", str(tmp_path / "r.mcap")])
     assert code == 0, err

@@ -1,10 +1,11 @@
-"""Atomic file output: a reader never sees a half-written config, report or CSV."""
+"""Atomic file output: a reader never sees a half-written config, report, CSV or recording."""
 
 from __future__ import annotations
 
 import os
 import tempfile
 from pathlib import Path
+from typing import IO
 
 
 def _read_umask() -> int:
@@ -35,3 +36,32 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return target
+
+
+class AtomicFile:
+    """A file written as a stream (a recording, as the run goes) and moved into place whole:
+    ``stream`` is a temporary file beside ``path``; :meth:`commit` fsyncs it and renames it
+    over ``path``, :meth:`discard` deletes it. ``path`` never holds a partial file."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.target = Path(path)
+        self.target.parent.mkdir(parents=True, exist_ok=True)
+        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.target.name}.", suffix=".tmp",
+                                        dir=self.target.parent)
+        os.chmod(self.tmp, 0o666 & ~_UMASK)
+        self.stream: IO[bytes] = os.fdopen(fd, "wb")
+
+    def commit(self) -> Path:
+        try:
+            self.stream.flush()
+            os.fsync(self.stream.fileno())
+            self.stream.close()
+            os.replace(self.tmp, self.target)
+        except BaseException:
+            self.discard()
+            raise
+        return self.target
+
+    def discard(self) -> None:
+        self.stream.close()
+        Path(self.tmp).unlink(missing_ok=True)

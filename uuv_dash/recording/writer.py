@@ -26,6 +26,7 @@ from typing import IO, TYPE_CHECKING, Any
 from mcap.writer import CompressionType, Writer
 
 from uuv_dash.config import RunConfig, to_dict
+from uuv_dash.files import AtomicFile
 from uuv_dash.recording import foxglove as fg
 from uuv_dash.recording import scene
 from uuv_dash.recording.state import CONFIG_SCHEMA, METRICS_SCHEMA, STATE_SCHEMA, StateEncoder
@@ -53,17 +54,17 @@ def _dumps(msg: dict[str, Any]) -> bytes:
 
 
 class Recorder:
-    """Writes one run to ``target`` (a path, written as ``<path>.part`` and renamed when
-    finished, or a binary stream). ``cfg`` is the config at t = 0; then, in time order,
-    :meth:`period` for every record and :meth:`config_change` for every live change, and
-    :meth:`finish` once. Usable as a context manager (``finish`` without metrics)."""
+    """Writes one run to ``target`` (a path, written beside it and moved into place when
+    finished: ``files.AtomicFile``; or a binary stream). ``cfg`` is the config at t = 0;
+    then, in time order, :meth:`period` for every record and :meth:`config_change` for every
+    live change, and :meth:`finish` once. Usable as a context manager (``finish`` without metrics)."""
 
     def __init__(self, target: str | os.PathLike[str] | IO[bytes], cfg: RunConfig,
                  timings: bool = True) -> None:
         self._path = None if hasattr(target, "write") else Path(target)  # type: ignore[arg-type]
         if self._path is not None:
-            self._part = self._path.with_name(self._path.name + ".part")
-            self._stream: IO[bytes] = open(self._part, "wb")  # noqa: SIM115 (closed in finish)
+            self._file = AtomicFile(self._path)
+            self._stream: IO[bytes] = self._file.stream
         else:
             self._stream = target  # type: ignore[assignment]
         self.timings = timings
@@ -130,15 +131,13 @@ class Recorder:
             self._log("/uuv/metrics", self._t, {"t": self._t, "metrics": metrics})
         self._writer.finish()
         if self._path is not None:
-            self._stream.close()
-            os.replace(self._part, self._path)
+            self._file.commit()
 
     def abort(self) -> None:
         """Close without keeping the file (a run that failed before its end)."""
         self._finished = True
         if self._path is not None:
-            self._stream.close()
-            self._part.unlink(missing_ok=True)
+            self._file.discard()
 
     def __enter__(self) -> Recorder:
         return self
