@@ -29,13 +29,14 @@ from benchmarks import (  # noqa: E402
     peers,
     plot_stream,
     runner_cpu,
+    scenarios,
     step_split,
     sweep,
 )
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
 TABLES = ("mpc_step", "peers", "closed_loop", "allocation", "dashboard_runner", "sweep",
-          "plot_stream")
+          "scenarios", "plot_stream")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
 BROWSER_TABLES = ("plot_stream",)
 """Left out of ``--quick`` unless named in --tables: they start Chromium."""
@@ -142,6 +143,8 @@ def report(results: dict[str, Any]) -> str:
                 ("allocation", "Allocation methods, backstepping runs", allocation.COLUMNS),
                 ("dashboard_runner", "Dashboard at real time, no browser", runner_cpu.COLUMNS),
                 ("sweep", "Sweep engines on the spiral (whole runs)", sweep.COLUMNS),
+                ("scenarios", "Robustness scenarios on the engines (perturbed spiral runs)",
+                 scenarios.COLUMNS),
                 ("plot_stream", "Live plots in Chromium, spiral at x1: old path (figure) vs "
                  "fast path (stream)", plot_stream.COLUMNS),
                 ("plot_stream_ratios", "Live plots: stream / figure, same run",
@@ -203,6 +206,9 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
     if "sweep" in chosen:
         _log(f"sweep: {settings['sweep_runs']} runs x {settings['sweep_reps']} per engine")
         results["sweep"] = sweep.run(settings["sweep_runs"], settings["sweep_reps"])
+    if "scenarios" in chosen:
+        _log(f"scenarios: {settings['sweep_runs']} runs x {settings['sweep_reps']} per engine")
+        results["scenarios"] = scenarios.run(settings["sweep_runs"], settings["sweep_reps"])
     if "plot_stream" in chosen:
         _log(f"plot_stream: {settings['plot_window_s']:g} s windows in Chromium, "
              f"{settings['plot_reps']} repetition(s)")

@@ -48,9 +48,11 @@ class _Inline:
         """Nothing to stop."""
 
 
-def run(runs: int, reps: int) -> list[dict[str, Any]]:
-    """The ``sweep`` table: one row per engine."""
-    todo = jobs(runs)
+def run(runs: int, reps: int, todo: list[batch.Job] | None = None) -> list[dict[str, Any]]:
+    """The ``sweep`` table: one row per engine; ``todo`` (default: ``jobs(runs)``) are the
+    runs of one sweep."""
+    todo = jobs(runs) if todo is None else todo
+    runs = len(todo)
     from uuv_dash.sim import compile_kernels
 
     compile_kernels()
@@ -73,7 +75,7 @@ def run(runs: int, reps: int) -> list[dict[str, Any]]:
                 t0 = time.perf_counter()
                 out = dict(engine.imap(todo))
                 walls[key].append(time.perf_counter() - t0)
-                assert len(out) == runs and all(r["status"] == "ok" for r in out.values())
+                assert len(out) == runs and all(r["status"] != "error" for r in out.values())
                 inner[key].extend(r["wall_s"] for r in out.values())
     finally:
         for engine in engines.values():
