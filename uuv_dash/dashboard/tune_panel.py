@@ -29,6 +29,7 @@ from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.panels import notify
 from uuv_dash.dashboard.plots import ERROR_NAMES, THRUSTERS, decimate
 from uuv_dash.dashboard.preview import BaselineStore, Preview, PreviewWorker, metrics_markdown
+from uuv_dash.dashboard.robust_check import CheckState, RobustCheck
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.dashboard.scene import polyline_segments, to_display
 from uuv_dash.dashboard.stream import LivePlot
@@ -39,12 +40,15 @@ from uuv_dash.dashboard.tune_plots import (
     pareto_data,
 )
 from uuv_dash.dashboard.tuning import JobState, Tuner, TuneRequest, TuningJob
+from uuv_dash.studies.scenarios import DEFAULT_PERTURBATION
 
 PREVIEW_COLOR = "#ff7f0e"
 BASELINE_COLOR = "#9e9e9e"
 PATH_POINTS = 4000
 """Segments of a previewed path in the 3D scene (a longer run is thinned to this)."""
 NO_TRIALS = "(no trials yet)"
+AGGREGATES = ("worst", "mean", "cvar:0.2")
+"""The Tune folder's choices of how a robust trial's scenarios are taken together."""
 
 Objective = Callable[[Mapping[str, Any]], float]
 """An objective (minimised) of a run's metrics (``uuv_dash.metrics.metrics``)."""
@@ -89,6 +93,8 @@ class TuneUi:
         self.preview = worker or PreviewWorker()
         self.baseline = BaselineStore()
         self.job = TuningJob(tuner)
+        self.check = RobustCheck()
+        self._drawn_check: CheckState | None = None
         self.groups, self.objectives = dict(groups), dict(objectives)
         self.default_objectives = tuple(default_objectives)
         self._lock = threading.Lock()
@@ -125,6 +131,17 @@ class TuneUi:
                 name: gui.add_checkbox(name, name in self.default_objectives,
                                        hint="objective (minimised)")
                 for name in self.objectives}
+            self.perturbation = gui.add_text(
+                "Perturbation", DEFAULT_PERTURBATION,
+                hint="what a robust trial's scenarios and the robustness check perturb: "
+                     "FIELD=LO:HI draws (mass/damping mismatch, current.speed, "
+                     "fault.efficiency, any field) and current=SPEED")
+            self.scenarios = gui.add_number(
+                "Scenarios", 0, min=0, max=1000, step=1,
+                hint="robust tuning: each trial also runs on this many perturbed copies "
+                     "(0: nominal only)")
+            self.aggregate = gui.add_dropdown("Aggregate", AGGREGATES, initial_value="worst",
+                                              hint="an objective over nominal and scenarios")
             self.start = gui.add_button("Start tuning", icon=viser.Icon.PLAYER_PLAY)
             self.stop = gui.add_button("Stop tuning", icon=viser.Icon.PLAYER_STOP)
             self.start.on_click(lambda e: self._on_start(e.client))
@@ -137,6 +154,18 @@ class TuneUi:
             self.load_selected = gui.add_button("Load selected", icon=viser.Icon.UPLOAD,
                                                 hint="Run the selected trial's config")
             self.load_selected.on_click(lambda e: self._on_load_selected(e.client))
+            self.samples = gui.add_number("Check samples", 100, min=1, max=100_000, step=1,
+                                          hint="perturbed runs of the robustness check")
+            self.check_start = gui.add_button("Check robustness", icon=viser.Icon.SHIELD_CHECK,
+                                              hint="success rate of the live config under "
+                                                   "the perturbation")
+            self.check_stop = gui.add_button("Stop check", icon=viser.Icon.PLAYER_STOP)
+            self.check_line = gui.add_markdown(self.check.state().markdown())
+            self.load_worst = gui.add_button("Load worst case", icon=viser.Icon.UPLOAD,
+                                             hint="Run the check's worst failed scenario")
+            self.check_start.on_click(lambda e: self._on_check(e.client))
+            self.check_stop.on_click(lambda _e: self.check.stop())
+            self.load_worst.on_click(lambda e: self._on_load_worst(e.client))
 
     def build_right(self, gui: viser.GuiApi, nc: int) -> None:
         """The tuning line, the preview metrics table and the ``Constraint activity`` plot (the
@@ -198,7 +227,24 @@ class TuneUi:
         """The Tune folder's choices as a request on the current config (ValueError if bad)."""
         groups = tuple(name for name, box in self.group_boxes.items() if box.value)
         return TuneRequest(self.runner.latest_config(), groups, int(self.trials.value),
-                           int(self.workers.value), self._chosen_objectives())
+                           int(self.workers.value), self._chosen_objectives(),
+                           int(self.scenarios.value), str(self.aggregate.value),
+                           str(self.perturbation.value))
+
+    def _on_check(self, client: viser.ClientHandle | None) -> None:
+        reason = self.check.start(self.runner.latest_config(), str(self.perturbation.value),
+                                  int(self.samples.value), int(self.workers.value))
+        if reason:
+            notify(client, "Robustness check not started", reason, "warning")
+
+    def _on_load_worst(self, client: viser.ClientHandle | None) -> None:
+        worst = self.check.state().worst
+        if worst is None:
+            notify(client, "No worst case", "Run a robustness check that has a failure first.",
+                   "warning")
+            return
+        self.runner.load_config(worst, preset=self.runner.snapshot().preset)
+        notify(client, "Worst case loaded", "the run restarted with the worst scenario.")
 
     def _on_start(self, client: viser.ClientHandle | None) -> None:
         try:
@@ -269,6 +315,7 @@ class TuneUi:
             self._drawn = (*runs, pending)
             self.table.content = metrics_markdown(current, base, pending)
         self._tick_job(current, base, now)
+        self._tick_check()
         self._tick_activity(snap)
 
     def _draw_overlays(self, current: Preview | None, base: Preview | None) -> None:
@@ -344,6 +391,12 @@ class TuneUi:
         values = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, trial.values, strict=False))
         return f"trial {trial.number}: {values}"
 
+    def _tick_check(self) -> None:
+        st = self.check.state()
+        if st != self._drawn_check and hasattr(self, "check_line"):
+            self._drawn_check = st
+            self.check_line.content = st.markdown()
+
     def _tick_activity(self, snap: Snapshot) -> None:
         if snap.seq == self._drawn_seq or self.activity_plot is None:
             return
@@ -352,8 +405,10 @@ class TuneUi:
         self.activity_plot.update(activity_data(activity, snap.cfg.mpc.nc))
 
     def stop_all(self, timeout: float = 2.0) -> None:
-        """Stop tuning and the preview worker (shutdown)."""
+        """Stop tuning, the robustness check and the preview worker (shutdown)."""
         self.job.stop()
+        self.check.stop()
         self.job.join(timeout)
+        self.check.join(timeout)
         self.preview.stop(timeout)
 

@@ -39,6 +39,13 @@ class TuneRequest:
     workers: int
     objectives: tuple[str, ...]
     """Objective names, all minimised, in the order of :attr:`Trial.values`."""
+    scenarios: int = 0
+    """Robust tuning: each trial also runs on this many perturbed copies of the base config,
+    drawn once for the job (0: the nominal config only)."""
+    aggregate: str = "worst"
+    """How an objective is taken over the nominal run and the scenarios (``studies.trials``)."""
+    perturbation: str = ""
+    """What a scenario perturbs (``studies.scenarios.parse_perturbation``)."""
 
     def __post_init__(self) -> None:
         if not self.groups:
@@ -49,6 +56,14 @@ class TuneRequest:
             raise ValueError(f"trials: must be >= 1, got {self.trials}")
         if self.workers < 1:
             raise ValueError(f"workers: must be >= 1, got {self.workers}")
+        if self.scenarios < 0:
+            raise ValueError(f"scenarios: must be >= 0, got {self.scenarios}")
+        if self.scenarios:
+            from uuv_dash.studies.scenarios import parse_perturbation
+            from uuv_dash.studies.trials import parse_aggregate
+
+            parse_aggregate(self.aggregate)  # ValueError naming --aggregate
+            parse_perturbation(self.perturbation)  # BadInputError (a ValueError) naming it
 
 
 @dataclass(frozen=True)
@@ -215,13 +230,21 @@ def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
     process pool (``uuv_dash.studies.batch``); the first trial is the base config itself."""
     from uuv_dash import config as cfgmod
     from uuv_dash.studies.batch import make_engine
+    from uuv_dash.studies.scenarios import parse_perturbation, preset_scenarios
     from uuv_dash.studies.space import group_ranges
     from uuv_dash.studies.trials import TuneSpec
     from uuv_dash.studies.tune import run_study
 
-    spec = TuneSpec(presets=((preset, cfgmod.dumps(request.base)),),
-                    params=tuple(group_ranges(request.base, request.groups)),
-                    objectives=tuple(OBJECTIVES[o] for o in request.objectives))
+    presets = ((preset, cfgmod.dumps(request.base)),)
+    params = tuple(group_ranges(request.base, request.groups))
+    scenarios: tuple[tuple[str, str], ...] = ()
+    if request.scenarios:
+        ranges, current = parse_perturbation(request.perturbation)
+        scenarios = preset_scenarios(presets, ranges, request.scenarios, 0, current,
+                                     [r.field for r in params])
+    spec = TuneSpec(presets=presets, params=params,
+                    objectives=tuple(OBJECTIVES[o] for o in request.objectives),
+                    scenarios=scenarios, aggregate=request.aggregate)
 
     def told(result: Any) -> None:
         text = result.configs.get(preset)

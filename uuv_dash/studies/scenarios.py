@@ -172,3 +172,30 @@ def preset_scenarios(presets: Sequence[tuple[str, str]], sample: Sequence[Range]
         for s in draw(cfgmod.loads(js), sample, count, seed, current=current):
             out.append((f"{name}~{s.index}", s.config_json))
     return tuple(out)
+
+
+DEFAULT_PERTURBATION = ("disturbance.mass_mismatch=-0.2:0.2 disturbance.damping_mismatch=-0.2:0.2 "
+                        "current=0.3")
+"""The worked example's perturbation (docs/tuning.md): +-20 % mass and damping mismatch and a
+0.3 m/s current of drawn direction."""
+
+
+def parse_perturbation(text: str) -> tuple[list[Range], float | None]:
+    """A perturbation written on one line, as the dashboard takes it: space-separated
+    ``FIELD=LO:HI[:log]`` draws (``--sample``) and ``current=SPEED`` (``--current``)."""
+    ranges: list[Range] = []
+    current = None
+    for token in text.split():
+        if token.startswith("current="):
+            try:
+                current = float(token.partition("=")[2])
+            except ValueError:
+                raise BadInputError(f"current: a speed in m/s, got {token!r}") from None
+            if not 0.0 <= current <= DERIVED["current.speed"][1]:
+                raise BadInputError(f"current: a speed in [0, 5] m/s, got {current:g}")
+        else:
+            ranges.extend(parse_sample(token))
+    if not ranges and current is None:
+        raise BadInputError("perturbation: nothing to perturb (e.g. "
+                            f"{DEFAULT_PERTURBATION!r})")
+    return ranges, current
