@@ -144,11 +144,14 @@ def test_cycles_through_function_level_and_type_only_imports_are_found(tmp_path:
 
 def test_the_registry_and_the_config_sit_at_the_bottom() -> None:
     assert GRAPH["uuv_dash.registry"] == set()  # config reads its names
+    assert GRAPH["uuv_dash.vehicles"] == set()  # config reads its vehicle data and checks
     config = {n for n in MODULES if n == "uuv_dash.config" or n.startswith("uuv_dash.config.")}
-    # the config package reads only itself, the registry and, to check a recorded reference's
-    # file when the config is made, the trajectory readers, which read no config
+    # the config package reads only itself, the registry, the vehicle data and, to check a
+    # recorded reference's file when the config is made, the trajectory readers, which read no
+    # config
     for name in config:
-        assert GRAPH[name] <= config | {"uuv_dash.registry", "uuv_dash.trajectory"}, name
+        assert GRAPH[name] <= config | {"uuv_dash.registry", "uuv_dash.trajectory",
+                                        "uuv_dash.vehicles"}, name
     readers = {"uuv_dash.trajectory", "uuv_dash.recording", "uuv_dash.recording.reader",
                "uuv_dash.recording.state"}
     reached, todo = set(), ["uuv_dash.trajectory"]

@@ -19,22 +19,25 @@ if TYPE_CHECKING:
     from uuv_dash.sim import StepRecord
 
 
-def csv_columns(n_thrusters: int = 5) -> list[str]:
-    """The CSV's columns for a vehicle of ``n_thrusters`` thrusters."""
-    return (["t"] + [f"eta_{n}" for n in ("x", "y", "z", "psi")]
+def csv_columns(n_thrusters: int = 5, six_dof: bool = False) -> list[str]:
+    """The CSV's columns for a vehicle of ``n_thrusters`` thrusters: one ``T<i>`` each; under
+    the 6-DOF plant ``eta_phi``, ``eta_theta``, ``nu_p`` and ``nu_q`` follow them."""
+    cols = (["t"] + [f"eta_{n}" for n in ("x", "y", "z", "psi")]
             + [f"eta_d_{n}" for n in ("x", "y", "z", "psi")]
             + [f"nu_{n}" for n in DOF_NAMES] + [f"nu_cmd_{n}" for n in DOF_NAMES]
             + [f"tau_{n}" for n in ("X", "Y", "Z", "N")]
-            + [f"T{i}" for i in range(1, n_thrusters + 1)]
-            + [f"at_nu_limit_{n}" for n in DOF_NAMES]
-            + [f"at_dnu_limit_{n}" for n in DOF_NAMES]
-            + ["solve_time_ms", "status"])
+            + [f"T{i}" for i in range(1, n_thrusters + 1)])
+    if six_dof:
+        cols += ["eta_phi", "eta_theta", "nu_p", "nu_q"]
+    return (cols + [f"at_nu_limit_{n}" for n in DOF_NAMES]
+            + [f"at_dnu_limit_{n}" for n in DOF_NAMES] + ["solve_time_ms", "status"])
 
 
 CSV_COLUMNS = csv_columns()
 ARRAY_FIELDS = ("t", "eta", "eta_d", "nu", "nu_cmd", "tau", "thrust", "limits_active",
                 "solve_time_ms", "status")
-"""The record fields the CSV is made of."""
+"""The record fields the CSV is made of (and, under the 6-DOF plant, ``roll_pitch_rates``:
+(n, 4) phi, theta, p, q)."""
 
 
 def record_arrays(records: Sequence[StepRecord]) -> dict[str, Any]:
@@ -49,6 +52,9 @@ def record_arrays(records: Sequence[StepRecord]) -> dict[str, Any]:
                                     ).reshape(len(records), 2, 4)
     out["solve_time_ms"] = np.array([r.solve_time_s * 1e3 for r in records], dtype=float)
     out["status"] = [r.status for r in records]
+    if records and records[0].eta6 is not None:
+        out["roll_pitch_rates"] = np.array(
+            [[r.eta6[3], r.eta6[4], r.nu6[3], r.nu6[4]] for r in records], dtype=float)
     return out
 
 
@@ -57,9 +63,11 @@ def arrays_csv(arrays: dict[str, Any]) -> str:
     arrays."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(csv_columns(arrays["thrust"].shape[1]))
+    six = "roll_pitch_rates" in arrays
+    writer.writerow(csv_columns(arrays["thrust"].shape[1], six))
     nums = np.column_stack([arrays["t"], arrays["eta"], arrays["eta_d"], arrays["nu"],
-                            arrays["nu_cmd"], arrays["tau"], arrays["thrust"]])
+                            arrays["nu_cmd"], arrays["tau"], arrays["thrust"],
+                            *([arrays["roll_pitch_rates"]] if six else [])])
     limits = arrays["limits_active"].reshape(len(nums), 8).astype(int)
     for row, lim, solve, status in zip(nums, limits, arrays["solve_time_ms"],
                                        arrays["status"], strict=True):
@@ -69,5 +77,6 @@ def arrays_csv(arrays: dict[str, Any]) -> str:
 
 
 def records_csv(records: Sequence[StepRecord]) -> str:
-    """One row per control sample (columns ``CSV_COLUMNS``)."""
+    """One row per control sample (columns :func:`csv_columns` of the run's thrusters and
+    plant)."""
     return arrays_csv(record_arrays(records))
