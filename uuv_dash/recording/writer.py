@@ -57,7 +57,8 @@ class Recorder:
     """Writes one run to ``target`` (a path, written beside it and moved into place when
     finished: ``files.AtomicFile``; or a binary stream). ``cfg`` is the config at t = 0;
     then, in time order, :meth:`period` for every record and :meth:`config_change` for every
-    live change, and :meth:`finish` once. Usable as a context manager (``finish`` without metrics)."""
+    live change, and :meth:`finish` once. Usable as a context manager (``finish`` without
+    metrics)."""
 
     def __init__(self, target: str | os.PathLike[str] | IO[bytes], cfg: RunConfig,
                  timings: bool = True) -> None:
