@@ -5,7 +5,9 @@ commit, ``git worktree add --detach ../old COMMIT``) and of this one, in one run
 Each round runs ``python -m benchmarks --tables mpc_step,closed_loop,sweep`` (``--quick``
 unless ``--full``) in the old tree, then in this one, each in a fresh process that imports its
 own tree's ``uuv_dash``; a noisy spell of the shared machine then falls on both. Per row the
-median over the rounds of each side is printed, and new / old (below 1: faster now).
+median over the rounds of each side is printed with the rounds' range, and after / before
+(for a time or a ratio to the bare solve, below 1 is faster now; for a rate or a throughput,
+above 1).
 """
 
 from __future__ import annotations
@@ -38,16 +40,25 @@ def _run(tree: Path, out: Path, quick: bool) -> dict[str, Any]:
 
 
 def rows(results: dict[str, Any]) -> dict[str, float]:
-    """Row label -> the number compared (ms for times, runs/s for throughput)."""
+    """Row label -> the number compared. The steadier figures on a shared machine: the MPC
+    step against its bare PIQP solve in the same process, and the closed loop's real-time
+    factor on CPU time; the sweep's throughput is wall-clock (its workers are processes)."""
     out: dict[str, float] = {}
     for r in results.get("mpc_step", []):
-        out[f"MPC step median, (Np, Nc) = ({r['np']}, {r['nc']}), ms"] = r["step_median_ms"]
+        size = f"(Np, Nc) = ({r['np']}, {r['nc']})"
+        out[f"MPC step, median, {size}, us"] = 1e3 * r["step_median_ms"]
+        out[f"MPC step / bare PIQP solve, median, {size}"] = r["ratio_median"]
     for r in results.get("closed_loop", []):
-        out[f"closed loop, {r['preset']} {r['controller']}, ms per 30 s run"] = (
-            1e3 * r["wall_median_s"])
+        out[f"closed loop, {r['preset']} {r['controller']}, real-time factor on CPU time"] = (
+            r["rtf_cpu_median"])
     for r in results.get("sweep", []):
         out[f"sweep, {r['engine']} x{r['workers']}, runs/s"] = r["throughput_median"]
     return out
+
+
+def _spread(values: list[float]) -> str:
+    """The rounds' range, so that a reader sees the noise beside the median."""
+    return f"({min(values):.4g}-{max(values):.4g})" if len(values) > 1 else ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         if not old:
             continue
         a, b = statistics.median(old), statistics.median(new)
-        print(f"| {label} | {a:.4g} | {b:.4g} | {b / a:.2f} |")
+        print(f"| {label} | {a:.4g} {_spread(old)} | {b:.4g} {_spread(new)} | {b / a:.2f} |")
     print(f"\n{args.rounds} rounds, {'full' if args.full else '--quick'} counts; load average "
           f"{' '.join(f'{x:.1f}' for x in os.getloadavg())} at the end")
     return 0

@@ -18,7 +18,7 @@ from uuv_dash.config import BacksteppingConfig, PidConfig, RunConfig
 from uuv_dash.controllers import OuterResult
 from uuv_dash.jit import floats, kernel
 from uuv_dash.reference import Reference
-from uuv_dash.vehicle import rotation, ssa, wrap_angle
+from uuv_dash.vehicle import rotate, rotate_k, rotation, ssa, wrap_angle
 
 Array = np.ndarray
 
@@ -51,11 +51,9 @@ class Backstepping:
     def command(self, eta_d: Array, nu_d: Array, eta: Array) -> Array:
         """u_c, v_c, w_c, r_c (4,) from the body-frame pose error."""
         e = rotation(eta[3]).T @ pose_error(eta_d, eta)
-        ce, se = np.cos(e[3]), np.sin(e[3])
+        u_c, v_c = rotate(np.cos(e[3]), np.sin(e[3]), nu_d[0], nu_d[1])  # J(e_psi) nu_d
         k1, k2, k3 = self.k
-        return np.array([nu_d[0] * ce - nu_d[1] * se + k1 * e[0],
-                         nu_d[0] * se + nu_d[1] * ce + k1 * e[1],
-                         nu_d[2] + k2 * e[2],
+        return np.array([u_c + k1 * e[0], v_c + k1 * e[1], nu_d[2] + k2 * e[2],
                          nu_d[3] + k3 * e[3]])
 
     def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> OuterResult:
@@ -87,10 +85,10 @@ def pid_force(gains: Array, integral: Array, eta_d: Array, eta_d_dot: Array, eta
     heading error wrapped (:func:`pose_error`): writes tau (4,) and advances ``integral`` (4,)
     in place by dt e (``dt`` in s). ``gains`` (3, 4) holds kp, ki, kd.
 
-    J(psi) (eq. 3) is written out: its rotation block only touches x and y.
+    J(psi) (eq. 3) acts through its rotation block (``rotate_k``): it only touches x and y.
     """
     c, s = cos(eta[3]), sin(eta[3])
-    j_nu = (c * nu[0] - s * nu[1], s * nu[0] + c * nu[1], nu[2], nu[3])
+    j_nu = (*rotate_k(c, s, nu[0], nu[1]), nu[2], nu[3])
     for j in range(4):
         e = eta_d[j] - eta[j]
         if j == 3:
@@ -98,5 +96,5 @@ def pid_force(gains: Array, integral: Array, eta_d: Array, eta_d_dot: Array, eta
         tau[j] = gains[0, j] * e + gains[1, j] * integral[j] + gains[2, j] * (
             eta_d_dot[j] - j_nu[j])
         integral[j] = integral[j] + dt * e
-    x0, x1 = tau[0], tau[1]  # tau holds x = kp e + ...; J^T rotates its first two entries
-    tau[0], tau[1] = c * x0 + s * x1, -s * x0 + c * x1
+    # tau holds x = kp e + ...; J^T rotates its first two entries
+    tau[0], tau[1] = rotate_k(c, -s, tau[0], tau[1])

@@ -19,6 +19,7 @@ from uuv_dash.config import (
     WaypointsReference,
 )
 from uuv_dash.trajectory import Trajectory, load_trajectory, resolve
+from uuv_dash.vehicle import rotate
 
 Array = np.ndarray
 GRID_BLOCK = 64
@@ -37,10 +38,9 @@ class RefWindow:
 
 def body_velocity(eta: Array, eta_dot: Array) -> Array:
     """nu_d = J(psi_d)^T eta_d_dot, row-wise for shapes (n, 4)."""
-    c, s = np.cos(eta[:, 3]), np.sin(eta[:, 3])
     nu = eta_dot.copy()  # heave and yaw rates are the same in both frames
-    nu[:, 0] = c * eta_dot[:, 0] + s * eta_dot[:, 1]
-    nu[:, 1] = c * eta_dot[:, 1] - s * eta_dot[:, 0]
+    nu[:, 0], nu[:, 1] = rotate(np.cos(eta[:, 3]), -np.sin(eta[:, 3]), eta_dot[:, 0],
+                                eta_dot[:, 1])
     return nu
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from math import cos, pi, sin
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,18 @@ def wrap_angle(angle: float) -> float:
     """:func:`ssa` of one angle (rad), compiled: the same operations, the same float."""
     w = (angle + pi) % (2.0 * pi) - pi
     return w - (2.0 * pi if w >= pi else 0.0)
+
+
+def rotate(c: Any, s: Any, x: Any, y: Any) -> tuple[Any, Any]:
+    """The rotation block of J(psi) (paper eq. 3), the one place it is written out: (x, y) ->
+    (c x - s y, s x + c y) with c = cos psi, s = sin psi; J(psi)^T is ``rotate(c, -s, x, y)``.
+    Floats or same-shape arrays (rows of a reference window); heave and yaw pass unchanged.
+    The compiled kernels call the same code as :func:`rotate_k`."""
+    return c * x - s * y, s * x + c * y
+
+
+rotate_k = kernel(rotate)
+""":func:`rotate` compiled, for the kernels (the plant's rates, the PID)."""
 
 
 def rotation(psi: float) -> Array:
@@ -83,14 +96,14 @@ def _rates(psi: float, u: float, v: float, w: float, r: float, tau: Array, coef:
     # Compiled, cos and sin of an infinite psi are NaN (Python's math.cos would raise): a
     # blown-up run goes on to its "diverged" status.
     c, s = cos(psi), sin(psi)
-    if has_current:  # nu_r = nu - the current in body axes
-        ur = u - (c * current[0] + s * current[1])
-        vr = v - (-s * current[0] + c * current[1])
-        wr = w - current[2]
+    if has_current:  # nu_r = nu - the current in body axes, J(psi)^T V_c
+        cu, cv = rotate_k(c, -s, current[0], current[1])
+        ur, vr, wr = u - cu, v - cv, w - current[2]
     else:
         ur, vr, wr = u, v, w
     m, a, b = coef[0], coef[1], coef[2]
-    return (c * u - s * v, s * u + c * v, w, r,
+    x_dot, y_dot = rotate_k(c, s, u, v)
+    return (x_dot, y_dot, w, r,
             (tau[0] - (a[0] + b[0] * abs(ur)) * ur + tau_d[0]) / m[0],
             (tau[1] - (a[1] + b[1] * abs(vr)) * vr + tau_d[1]) / m[1],
             (tau[2] - (a[2] + b[2] * abs(wr)) * wr + tau_d[2]) / m[2],
