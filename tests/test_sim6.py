@@ -127,3 +127,15 @@ def test_bluerov2_heavy_runs_with_eight_thrusters_and_a_per_thruster_fault() -> 
     assert np.all(late[:, 7] == 0.0)  # the dead thruster delivers nothing
     assert np.all(np.abs(np.array([r.thrust_delivered for r in records])) <= 1.0 + 1e-12)
     assert records[-1].status != "diverged"
+
+
+def test_choosing_a_shipped_vehicle_by_assignment() -> None:
+    base = load_preset("spiral")
+    rov = config.with_values(base, {"vehicle": {"name": "bluerov2-heavy"}})
+    assert rov == named("bluerov2-heavy")  # the same as a document naming it
+    assert rov.faults.efficiency == (1.0,) * 8 and rov.vehicle.mass == 13.5
+    heavier = config.with_values(rov, {"vehicle.mass": 14.0})  # an edit keeps the thrusters
+    assert heavier.vehicle.mass == 14.0 and heavier.units == rov.units
+    assert config.with_values(rov, {"vehicle.name": "falcon"}) == base  # back: the generator
+    rex = config.with_values(rov, {"vehicle.name": "rexrov"})
+    assert rex.vehicle.mass == 1862.87 and rex.vehicle_data.units == load_vehicle("rexrov").units

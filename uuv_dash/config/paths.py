@@ -120,10 +120,19 @@ def with_values(cfg: S, values: dict[str, Any]) -> S:
 
     Paths are ``section.field`` or ``section.field[i]`` (one element of a vector), e.g.
     ``{"mpc.np": 20, "limits.nu_max[0]": 2.5}``. Unknown paths raise :class:`ConfigError`.
+    ``{"vehicle": {"name": NAME}}`` (or ``vehicle.name`` set to another shipped vehicle's name)
+    takes that vehicle's data, its thrusters and all-healthy faults for them
+    (``config.vehicle.choose_vehicle``), unless the same call sets those too.
     """
     data = to_dict(cfg, complete=True)
+    before = data.get("vehicle", {}).get("name") if isinstance(data, dict) else None
     for dotted, value in values.items():
         _set_path(data, dotted, value)
+    if isinstance(data, dict) and isinstance(data.get("vehicle"), dict) \
+            and ("vehicle" in values or "vehicle.name" in values):
+        from uuv_dash.config.vehicle import choose_vehicle  # the vehicle sections build on us
+
+        data = choose_vehicle(data, before, values)
     return from_dict(type(cfg), data)
 
 

@@ -262,3 +262,34 @@ def expand_vehicle(data: Any) -> Any:
     faults.setdefault("efficiency", [1.0] * len(thrusters["units"]))
     out["faults"] = faults
     return out
+
+
+_GENERATOR = ("thrusters.alpha_deg", "thrusters.lx", "thrusters.ly", "thrusters.f_max")
+
+
+def choose_vehicle(data: dict[str, Any], before: Any, values: dict[str, Any]) -> dict[str, Any]:
+    """A complete config document after ``with_values`` set ``vehicle`` or ``vehicle.name``:
+    when the vehicle is ``{"name": NAME}`` alone, or its name changed to a shipped vehicle's,
+    the document with that vehicle's data, its ``thrusters.units`` and all-healthy
+    ``faults.efficiency`` (each unless ``values`` sets it); otherwise as it is."""
+    vehicle = data["vehicle"]
+    name = vehicle.get("name")
+    alone = set(vehicle) == {"name"}
+    if not isinstance(name, str) or not (alone or (name != before
+                                                   and name in shipped_vehicles())):
+        return data
+    fields, units = shipped_document(name)
+    out = dict(data, vehicle=fields)
+    if "thrusters.units" not in values:
+        # the FALCON's thrusters are its generator's at the defaults (bit for bit, a test):
+        # choosing it gives back the default config's form, not a list of five units
+        falcon = name == "falcon" and all(k not in values for k in _GENERATOR)
+        thrusters = dict(out.get("thrusters") or {}, units=[] if falcon else units)
+        if falcon:
+            thrusters.update({k.split(".")[1]: getattr(ThrusterConfig(), k.split(".")[1])
+                              for k in _GENERATOR})
+            out["vehicle"] = dict(fields, name="")
+        out["thrusters"] = thrusters
+    if "faults.efficiency" not in values:
+        out["faults"] = dict(out.get("faults") or {}, efficiency=[1.0] * len(units))
+    return out
