@@ -8,8 +8,8 @@ import json
 from pathlib import Path
 
 import pytest
-
 from support import run_cli
+
 from uuv_dash import config
 from uuv_dash.records import csv_columns
 
@@ -73,7 +73,7 @@ def test_bad_vehicle_input_exits_2_naming_the_field(sets: list[str], field: str,
     argv = ["run", "spiral", *SHORT, "--json", str(out)]
     for s in sets:
         argv += ["--set", s]
-    code, stdout, stderr = run_cli(argv)
+    code, _, stderr = run_cli(argv)
     assert code == 2
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: spiral: {field}: "), stderr
