@@ -107,3 +107,23 @@ def test_the_tune_folder_checks_the_live_config_and_loads_its_worst_case(dash: A
     assert worst is not None and "worst case" in ui.check_line.content
     ui._on_load_worst(None)
     poll("the worst case running", lambda: dash.runner.latest_config() == worst)
+
+
+def test_the_tune_folder_names_the_parameters_that_matter(short: config.RunConfig) -> None:
+    import numpy as np
+
+    from uuv_dash.dashboard.tuning import importance_markdown
+
+    request = TuneRequest(short, ("SMC gains",), 40, 1, ("RMS error after 5 s", "peak thrust"))
+    rng = np.random.default_rng(0)
+    trials = []
+    for i in range(40):  # the error follows k[0] only, the thrust lam[3] only
+        k0, lam3 = float(rng.uniform(20, 500)), float(rng.uniform(0.2, 5.0))
+        cfg = config.with_values(short, {"smc.k[0]": k0, "smc.lam[3]": lam3,
+                                         "smc.gamma[1]": float(rng.uniform(5, 100))})
+        trials.append(Trial(i, cfg, (abs(k0 - 100.0), abs(lam3 - 1.0)), True))
+    text = importance_markdown(request, trials)
+    rms_line, thrust_line = text.split("  \n")[1:]
+    assert rms_line.startswith("RMS error after 5 s: smc.k[0] ")
+    assert thrust_line.startswith("peak thrust: smc.lam[3] ")
+    assert importance_markdown(request, trials[:3]) == ""

@@ -39,7 +39,13 @@ from uuv_dash.dashboard.tune_plots import (
     new_pareto,
     pareto_data,
 )
-from uuv_dash.dashboard.tuning import JobState, Tuner, TuneRequest, TuningJob
+from uuv_dash.dashboard.tuning import (
+    JobState,
+    Tuner,
+    TuneRequest,
+    TuningJob,
+    importance_markdown,
+)
 from uuv_dash.studies.scenarios import DEFAULT_PERTURBATION
 
 PREVIEW_COLOR = "#ff7f0e"
@@ -95,6 +101,7 @@ class TuneUi:
         self.job = TuningJob(tuner)
         self.check = RobustCheck()
         self._drawn_check: CheckState | None = None
+        self._importance_of: tuple[int, int] = (0, 0)
         self.groups, self.objectives = dict(groups), dict(objectives)
         self.default_objectives = tuple(default_objectives)
         self._lock = threading.Lock()
@@ -154,6 +161,7 @@ class TuneUi:
             self.load_selected = gui.add_button("Load selected", icon=viser.Icon.UPLOAD,
                                                 hint="Run the selected trial's config")
             self.load_selected.on_click(lambda e: self._on_load_selected(e.client))
+            self.importance = gui.add_markdown("")  # filled once a job has a few trials
             self.samples = gui.add_number("Check samples", 100, min=1, max=100_000, step=1,
                                           hint="perturbed runs of the robustness check")
             self.check_start = gui.add_button("Check robustness", icon=viser.Icon.SHIELD_CHECK,
@@ -376,6 +384,7 @@ class TuneUi:
         self.pareto_plot.update(pareto_data(st, self.objective_values(current),
                                             self.objective_values(base), selected),
                                 layout=layout)
+        self._draw_importance(st)
         options = [self._option(st, i) for i in sorted(
             st.front, key=lambda i: st.trials[i].values)] or [NO_TRIALS]
         if tuple(options) != tuple(self.pareto_configs.options):
@@ -383,6 +392,20 @@ class TuneUi:
             self.pareto_configs.options = tuple(options)
             if keep in options:
                 self.pareto_configs.value = keep
+
+    def _draw_importance(self, st: JobState) -> None:
+        # Recomputed every few trials and at the end, not per trial: a fit over all trials.
+        n = len(st.trials)
+        if st.request is None or (st.job, n) == self._importance_of or (
+                st.active and n % 4 != 0):
+            return
+        self._importance_of = (st.job, n)
+        try:
+            text = importance_markdown(st.request, st.trials)
+        except Exception as err:  # a statistic must never stop the page
+            text = f"importance unavailable: {type(err).__name__}: {err}"
+        if text != self.importance.content:
+            self.importance.content = text
 
     @staticmethod
     def _option(st: JobState, i: int) -> str:

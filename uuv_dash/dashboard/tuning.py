@@ -255,6 +255,26 @@ def optuna_tuner(request: TuneRequest, on_trial: Callable[[Trial], None],
         run_study(spec, engine, request.trials, on_trial=told, stop=stop)
 
 
+def importance_markdown(request: TuneRequest, trials: Sequence[Trial], top: int = 3) -> str:
+    """Which tuned parameters matter for each objective so far (``studies.tune_outputs``'s
+    PED-ANOVA), the ``top`` of each, as a line of the Tune folder; ``""`` while too few."""
+    from uuv_dash import config as cfgmod
+    from uuv_dash.studies.space import group_ranges
+    from uuv_dash.studies.tune_outputs import MIN_TRIALS_FOR_IMPORTANCE, importances_of
+
+    if len(trials) < MIN_TRIALS_FOR_IMPORTANCE:
+        return ""
+    params = group_ranges(request.base, request.groups)
+    points = [({r.field: float(cfgmod.get_path(t.cfg, r.field)) for r in params}, t.values)
+              for t in trials]
+    imp = importances_of(params, request.objectives, points)
+    if not imp:
+        return ""
+    parts = [f"{o}: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(
+        d.items(), key=lambda kv: -kv[1])[:top]) for o, d in imp.items()]
+    return "**Which parameters matter** (PED-ANOVA)  \n" + "  \n".join(parts)
+
+
 def objective_functions() -> dict[str, Callable[[Mapping[str, Any]], float]]:
     """Objective label -> its value for one run's metrics (the Pareto plot's markers)."""
     from uuv_dash.studies.trials import objective

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from uuv_dash.files import write_atomic
+from uuv_dash.studies.space import Range
 from uuv_dash.studies.trials import CONSTRAINTS, TrialResult, TuneSpec
 
 if TYPE_CHECKING:
@@ -42,6 +43,27 @@ def importances(spec: TuneSpec, study: optuna.Study) -> dict[str, dict[str, floa
                 target=lambda t, i=i: t.values[i])
             out[o] = {n: float(got.get(n, 0.0)) for n in names}
     return out
+
+
+def importances_of(params: Sequence[Range], objectives: Sequence[str],
+                   points: Sequence[tuple[dict[str, float], Sequence[float]]]
+                   ) -> dict[str, dict[str, float]]:
+    """:func:`importances` of trials held elsewhere (the dashboard's): ``points`` are
+    ``(parameter values, objective values)``, put into an in-memory study first."""
+    import optuna
+
+    dists: dict[str, optuna.distributions.BaseDistribution] = {
+        r.field: optuna.distributions.IntDistribution(int(r.lo), int(r.hi)) if r.integer
+        else optuna.distributions.FloatDistribution(r.lo, r.hi, log=r.log) for r in params}
+    study = optuna.create_study(directions=["minimize"] * len(objectives))
+    for values, objective_values in points:
+        inside = {r.field: values[r.field] for r in params
+                  if r.field in values and r.lo <= values[r.field] <= r.hi}
+        if len(inside) == len(dists):
+            study.add_trial(optuna.trial.create_trial(params=inside, distributions=dists,
+                                                      values=list(objective_values)))
+    spec = TuneSpec(presets=(), params=tuple(params), objectives=tuple(objectives))
+    return importances(spec, study)
 
 
 def saved_configs(spec: TuneSpec, r: TrialResult) -> dict[str, str]:
