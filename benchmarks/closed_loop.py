@@ -88,7 +88,9 @@ def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[
         calls: dict[str, list[float]] = {key: [] for key in (OUTER, INNER, RECORDS)}
         sim.outer = _Timed(sim.outer, "step", calls[OUTER])
         sim_module.period_kernel = timed(kernel, calls[INNER])
-        sim.reference = _Timed(sim.reference, "at", calls[RECORDS])
+        # the records' reference: at_period (blocks of periods), or at in trees before it
+        method = "at_period" if hasattr(sim.reference, "at_period") else "at"
+        sim.reference = _Timed(sim.reference, method, calls[RECORDS])
         gc.collect()
         try:
             t0 = time.perf_counter()

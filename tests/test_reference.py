@@ -14,6 +14,7 @@ import pytest
 from uuv_dash import config
 from uuv_dash.config import LawnmowerReference, RunConfig, SpiralReference, WaypointsReference
 from uuv_dash.reference import (
+    GRID_BLOCK,
     Reference,
     Spiral,
     Waypoints,
@@ -257,3 +258,23 @@ def test_sample_grid_is_the_sample_at_grid_times_in_any_order(name: str,
         if k in first:  # the same floats whatever was asked in between
             np.testing.assert_array_equal(eta, first[k][0])
             np.testing.assert_array_equal(eta_dot, first[k][1])
+
+
+PRESETS = sorted(p.name for p in (Path(__file__).resolve().parents[1] / "presets").glob("*.json"))
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_at_period_is_at_bit_for_bit(preset: str, root: Path) -> None:
+    """The records' reference, evaluated in blocks of periods, is the floats ``at`` gives at
+    the simulator's clock t0 + k T: for each preset's path over its whole run and past its end
+    (across block edges, in any order), and after a rebase of t0 (a live change of T)."""
+    cfg = config.load(str(root / "presets" / preset))
+    ref = make_reference(cfg.reference)
+    period = cfg.inner_steps * cfg.sim.inner_dt
+    n = round(cfg.sim.duration / period) + GRID_BLOCK + 3
+    for t0, period_k, ks in ((0.0, period, [*range(n), 64, 0, 127, 63]),
+                             (7.3 * period, 0.5 * period, [5, 130, 0, 64])):
+        for k in ks:
+            eta_d, nu_d = ref.at_period(t0, period_k, k)
+            eta, _, nu = ref.at(t0 + k * period_k)
+            assert np.array_equal(eta_d, eta) and np.array_equal(nu_d, nu), (preset, t0, k)

@@ -51,6 +51,8 @@ class Reference:
     """Natural end time (s) of a finite path, or None for an endless one."""
     _grid_key: tuple[int, int, float] | None = None
     _grid: tuple[Array, Array]
+    _period_key: tuple[float, float, int] | None = None
+    _period: tuple[Array, Array]
 
     def _evaluate(self, t: Array) -> tuple[Array, Array]:
         raise NotImplementedError
@@ -89,6 +91,25 @@ class Reference:
     def horizon(self, t0: float, dt: float, n: int) -> RefWindow:
         """Samples at t0, t0 + dt, ..., t0 + n dt (n + 1 rows): what the MPC predicts against."""
         return self.window(t0 + dt * np.arange(n + 1))
+
+    def at_period(self, t0: float, period: float, k: int) -> tuple[Array, Array]:
+        """(eta_d, nu_d), each (4,), at t = t0 + k period (s): what :meth:`at` gives there.
+
+        The simulator's record of period k needs the reference at its end time; evaluated one
+        time per call, numpy's fixed cost is most of a step's Python. Here ``GRID_BLOCK``
+        periods are evaluated in one call and the last block kept (as :meth:`sample_grid`).
+        The block's times are t0 + j period formed as the simulator forms its clock (one
+        product, one sum), and every ``_evaluate`` is elementwise, so the rows are the floats
+        :meth:`at` gives at those times. Returns copies (a record owns its rows).
+        """
+        b = k // GRID_BLOCK
+        key = (t0, period, b)
+        if self._period_key != key:
+            times = t0 + np.arange(b * GRID_BLOCK, (b + 1) * GRID_BLOCK, dtype=float) * period
+            eta, eta_dot = self._evaluate(times)
+            self._period_key, self._period = key, (eta, body_velocity(eta, eta_dot))
+        i = k - b * GRID_BLOCK
+        return self._period[0][i].copy(), self._period[1][i].copy()
 
     def at(self, t: float) -> tuple[Array, Array, Array]:
         """(eta_d, eta_d_dot, nu_d), each (4,), at one time (the same values as a window row)."""

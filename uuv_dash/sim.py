@@ -312,7 +312,7 @@ class Simulation:
         self._saturated = new.saturated
         if self.outer is not None:
             self.nu_cmd = cmd
-        eta_d, _, nu_d = self.reference.at(self.t)
+        eta_d, nu_d = self.reference.at_period(self._t0, n_inner * dt, self.k)  # at self.t
         delivered = {"tau_delivered": out.tau_delivered_sum / n_inner,
                      "tau_error_sq": out.tau_error_sq, "thrust_delivered": out.delivered_peak,
                      "efficiency": health[-1].copy()}
@@ -463,7 +463,7 @@ def _limits_active(plan: OuterResult) -> Array:
     """StepRecord.limits_active of an outer controller's result (all False without limits)."""
     if plan.active_nu is None or plan.active_dnu is None:
         return np.zeros((2, 4), dtype=bool)
-    return np.stack((plan.active_nu[0], plan.active_dnu[0]))
+    return np.array((plan.active_nu[0], plan.active_dnu[0]))  # np.stack, without its checks
 
 
 def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:
