@@ -139,3 +139,42 @@ def test_choosing_a_shipped_vehicle_by_assignment() -> None:
     assert config.with_values(rov, {"vehicle.name": "falcon"}) == base  # back: the generator
     rex = config.with_values(rov, {"vehicle.name": "rexrov"})
     assert rex.vehicle.mass == 1862.87 and rex.vehicle_data.units == load_vehicle("rexrov").units
+
+
+def test_bluerov2_heavy_needs_its_roll_and_pitch_hold_on_the_spiral() -> None:
+    """The Munk moments of the BlueROV2 Heavy's added mass (Z_wdot - X_udot = 12 kg against a
+    restoring B BG = 1.3 N m) overturn it on the paper's spiral when the allocation only holds
+    K = M = 0; the hold K = -kp phi - kd p, M = -kp theta - kd q keeps it level."""
+    cfg = named("bluerov2-heavy", plant={"model": "6dof"})
+    cfg = config.with_values(cfg, {
+        "sim.duration": 8.0, "limits.nu_min": [-1, -0.6, -0.6, -1],
+        "limits.nu_max": [1, 0.6, 0.6, 1], "limits.dnu_min": [-0.1] * 4,
+        "limits.dnu_max": [0.1] * 4, "smc.k": [22, 27, 32, 2.2],
+        "smc.gamma": [5.6, 6.9, 8.1, 0.56]})
+    free = metrics(Simulation(cfg).run(), cfg)
+    held_cfg = config.with_values(cfg, {"plant.attitude_kp": [7, 7], "plant.attitude_kd": [3, 3]})
+    held = metrics(Simulation(held_cfg).run(), held_cfg)
+    assert free["max_abs_roll_rad"] > 1.0 or free["max_abs_pitch_rad"] > 1.0  # overturned
+    assert held["max_abs_roll_rad"] < 0.2 and held["max_abs_pitch_rad"] < 0.2
+    assert held["rms_position_error_after_5s_m"] < 0.4 < 1.0 < free["rms_position_error_after_5s_m"]
+
+
+def test_a_roll_and_pitch_hold_needs_thrusters_that_make_them() -> None:
+    with pytest.raises(ConfigError) as err:  # the FALCON's five make no K or M
+        config.with_values(six(RunConfig()), {"plant.attitude_kp": [5, 5]})
+    assert err.value.path == "plant.attitude_kp"
+    with pytest.raises(ConfigError) as err:
+        config.with_values(named("bluerov2-heavy"), {"plant.attitude_kp": [5, 5]})  # 4dof
+    assert err.value.path == "plant.attitude_kp"
+
+
+@pytest.mark.parametrize("name, rms", [("bluerov2-heavy-spiral", 0.06),
+                                       ("bluerov2-heavy-polyline", 0.21)])
+def test_bluerov2_heavy_presets_track_inside_their_limits(name: str, rms: float) -> None:
+    cfg = load_preset(name)
+    assert cfg.plant.model == "6dof" and cfg.vehicle.mass == 13.5 and len(cfg.units) == 8
+    m = metrics(Simulation(cfg).run(), cfg)
+    assert m["rms_position_error_after_5s_m"] < rms  # docs/plant.md: 0.0554 and 0.1995 m
+    assert max(abs(v) for v in m["peak_thrust_norm"]) <= 1.0  # never saturates
+    assert m["max_abs_roll_rad"] < 0.25 and m["max_abs_pitch_rad"] < 0.25
+    assert m["cmd_limit_violations"] == 0 and not m["diverged"]

@@ -63,6 +63,9 @@ class Thrusters:
         self.rows = control_rows(self.B6)
         self.B = floats(self.B6[list(self.rows)])
         self.slots = np.array([self.rows.index(r) for r in DOF4], dtype=np.int64)
+        # the rows of K and M, where the thrusters make both (a roll and pitch hold's)
+        self.attitude_slots = np.array([self.rows.index(r) for r in (3, 4)]
+                                       if {3, 4} <= set(self.rows) else [], dtype=np.int64)
         self.B_pinv = floats(np.linalg.pinv(self.B))
         self.f_lo = floats([u.f_min for u in self.units])
         self.f_hi = floats([u.f_max for u in self.units])
@@ -164,18 +167,19 @@ def allocate_units(tau: Array, slots: Array, B: Array, B_pinv: Array, efficiency
 
     ``B`` (m, N) holds the rows the allocation matches (``uuv_dash.vehicles.control_rows``:
     X, Y, Z, N and, where the thrusters make them, K and M), ``B_pinv`` (N, m) its (known-
-    efficiency) pseudo-inverse; ``slots`` (4,) int are the rows of X, Y, Z, N in them. The
-    demand f = B_pinv [tau in its slots, 0 for K and M] (N,): roll and pitch moments held at
-    zero. norm = :func:`normalised_thrust` of f; the command f_cmd is f clipped to the limits
-    or, with ``scaled``, f / max(1, max|norm|); tau_delivered (4,) = the X, Y, Z, N rows of
-    B (efficiency * f_cmd). For the FALCON (m = 4, slots 0..3, +-f_max) every float equals
-    :func:`allocate_with_faults`'s: the sums run in the same order.
+    efficiency) pseudo-inverse; ``slots`` (k,) int are the rows of ``tau`` (k,) in them: X, Y,
+    Z, N (k = 4), then K, M where a roll and pitch hold commands them (``uuv_dash.period6``).
+    The demand f = B_pinv [tau in its slots, 0 in the other rows] (N,): roll and pitch
+    moments held at zero unless commanded. norm = :func:`normalised_thrust` of f; the command
+    f_cmd is f clipped to the limits or, with ``scaled``, f / max(1, max|norm|); tau_delivered
+    (k,) = the rows ``slots`` of B (efficiency * f_cmd). For the FALCON (m = 4, slots 0..3,
+    +-f_max) every float equals :func:`allocate_with_faults`'s: the sums run in the same order.
     """
-    n = B.shape[1]
+    n, k = B.shape[1], slots.shape[0]
     peak = 0.0
     for i in range(n):
         acc = B_pinv[i, slots[0]] * tau[0]
-        for j in range(1, 4):
+        for j in range(1, k):
             acc += B_pinv[i, slots[j]] * tau[j]
         f[i] = acc
         norm[i] = normalised_thrust(acc, f_lo[i], f_hi[i])
@@ -192,7 +196,7 @@ def allocate_units(tau: Array, slots: Array, B: Array, B_pinv: Array, efficiency
     if healthy and not saturate:  # B B^+ = I on full-rank rows: tau passes through
         tau_delivered[:] = tau
         return
-    for j in range(4):
+    for j in range(k):
         acc = 0.0
         for i in range(n):
             acc += B[slots[j], i] * (efficiency[i] * f_cmd[i])

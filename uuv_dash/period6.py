@@ -41,13 +41,16 @@ def period6_steps(x: Array, sigma1: Array, sigma2: Array, tau_est: Array, integr
                   efficiency: Array, n_inner: int, dt: float, pid: bool, ramp: bool,
                   feedforward: bool, smc_gains: Array, pid_gains: Array, plant: tuple,
                   coriolis: bool, B: Array, slots: Array, f_lo: Array, f_hi: Array,
-                  saturate: bool, scaled: bool) -> tuple:
+                  saturate: bool, scaled: bool, hold_slots: Array, hold: Array) -> tuple:
     """One control period of ``n_inner`` steps of ``dt`` (s) on the 6-DOF plant.
 
     Arguments as the 4-DOF period kernel's, except: ``x`` the plant state (12 + N,);
     ``B_pinv`` (n_inner, N, m) and ``efficiency`` (n_inner, N); ``plant`` the
     :attr:`~uuv_dash.plant6.Plant6.params` tuple and ``coriolis`` its switch; ``B`` (m, N),
-    ``slots`` (4,), ``f_lo``, ``f_hi`` (N,) the allocation's (``allocation.Thrusters``).
+    ``slots`` (4,), ``f_lo``, ``f_hi`` (N,) the allocation's (``allocation.Thrusters``);
+    ``hold_slots`` (0 or 2,) the rows of K and M in B that a roll and pitch hold commands, with
+    the gains ``hold`` (4,) (kp roll, kp pitch, kd roll, kd pitch): K = -kp phi - kd p,
+    M = -kp theta - kd q (none: K = M = 0).
 
     Returns (x, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps,
     delivered_sum, error_sq, delivered_peak, roll_pitch_peak): the advanced state (fresh
@@ -63,7 +66,11 @@ def period6_steps(x: Array, sigma1: Array, sigma2: Array, tau_est: Array, integr
     s, tau_sum, delivered_sum, error_sq = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
     nu_c = cmd.copy()
     rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
-    tau, tau_applied = np.empty(4), np.empty(4)
+    k = 4 + hold_slots.shape[0]
+    rows = np.empty(k, np.int64)
+    rows[:4] = slots
+    rows[4:] = hold_slots
+    tau, tau_applied = np.zeros(k), np.empty(k)
     meas_eta, meas_nu = np.empty(4), np.empty(4)
     f, f_cmd, demand = np.empty(n), np.empty(n), np.empty(n)
     applied = np.empty(n)
@@ -79,14 +86,17 @@ def period6_steps(x: Array, sigma1: Array, sigma2: Array, tau_est: Array, integr
                 meas_nu[j] = x[6 + POSE4[j]] + (nu_noise[i, j] if nu_noise.shape[0] else 0.0)
             eta_m, nu_m = meas_eta, meas_nu
         if pid:
-            pid_force(pid_gains, integral, ref_eta[i], ref_eta_dot[i], eta_m, nu_m, dt, tau)
+            pid_force(pid_gains, integral, ref_eta[i], ref_eta_dot[i], eta_m, nu_m, dt, tau[:4])
         else:
             if ramp:
                 for j in range(4):
                     nu_c[j] = prev_cmd[j] + (i + 1) / n_inner * dnu[j]
             smc_law(smc_gains, feedforward, sigma1, sigma2, tau_est, nu_c, rate, nu_m, dt,
-                    saturated, tau, s)
-        allocate_units(tau, slots, B, B_pinv[i], efficiency[i], f_lo, f_hi, saturate, scaled,
+                    saturated, tau[:4], s)
+        if k == 6:  # the roll and pitch hold on the true attitude (an inner loop of its own)
+            tau[4] = -hold[0] * x[3] - hold[2] * x[9]
+            tau[5] = -hold[1] * x[4] - hold[3] * x[10]
+        allocate_units(tau, rows, B, B_pinv[i], efficiency[i], f_lo, f_hi, saturate, scaled,
                        f, f_cmd, tau_applied, demand)
         over = False
         for k in range(n):
@@ -113,13 +123,17 @@ def period6_steps(x: Array, sigma1: Array, sigma2: Array, tau_est: Array, integr
 
 
 def period6(x6: Array, plant: Plant6, th: Thrusters, p: PeriodParams, state: PeriodState,
-            inputs: PeriodInput) -> tuple[Array, PeriodOutput, dict[str, Any]]:
+            inputs: PeriodInput, hold: Array) -> tuple[Array, PeriodOutput, dict[str, Any]]:
     """One period on the 6-DOF plant from the state ``x6`` (12 + N,): the advanced state, the
     kernel's output in the 4-DOF kernel's form (``state.eta``/``nu`` are ignored: the plant
-    state is ``x6``) and the record's 6-DOF fields (``eta6``, ``nu6``, ``roll_pitch``)."""
+    state is ``x6``) and the record's 6-DOF fields (``eta6``, ``nu6``, ``roll_pitch``).
+    ``hold`` (4,): the roll and pitch hold's gains (``plant.attitude_kp``, ``attitude_kd``);
+    all zero, or thrusters that make no K and M, hold K = M = 0."""
+    hold_slots = th.attitude_slots if np.any(hold) else th.attitude_slots[:0]
     out = period6_steps(x6, *state[2:], *inputs, p.n_inner, p.dt, p.pid, p.ramp,
                         p.feedforward, p.smc_gains, p.pid_gains, plant.params, plant.coriolis,
-                        th.B, th.slots, th.f_lo, th.f_hi, p.saturate, p.scaled)
+                        th.B, th.slots, th.f_lo, th.f_hi, p.saturate, p.scaled, hold_slots,
+                        hold)
     x = out[0]
     new = PeriodState(x[POSE4], x[6 + POSE4], *out[1:6])
     return x, PeriodOutput(new, *out[6:13]), {"eta6": x[:6].copy(), "nu6": x[6:12].copy(),

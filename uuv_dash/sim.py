@@ -290,7 +290,7 @@ class Simulation:
         six: dict[str, Any] = {}
         if self.plant6 is not None:
             self.x6, out, six = period6(self.x6, self.plant6, self.thrusters, self._params,
-                                        state, inputs)
+                                        state, inputs, floats(self.cfg.plant.attitude))
         else:
             out = period_kernel(state, inputs, self._params, self._steps)
         new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps

@@ -31,7 +31,7 @@ from uuv_dash.config.vehicle import (
 )
 from uuv_dash.registry import CONTROLLER_NAMES
 from uuv_dash.trajectory import TrajectoryError, load_trajectory, resolve
-from uuv_dash.vehicles import MAX_THRUSTERS, ThrusterUnit, Vehicle
+from uuv_dash.vehicles import MAX_THRUSTERS, ThrusterUnit, Vehicle, control_rows, thrust_matrix6
 
 
 @dataclass(frozen=True)
@@ -372,6 +372,13 @@ class RunConfig(Section):
                 and self.thrusters.saturate:
             raise ConfigError("thrusters.allocation", "qp runs only on the 4dof plant "
                                                       "(6dof: pinv or scaled)")
+        if any(self.plant.attitude):
+            if self.plant.model != "6dof":
+                raise ConfigError("plant.attitude_kp", "a roll and pitch hold needs "
+                                                       "plant.model \"6dof\"")
+            if not {3, 4} <= set(control_rows(thrust_matrix6(vehicle.units))):
+                raise ConfigError("plant.attitude_kp", "the thrusters cannot make roll and "
+                                                       "pitch moments to hold them")
         if self.plant.model == "4dof":
             for name in ("eta", "nu"):
                 if len(getattr(self.initial_state, name)) == 6:

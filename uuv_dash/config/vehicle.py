@@ -45,6 +45,16 @@ class PlantConfig(Section):
                       help="4dof: the paper's decoupled model (the controllers' own design "
                            "model); 6dof: Fossen's rigid body with Coriolis, restoring forces "
                            "and thruster lag")
+    attitude_kp: Vec2 = spec((0.0, 0.0), lo=0.0, hi=1e6, omit_default=True, unit="N m/rad",
+                             help="6dof: roll and pitch hold K = -kp phi - kd p, M = -kp theta "
+                                  "- kd q, where the thrusters make K and M (0: K = M = 0)")
+    attitude_kd: Vec2 = spec((0.0, 0.0), lo=0.0, hi=1e6, omit_default=True,
+                             unit="N m s/rad", help="6dof: the hold's rate gains (roll, pitch)")
+
+    @property
+    def attitude(self) -> tuple[float, float, float, float]:
+        """(kp roll, kp pitch, kd roll, kd pitch)."""
+        return (*self.attitude_kp, *self.attitude_kd)
 
 
 @dataclass(frozen=True)
