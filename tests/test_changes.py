@@ -35,7 +35,7 @@ EXPECTED: dict[str, Change] = {
         "mass", "iz", "added_mass", "linear_damping", "quadratic_damping", "name", "ix", "iy",
         "inertia_products", "added_mass_pq", "damping_pq",
         "quadratic_damping_pq", "cg", "cb", "buoyancy", "gravity")},
-    "plant.model": R, "thrusters.units": R,
+    "plant.model": R, "plant.attitude_kp": R, "plant.attitude_kd": R, "thrusters.units": R,
     **{f"thrusters.{f}": H for f in ("alpha_deg", "lx", "ly", "f_max", "saturate",
                                      "allocation_weights")},
     "thrusters.allocation": B,
