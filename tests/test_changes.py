@@ -69,6 +69,9 @@ BASES = {
     "waypoints": with_values(RunConfig(), {"reference": config.to_dict(WaypointsReference(
         points=((0.0, 0.0, 0.0), (5.0, 0.0, 1.0), (5.0, 5.0, 1.0)), speeds=(0.5, 0.4)))}),
     "lawnmower": dataclasses.replace(RunConfig(), reference=LawnmowerReference()),
+    # the roll and pitch hold needs the 6-DOF plant and thrusters that make K and M
+    "bluerov2-6dof": with_values(RunConfig(), {"vehicle": {"name": "bluerov2-heavy"},
+                                               "plant.model": "6dof"}),
 }
 
 
@@ -111,7 +114,9 @@ def other_value(cfg: RunConfig, path: str) -> RunConfig:
 # (test_classify_takes_the_strongest_change); the other kinds' bases add only their reference.
 CASES = [(kind, path) for kind, cfg in BASES.items() for path in leaf_paths(cfg)
          if path not in ("schema_version", "reference.kind")
-         and (kind == "spiral" or path.startswith("reference."))]
+         and ((kind == "spiral" and not path.startswith("plant.attitude"))
+              or (kind == "bluerov2-6dof" and path.startswith("plant.attitude"))
+              or (kind in ("waypoints", "lawnmower") and path.startswith("reference.")))]
 
 
 def test_the_table_covers_every_field_of_the_schema() -> None:
