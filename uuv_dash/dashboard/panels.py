@@ -33,7 +33,7 @@ from uuv_dash.config import CONTROLLER_NAMES, N_THRUSTERS, ConfigError, RunConfi
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
 from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, pair, slider
-from uuv_dash.presets import load_preset, preset_names
+from uuv_dash.presets import load_preset
 
 DOF_LABELS = ("u", "v", "w", "r")
 POSE_LABELS = ("x", "y", "z", "psi")
@@ -127,7 +127,7 @@ class Panels:
         self.loop.on_update(self._on_loop)
 
     def _build_scenario(self, gui: viser.GuiApi, cfg: RunConfig, snap: Snapshot) -> None:
-        names = preset_names(self.presets_dir)
+        names = files.page_presets(self.presets_dir)
         options = (*names, UPLOADED)
         self.preset = gui.add_dropdown("Preset", options,
                                        initial_value=snap.preset if snap.preset in names
@@ -277,6 +277,10 @@ class Panels:
             cfg = files.import_bytes(upload.content)
         except ConfigError as err:
             notify(event.client, f"Import rejected: {upload.name}", str(err), "error")
+            return
+        refusal = files.page_refusal(cfg)
+        if refusal:
+            notify(event.client, f"Import rejected: {upload.name}", refusal, "error")
             return
         self.runner.load_config(cfg, preset=cfg.meta.preset or UPLOADED)
         notify(event.client, "Config imported", f"{upload.name}: the run restarted with it.")

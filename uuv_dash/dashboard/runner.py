@@ -35,6 +35,7 @@ import numpy as np
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import CONTROLLER_NAMES, RunConfig, with_values
 from uuv_dash.dashboard import messages as msg
+from uuv_dash.dashboard.files import page_refusal
 from uuv_dash.dashboard.history import RunHistory
 from uuv_dash.dashboard.messages import Notice, Snapshot
 from uuv_dash.sim import Simulation
@@ -299,6 +300,10 @@ class SimRunner:
             self._speed = cmd.speed
             self._reanchor()
         elif isinstance(cmd, msg.Load):
+            refusal = page_refusal(cmd.cfg)
+            if refusal:  # the run goes on with the config it has
+                self._notify("Config not loaded", refusal, "error")
+                return
             with self._lock:
                 self._pending = None  # edits made against the old config no longer apply
                 self._running = cmd.cfg
