@@ -275,7 +275,10 @@ def test_the_dashboard_finds_the_shipped_presets_from_any_folder(
                          playing=False)
     try:
         offered = dash.panels.preset.options
-        assert set(offered) >= {p.stem for p in PRESETS.glob("*.json")} and "spiral" in offered
+        # every shipped preset the page can run (docs/plant.md: five-thruster vehicles)
+        from uuv_dash.dashboard.files import page_presets
+
+        assert set(offered) >= set(page_presets(PRESETS)) and "spiral" in offered
         assert dash.panels.preset.value == "spiral"
         loaded: list[Any] = []
         monkeypatch.setattr(dash.runner, "load_config", lambda *a, **k: loaded.append(a))
