@@ -278,3 +278,9 @@ def test_at_period_is_at_bit_for_bit(preset: str, root: Path) -> None:
             eta_d, nu_d = ref.at_period(t0, period_k, k)
             eta, _, nu = ref.at(t0 + k * period_k)
             assert np.array_equal(eta_d, eta) and np.array_equal(nu_d, nu), (preset, t0, k)
+    # pose_at: at()'s floats, from the block at its times, evaluated elsewhere
+    ref.at_period(0.0, period, 70)
+    for t in (64 * period, 70 * period, 127 * period, 0.5 * period, 200 * period):
+        eta_d, nu_d = ref.pose_at(t)
+        eta, _, nu = ref.at(t)
+        assert np.array_equal(eta_d, eta) and np.array_equal(nu_d, nu), (preset, t)

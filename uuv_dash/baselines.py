@@ -59,7 +59,7 @@ class Backstepping:
     def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> OuterResult:
         """The command (4,) for the period starting at ``t``; ``nu_prev`` is not used."""
         start = time.perf_counter()
-        eta_d, _, nu_d = reference.at(t)
+        eta_d, nu_d = reference.pose_at(t)
         cmd = self.command(eta_d, nu_d, eta)
         elapsed = time.perf_counter() - start
         return OuterResult(cmd, solve_time_s=elapsed, step_time_s=elapsed)

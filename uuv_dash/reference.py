@@ -52,7 +52,8 @@ class Reference:
     _grid_key: tuple[int, int, float] | None = None
     _grid: tuple[Array, Array]
     _period_key: tuple[float, float, int] | None = None
-    _period: tuple[Array, Array]
+    _period: tuple[Array, Array, Array]
+    """The last at_period block: eta (64, 4), nu (64, 4) and its times (64,)."""
 
     def _evaluate(self, t: Array) -> tuple[Array, Array]:
         raise NotImplementedError
@@ -107,9 +108,22 @@ class Reference:
         if self._period_key != key:
             times = t0 + np.arange(b * GRID_BLOCK, (b + 1) * GRID_BLOCK, dtype=float) * period
             eta, eta_dot = self._evaluate(times)
-            self._period_key, self._period = key, (eta, body_velocity(eta, eta_dot))
+            self._period_key = key
+            self._period = (eta, body_velocity(eta, eta_dot), times)
         i = k - b * GRID_BLOCK
         return self._period[0][i].copy(), self._period[1][i].copy()
+
+    def pose_at(self, t: float) -> tuple[Array, Array]:
+        """(eta_d, nu_d), each (4,), at one time t (s): ``at(t)``'s, from the last
+        :meth:`at_period` block when t is one of its times (a controller at the start of a
+        period asks for the time the previous record did), else evaluated."""
+        if self._period_key is not None:
+            eta, nu, times = self._period
+            i = int(np.searchsorted(times, t))
+            if i < len(times) and times[i] == t:
+                return eta[i].copy(), nu[i].copy()
+        eta_d, _, nu_d = self.at(t)
+        return eta_d, nu_d
 
     def at(self, t: float) -> tuple[Array, Array, Array]:
         """(eta_d, eta_d_dot, nu_d), each (4,), at one time (the same values as a window row)."""
