@@ -8,6 +8,7 @@ state or the page's own plotly data), never a fixed sleep.
 from __future__ import annotations
 
 import re
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -176,6 +177,17 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     fill_number(page, "Workers", 1)
     poll("6 trials, 1 worker", lambda: dash.tune.trials.value == 6
          and dash.tune.workers.value == 1)
+    # The job is held open after its trials until the second click has been refused: on a
+    # quiet machine six trials finish in about 3 s, sooner than a click can reach the server,
+    # and a finished job rightly takes a new start.
+    gate = threading.Event()
+    real = dash.tune.job._tuner
+
+    def held(request: Any, on_trial: Any, stop: Any) -> None:
+        real(request, on_trial, stop)
+        gate.wait(PATIENCE)
+
+    dash.tune.job._tuner = held
     page.get_by_role("button", name="Start tuning", exact=True).click()
     poll("the job to start", lambda: dash.tune.job.state().job == 1)
     before = dash.runner.snapshot()
@@ -184,6 +196,7 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     poll("the refusal", lambda: page.get_by_text("Tuning refused").count())
     assert page.get_by_text(re.compile("a tuning job is already running")).count()
     assert dash.tune.job.state().job == 1
+    gate.set()
     st = poll("6 finished trials", lambda: (s := dash.tune.job.state()).state == "finished"
               and s, timeout=300.0)
     assert len(st.trials) == 6 and st.front
