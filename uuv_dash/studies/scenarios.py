@@ -30,7 +30,7 @@ import numpy as np
 
 from uuv_dash import config as cfgmod
 from uuv_dash.studies.command import BadInputError
-from uuv_dash.studies.space import Range, latin_hypercube, parse_range
+from uuv_dash.studies.space import Range, latin_hypercube, parse_bounds, parse_range
 
 TWO_PI = 2.0 * math.pi
 DERIVED: dict[str, tuple[float, float, bool]] = {
@@ -59,18 +59,7 @@ def parse_sample(text: str) -> list[Range]:
     if field not in DERIVED:
         return parse_range(text)
     lowest, highest, integer = DERIVED[field]
-    raw = text.partition("=")[2]
-    parts = raw.split(":")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        lo, hi = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise BadInputError(f"--sample {field}: expected LO:HI, got {raw!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise BadInputError(f"--sample {field}: LO and HI must be finite, got {raw!r}")
-    if lo >= hi:
-        raise BadInputError(f"--sample {field}: LO must be < HI, got {lo:g} >= {hi:g}")
+    lo, hi, _ = parse_bounds(text.partition("=")[2], field, "--sample", log_ok=False)
     if lo < lowest or hi > highest:
         raise BadInputError(f"--sample {field}: {lo:g}:{hi:g} leaves [{lowest:g}, {highest:g}]")
     return [Range(field, lo, hi, False, integer)]

@@ -46,17 +46,15 @@ class Range:
         return min(round(x), int(self.hi)) if self.integer else x
 
 
-def parse_range(text: str, option: str = "--sample") -> list[Range]:
-    """``FIELD=LO:HI[:log]`` -> one Range per scalar (a vector field gives one per element)."""
-    field, sep, raw = text.partition("=")
-    field = field.strip()
-    if not sep or not field:
-        raise BadInputError(f"{option} expects FIELD=LO:HI[:log], got {text!r}")
-    meta = check_field(field, option)
+def parse_bounds(raw: str, field: str, option: str, log_ok: bool = True
+                 ) -> tuple[float, float, bool]:
+    """``LO:HI[:log]`` -> ``(lo, hi, log)``: finite numbers with LO < HI (BadInputError naming
+    ``field``); ``:log`` only where ``log_ok``."""
     parts = raw.split(":")
-    log = len(parts) == 3 and parts[2] == "log"
+    log = len(parts) == 3 and parts[2] == "log" and log_ok
     if len(parts) not in (2, 3) or (len(parts) == 3 and not log):
-        raise BadInputError(f"{option} {field}: expected LO:HI or LO:HI:log, got {raw!r}")
+        shape = "LO:HI or LO:HI:log" if log_ok else "LO:HI"
+        raise BadInputError(f"{option} {field}: expected {shape}, got {raw!r}")
     try:
         lo, hi = float(parts[0]), float(parts[1])
     except ValueError:
@@ -65,6 +63,17 @@ def parse_range(text: str, option: str = "--sample") -> list[Range]:
         raise BadInputError(f"{option} {field}: LO and HI must be finite, got {raw!r}")
     if lo >= hi:
         raise BadInputError(f"{option} {field}: LO must be < HI, got {lo:g} >= {hi:g}")
+    return lo, hi, log
+
+
+def parse_range(text: str, option: str = "--sample") -> list[Range]:
+    """``FIELD=LO:HI[:log]`` -> one Range per scalar (a vector field gives one per element)."""
+    field, sep, raw = text.partition("=")
+    field = field.strip()
+    if not sep or not field:
+        raise BadInputError(f"{option} expects FIELD=LO:HI[:log], got {text!r}")
+    meta = check_field(field, option)
+    lo, hi, log = parse_bounds(raw, field, option)
     if log and lo <= 0:
         raise BadInputError(f"{option} {field}: a log range needs LO > 0, got {lo:g}")
     if meta["item"] not in ("float", "int"):
