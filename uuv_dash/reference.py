@@ -19,6 +19,7 @@ from uuv_dash.config import (
     WaypointsReference,
 )
 from uuv_dash.trajectory import Trajectory, load_trajectory, resolve
+from uuv_dash.vehicle import rotate
 
 Array = np.ndarray
 GRID_BLOCK = 64
@@ -37,10 +38,9 @@ class RefWindow:
 
 def body_velocity(eta: Array, eta_dot: Array) -> Array:
     """nu_d = J(psi_d)^T eta_d_dot, row-wise for shapes (n, 4)."""
-    c, s = np.cos(eta[:, 3]), np.sin(eta[:, 3])
     nu = eta_dot.copy()  # heave and yaw rates are the same in both frames
-    nu[:, 0] = c * eta_dot[:, 0] + s * eta_dot[:, 1]
-    nu[:, 1] = c * eta_dot[:, 1] - s * eta_dot[:, 0]
+    nu[:, 0], nu[:, 1] = rotate(np.cos(eta[:, 3]), -np.sin(eta[:, 3]), eta_dot[:, 0],
+                                eta_dot[:, 1])
     return nu
 
 
@@ -51,6 +51,9 @@ class Reference:
     """Natural end time (s) of a finite path, or None for an endless one."""
     _grid_key: tuple[int, int, float] | None = None
     _grid: tuple[Array, Array]
+    _period_key: tuple[float, float, int] | None = None
+    _period: tuple[Array, Array, Array]
+    """The last at_period block: eta (64, 4), nu (64, 4) and its times (64,)."""
 
     def _evaluate(self, t: Array) -> tuple[Array, Array]:
         raise NotImplementedError
@@ -89,6 +92,38 @@ class Reference:
     def horizon(self, t0: float, dt: float, n: int) -> RefWindow:
         """Samples at t0, t0 + dt, ..., t0 + n dt (n + 1 rows): what the MPC predicts against."""
         return self.window(t0 + dt * np.arange(n + 1))
+
+    def at_period(self, t0: float, period: float, k: int) -> tuple[Array, Array]:
+        """(eta_d, nu_d), each (4,), at t = t0 + k period (s): what :meth:`at` gives there.
+
+        The simulator's record of period k needs the reference at its end time; evaluated one
+        time per call, numpy's fixed cost is most of a step's Python. Here ``GRID_BLOCK``
+        periods are evaluated in one call and the last block kept (as :meth:`sample_grid`).
+        The block's times are t0 + j period formed as the simulator forms its clock (one
+        product, one sum), and every ``_evaluate`` is elementwise, so the rows are the floats
+        :meth:`at` gives at those times. Returns copies (a record owns its rows).
+        """
+        b = k // GRID_BLOCK
+        key = (t0, period, b)
+        if self._period_key != key:
+            times = t0 + np.arange(b * GRID_BLOCK, (b + 1) * GRID_BLOCK, dtype=float) * period
+            eta, eta_dot = self._evaluate(times)
+            self._period_key = key
+            self._period = (eta, body_velocity(eta, eta_dot), times)
+        i = k - b * GRID_BLOCK
+        return self._period[0][i].copy(), self._period[1][i].copy()
+
+    def pose_at(self, t: float) -> tuple[Array, Array]:
+        """(eta_d, nu_d), each (4,), at one time t (s): ``at(t)``'s, from the last
+        :meth:`at_period` block when t is one of its times (a controller at the start of a
+        period asks for the time the previous record did), else evaluated."""
+        if self._period_key is not None:
+            eta, nu, times = self._period
+            i = int(np.searchsorted(times, t))
+            if i < len(times) and times[i] == t:
+                return eta[i].copy(), nu[i].copy()
+        eta_d, _, nu_d = self.at(t)
+        return eta_d, nu_d
 
     def at(self, t: float) -> tuple[Array, Array, Array]:
         """(eta_d, eta_d_dot, nu_d), each (4,), at one time (the same values as a window row)."""

@@ -35,6 +35,7 @@ import numpy as np
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import CONTROLLER_NAMES, RunConfig, with_values
 from uuv_dash.dashboard import messages as msg
+from uuv_dash.dashboard.files import page_refusal
 from uuv_dash.dashboard.history import RunHistory
 from uuv_dash.dashboard.messages import Notice, Snapshot
 from uuv_dash.sim import Simulation
@@ -104,6 +105,9 @@ class SimRunner:
         self._rtf_samples: deque[tuple[float, float]] = deque(maxlen=400)
         self._anchor = (time.perf_counter(), 0.0)
         self._last_publish = 0.0
+        self.period_hook: Callable[[Any, RunConfig], None] | None = None
+        """Called in the simulation thread with each main-run record and its config (the
+        dashboard's Record toggle); it must not raise."""
         self._build(cfg)
         self._publish()
 
@@ -296,6 +300,10 @@ class SimRunner:
             self._speed = cmd.speed
             self._reanchor()
         elif isinstance(cmd, msg.Load):
+            refusal = page_refusal(cmd.cfg)
+            if refusal:  # the run goes on with the config it has
+                self._notify("Config not loaded", refusal, "error")
+                return
             with self._lock:
                 self._pending = None  # edits made against the old config no longer apply
                 self._running = cmd.cfg
@@ -350,6 +358,8 @@ class SimRunner:
             traceback.print_exc(file=sys.stderr)
             return
         self._history.add(rec, self._running, self._sim.failures - self._fail0[0])
+        if self.period_hook is not None:
+            self.period_hook(rec, self._running)
         if self._sim.divergence:  # the core's one rule, as in every other run
             self._halt(f"{self._sim.divergence} at t = {rec.t:.2f} s")
         self._step_ghost()

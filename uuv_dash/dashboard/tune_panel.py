@@ -29,6 +29,7 @@ from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.panels import notify
 from uuv_dash.dashboard.plots import ERROR_NAMES, THRUSTERS, decimate
 from uuv_dash.dashboard.preview import BaselineStore, Preview, PreviewWorker, metrics_markdown
+from uuv_dash.dashboard.robust_check import CheckState, RobustCheck
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
 from uuv_dash.dashboard.scene import polyline_segments, to_display
 from uuv_dash.dashboard.stream import LivePlot
@@ -38,13 +39,22 @@ from uuv_dash.dashboard.tune_plots import (
     new_pareto,
     pareto_data,
 )
-from uuv_dash.dashboard.tuning import JobState, Tuner, TuneRequest, TuningJob
+from uuv_dash.dashboard.tuning import (
+    JobState,
+    Tuner,
+    TuneRequest,
+    TuningJob,
+    importance_markdown,
+)
+from uuv_dash.studies.scenarios import DEFAULT_PERTURBATION
 
 PREVIEW_COLOR = "#ff7f0e"
 BASELINE_COLOR = "#9e9e9e"
 PATH_POINTS = 4000
 """Segments of a previewed path in the 3D scene (a longer run is thinned to this)."""
 NO_TRIALS = "(no trials yet)"
+AGGREGATES = ("worst", "mean", "cvar:0.2")
+"""The Tune folder's choices of how a robust trial's scenarios are taken together."""
 
 Objective = Callable[[Mapping[str, Any]], float]
 """An objective (minimised) of a run's metrics (``uuv_dash.metrics.metrics``)."""
@@ -89,6 +99,9 @@ class TuneUi:
         self.preview = worker or PreviewWorker()
         self.baseline = BaselineStore()
         self.job = TuningJob(tuner)
+        self.check = RobustCheck()
+        self._drawn_check: CheckState | None = None
+        self._importance_of: tuple[int, int] = (0, 0)
         self.groups, self.objectives = dict(groups), dict(objectives)
         self.default_objectives = tuple(default_objectives)
         self._lock = threading.Lock()
@@ -125,6 +138,17 @@ class TuneUi:
                 name: gui.add_checkbox(name, name in self.default_objectives,
                                        hint="objective (minimised)")
                 for name in self.objectives}
+            self.perturbation = gui.add_text(
+                "Perturbation", DEFAULT_PERTURBATION,
+                hint="what a robust trial's scenarios and the robustness check perturb: "
+                     "FIELD=LO:HI draws (mass/damping mismatch, current.speed, "
+                     "fault.efficiency, any field) and current=SPEED")
+            self.scenarios = gui.add_number(
+                "Scenarios", 0, min=0, max=1000, step=1,
+                hint="robust tuning: each trial also runs on this many perturbed copies "
+                     "(0: nominal only)")
+            self.aggregate = gui.add_dropdown("Aggregate", AGGREGATES, initial_value="worst",
+                                              hint="an objective over nominal and scenarios")
             self.start = gui.add_button("Start tuning", icon=viser.Icon.PLAYER_PLAY)
             self.stop = gui.add_button("Stop tuning", icon=viser.Icon.PLAYER_STOP)
             self.start.on_click(lambda e: self._on_start(e.client))
@@ -137,6 +161,19 @@ class TuneUi:
             self.load_selected = gui.add_button("Load selected", icon=viser.Icon.UPLOAD,
                                                 hint="Run the selected trial's config")
             self.load_selected.on_click(lambda e: self._on_load_selected(e.client))
+            self.importance = gui.add_markdown("")  # filled once a job has a few trials
+            self.samples = gui.add_number("Check samples", 100, min=1, max=100_000, step=1,
+                                          hint="perturbed runs of the robustness check")
+            self.check_start = gui.add_button("Check robustness", icon=viser.Icon.SHIELD_CHECK,
+                                              hint="success rate of the live config under "
+                                                   "the perturbation")
+            self.check_stop = gui.add_button("Stop check", icon=viser.Icon.PLAYER_STOP)
+            self.check_line = gui.add_markdown(self.check.state().markdown())
+            self.load_worst = gui.add_button("Load worst case", icon=viser.Icon.UPLOAD,
+                                             hint="Run the check's worst failed scenario")
+            self.check_start.on_click(lambda e: self._on_check(e.client))
+            self.check_stop.on_click(lambda _e: self.check.stop())
+            self.load_worst.on_click(lambda e: self._on_load_worst(e.client))
 
     def build_right(self, gui: viser.GuiApi, nc: int) -> None:
         """The tuning line, the preview metrics table and the ``Constraint activity`` plot (the
@@ -198,7 +235,24 @@ class TuneUi:
         """The Tune folder's choices as a request on the current config (ValueError if bad)."""
         groups = tuple(name for name, box in self.group_boxes.items() if box.value)
         return TuneRequest(self.runner.latest_config(), groups, int(self.trials.value),
-                           int(self.workers.value), self._chosen_objectives())
+                           int(self.workers.value), self._chosen_objectives(),
+                           int(self.scenarios.value), str(self.aggregate.value),
+                           str(self.perturbation.value))
+
+    def _on_check(self, client: viser.ClientHandle | None) -> None:
+        reason = self.check.start(self.runner.latest_config(), str(self.perturbation.value),
+                                  int(self.samples.value), int(self.workers.value))
+        if reason:
+            notify(client, "Robustness check not started", reason, "warning")
+
+    def _on_load_worst(self, client: viser.ClientHandle | None) -> None:
+        worst = self.check.state().worst
+        if worst is None:
+            notify(client, "No worst case", "Run a robustness check that has a failure first.",
+                   "warning")
+            return
+        self.runner.load_config(worst, preset=self.runner.snapshot().preset)
+        notify(client, "Worst case loaded", "the run restarted with the worst scenario.")
 
     def _on_start(self, client: viser.ClientHandle | None) -> None:
         try:
@@ -269,6 +323,7 @@ class TuneUi:
             self._drawn = (*runs, pending)
             self.table.content = metrics_markdown(current, base, pending)
         self._tick_job(current, base, now)
+        self._tick_check()
         self._tick_activity(snap)
 
     def _draw_overlays(self, current: Preview | None, base: Preview | None) -> None:
@@ -329,6 +384,7 @@ class TuneUi:
         self.pareto_plot.update(pareto_data(st, self.objective_values(current),
                                             self.objective_values(base), selected),
                                 layout=layout)
+        self._draw_importance(st)
         options = [self._option(st, i) for i in sorted(
             st.front, key=lambda i: st.trials[i].values)] or [NO_TRIALS]
         if tuple(options) != tuple(self.pareto_configs.options):
@@ -337,12 +393,32 @@ class TuneUi:
             if keep in options:
                 self.pareto_configs.value = keep
 
+    def _draw_importance(self, st: JobState) -> None:
+        # Recomputed every few trials and at the end, not per trial: a fit over all trials.
+        n = len(st.trials)
+        if st.request is None or (st.job, n) == self._importance_of or (
+                st.active and n % 4 != 0):
+            return
+        self._importance_of = (st.job, n)
+        try:
+            text = importance_markdown(st.request, st.trials)
+        except Exception as err:  # a statistic must never stop the page
+            text = f"importance unavailable: {type(err).__name__}: {err}"
+        if text != self.importance.content:
+            self.importance.content = text
+
     @staticmethod
     def _option(st: JobState, i: int) -> str:
         trial = st.trials[i]
         names = st.request.objectives if st.request is not None else ()
         values = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, trial.values, strict=False))
         return f"trial {trial.number}: {values}"
+
+    def _tick_check(self) -> None:
+        st = self.check.state()
+        if st != self._drawn_check and hasattr(self, "check_line"):
+            self._drawn_check = st
+            self.check_line.content = st.markdown()
 
     def _tick_activity(self, snap: Snapshot) -> None:
         if snap.seq == self._drawn_seq or self.activity_plot is None:
@@ -352,8 +428,10 @@ class TuneUi:
         self.activity_plot.update(activity_data(activity, snap.cfg.mpc.nc))
 
     def stop_all(self, timeout: float = 2.0) -> None:
-        """Stop tuning and the preview worker (shutdown)."""
+        """Stop tuning, the robustness check and the preview worker (shutdown)."""
         self.job.stop()
+        self.check.stop()
         self.job.join(timeout)
+        self.check.join(timeout)
         self.preview.stop(timeout)
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from uuv_dash import config as cfgmod
 from uuv_dash.studies.command import BadInputError
-from uuv_dash.studies.space import Range, latin_hypercube, parse_range
+from uuv_dash.studies.space import Range, latin_hypercube, parse_bounds, parse_range
 
 TWO_PI = 2.0 * math.pi
 DERIVED: dict[str, tuple[float, float, bool]] = {
@@ -59,18 +59,7 @@ def parse_sample(text: str) -> list[Range]:
     if field not in DERIVED:
         return parse_range(text)
     lowest, highest, integer = DERIVED[field]
-    raw = text.partition("=")[2]
-    parts = raw.split(":")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        lo, hi = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise BadInputError(f"--sample {field}: expected LO:HI, got {raw!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise BadInputError(f"--sample {field}: LO and HI must be finite, got {raw!r}")
-    if lo >= hi:
-        raise BadInputError(f"--sample {field}: LO must be < HI, got {lo:g} >= {hi:g}")
+    lo, hi, _ = parse_bounds(text.partition("=")[2], field, "--sample", log_ok=False)
     if lo < lowest or hi > highest:
         raise BadInputError(f"--sample {field}: {lo:g}:{hi:g} leaves [{lowest:g}, {highest:g}]")
     return [Range(field, lo, hi, False, integer)]
@@ -172,3 +161,30 @@ def preset_scenarios(presets: Sequence[tuple[str, str]], sample: Sequence[Range]
         for s in draw(cfgmod.loads(js), sample, count, seed, current=current):
             out.append((f"{name}~{s.index}", s.config_json))
     return tuple(out)
+
+
+DEFAULT_PERTURBATION = ("disturbance.mass_mismatch=-0.2:0.2 disturbance.damping_mismatch=-0.2:0.2 "
+                        "current=0.3")
+"""The worked example's perturbation (docs/tuning.md): +-20 % mass and damping mismatch and a
+0.3 m/s current of drawn direction."""
+
+
+def parse_perturbation(text: str) -> tuple[list[Range], float | None]:
+    """A perturbation written on one line, as the dashboard takes it: space-separated
+    ``FIELD=LO:HI[:log]`` draws (``--sample``) and ``current=SPEED`` (``--current``)."""
+    ranges: list[Range] = []
+    current = None
+    for token in text.split():
+        if token.startswith("current="):
+            try:
+                current = float(token.partition("=")[2])
+            except ValueError:
+                raise BadInputError(f"current: a speed in m/s, got {token!r}") from None
+            if not 0.0 <= current <= DERIVED["current.speed"][1]:
+                raise BadInputError(f"current: a speed in [0, 5] m/s, got {current:g}")
+        else:
+            ranges.extend(parse_sample(token))
+    if not ranges and current is None:
+        raise BadInputError("perturbation: nothing to perturb (e.g. "
+                            f"{DEFAULT_PERTURBATION!r})")
+    return ranges, current
