@@ -88,3 +88,16 @@ def test_a_drag_is_coalesced_and_its_last_value_applied(dash: Any) -> None:
     last = b.from_position(positions[-1])
     assert proposed[-1] == {"mpc.r[1]": last}  # and the last one, always
     assert runner.latest_config().mpc.r[1] == last
+
+
+def test_a_log_slider_is_left_where_the_user_put_it_when_its_value_comes_back(
+        dash: Any) -> None:
+    b = slider_of(dash, "mpc.r[2]")
+    position = b.handle.min + 0.3456  # not a decade: its value is rounded to 4 digits
+    value = b.from_position(position)
+    assert math.log10(value) != position
+    b.handle.value = position
+    b.show(config.with_values(dash.runner.latest_config(), {"mpc.r[2]": value}))
+    assert b.handle.value == position  # the applied value is the one it proposed: not moved
+    b.show(config.with_values(dash.runner.latest_config(), {"mpc.r[2]": 10.0}))
+    assert b.handle.value == 1.0  # another value (an import, a typed one) moves it

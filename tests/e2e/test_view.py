@@ -25,7 +25,7 @@ from test_browser import PRESETS, choose, choose_file, open_page
 
 from uuv_dash import config
 from uuv_dash.config import get_path
-from uuv_dash.dashboard import camera
+from uuv_dash.dashboard import camera, files
 from uuv_dash.dashboard.scene import to_display
 from uuv_dash.presets import load_preset
 
@@ -36,8 +36,9 @@ pytestmark = [
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
 WIDE = {"width": 1500, "height": 950}
-POLYLINE_PRESETS = tuple(p.stem for p in sorted(PRESETS.glob("*.json"))
-                         if load_preset(p.stem, PRESETS).reference.kind == "waypoints")
+POLYLINE_PRESETS = tuple(name for name in files.page_presets(PRESETS)
+                         if load_preset(name, PRESETS).reference.kind == "waypoints")
+"""The polyline presets the page offers (a vehicle it refuses is not in its dropdown)."""
 PLOT_RECT_JS = """(title) => {
   // A live plot's box on the page, found by its title (plotly's or uPlot's).
   for (const el of document.querySelectorAll('.js-plotly-plot, .uplot')) {
@@ -224,33 +225,39 @@ def test_a_drag_is_a_few_proposals_and_the_last_value_is_applied_and_previewed(
         page: Any, dash: Any) -> None:
     path = "mpc.r[0]"
     b = binding(dash, path)
-    received: list[float] = []
+    received: list[tuple[float, float]] = []  # (server's clock, value) of each page value
     record = dash.panels._record
     dash.panels._record = lambda bb, client: (  # type: ignore[method-assign]
-        received.append(bb.handle.value) if bb is b and client is not None else None,
+        received.append((time.monotonic(), bb.handle.value))
+        if bb is b and client is not None else None,
         record(bb, client))
     box = thumb(page, dash, path).bounding_box()
     track = page.locator(f'[id="{b.handle._impl.uuid}"]').bounding_box()
     y = box["y"] + box["height"] / 2
     x0, x1 = track["x"] + 0.2 * track["width"], track["x"] + 0.8 * track["width"]
     proposals0 = dash.panels.proposals
-    start = time.monotonic()
     page.mouse.move(box["x"] + box["width"] / 2, y)
     page.mouse.down()
     page.mouse.move(x0, y, steps=10)
     page.mouse.move(x1, y, steps=60)
     page.mouse.up()
     poll("the drag's values to arrive", lambda: len(received) >= 10)
-    final = poll("the slider's last value", lambda: (v := b.handle.value) == received[-1] and v)
+    # The drag is over when the page's thumb, the server's slider and the last value the page
+    # sent agree.
+    final = poll("the slider's last value",
+                 lambda: (v := b.handle.value) == received[-1][1]
+                 and float(thumb(page, dash, path).get_attribute("aria-valuenow")) == v
+                 and (v,))[0]
     value = b.from_position(final)
     poll("the last value running", lambda: dash.runner.latest_config().mpc.r[0] == value)
-    elapsed = time.monotonic() - start
     proposals = dash.panels.proposals - proposals0
-    # At most one proposal per throttle period while it moved, and the last: bounded by the
-    # drag's own duration (a slow page makes it longer, never the bound wrong).
-    assert 1 <= proposals <= 2 + math.ceil(elapsed / dash.panels.throttle_s), (proposals,
-                                                                               elapsed)
-    assert proposals < len(received)  # coalesced: the page sent more than was proposed
+    span = received[-1][0] - received[0][0]
+    # The first value at once, then at most one per throttle period while values came, then
+    # the last: bounded by how long the page kept sending (a slow page sends for longer, which
+    # widens the bound but never breaks it). That the values between are dropped, not queued,
+    # is test_sliders' test on a controlled clock.
+    assert 1 <= proposals <= 2 + math.ceil(span / dash.panels.throttle_s), (
+        proposals, span, len(received))
     poll("the preview of the last value",
          lambda: (p := dash.tune.preview.latest()) is not None and p.cfg.mpc.r[0] == value
          and not dash.tune.preview.pending)

@@ -126,7 +126,10 @@ class Mapped(Binding):
             self.handle.min = position
         if position > self.handle.max:
             self.handle.max = position
-        if self.handle.value != position:
+        # Compared as field values: a log slider's position proposes a rounded value whose
+        # log10 is not that position, and moving the thumb to it would fight the user's drag
+        # (and would replace the last value the page sent with a nearby one).
+        if self.from_position(self.handle.value) != float(get_path(cfg, self.paths[0])):
             self.handle.value = position
 
 
