@@ -102,9 +102,11 @@ def test_page_shows_scene_plots_and_status(page: Any, dash: Any) -> None:
         expect(page.get_by_text(title).first).to_be_attached()
     t0 = dash.runner.snapshot().t
     poll("sim time to advance", lambda: dash.runner.snapshot().t > t0 + 0.5)
-    poll("the status panel", lambda: page.get_by_text(re.compile(r"t = \d+\.\d / 600 s")).count())
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "dashboard.png"))
+    # The status is in the right panel's second tab (only the front tab is in the page).
+    page.get_by_role("tab", name="Status and preview").click()
+    poll("the status panel", lambda: page.get_by_text(re.compile(r"t = \d+\.\d / 600 s")).count())
 
 
 def test_np_slider_changes_the_running_controller(page: Any, dash: Any) -> None:
