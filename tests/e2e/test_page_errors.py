@@ -29,16 +29,17 @@ pytestmark = [
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
 
-DRAWN_JS = """([n, charts]) => {
+DRAWN_JS = """([lo, hi, charts]) => {
   const plots = [...document.querySelectorAll('.js-plotly-plot')];
   const uplots = Object.values((window.__viserTestpoints || {}).uplots || {});
-  return plots.length === n && plots.every(gd => gd.isConnected && gd._fullLayout
-                                               && gd._fullData && gd._fullData.length > 0)
+  return plots.length >= lo && plots.length <= hi
+      && plots.every(gd => gd.isConnected && gd._fullLayout
+                           && gd._fullData && gd._fullData.length > 0)
       && uplots.filter(({chart}) => chart.root.isConnected).length >= charts;
 }"""
 """Every plot of the page drawn where it stays: as many plotly divs as the server made for the
-mounted part of the page, each with plotly's drawn state (a div purged or cut short has none),
-and the live uPlot charts in the page."""
+mounted part of the page (between ``lo`` and ``hi``), each with plotly's drawn state (a div
+purged or cut short has none), and the live uPlot charts in the page."""
 STATUS_TAB, LIVE_TAB = "Status and preview", "Live plots"
 
 
@@ -54,17 +55,21 @@ def dash() -> Iterator[Any]:
     d.stop()
 
 
-def plot_count(dash: Any, status_tab: bool) -> int:
-    """The plotly plots the page shows: the Pareto front (left panel), and with the right
-    panel's status tab in front, the constraint activity (a tab that is not in front is not
-    in the page); the plotly live plots, if the dashboard draws them with plotly."""
-    return len(dash.plots) + (dash.tune.pareto_plot is not None) + \
-        (status_tab and dash.tune.activity_plot is not None)
+def plot_count(dash: Any, status_tab: bool) -> tuple[int, int]:
+    """(fewest, most) plotly plots the page holds: the Pareto front (left panel) and the
+    plotly live plots, if the dashboard draws them with plotly; with the right panel's status
+    tab in front, the constraint activity too. A tab is mounted when it is first brought to
+    the front and may stay mounted behind the other, so with the live tab in front the
+    activity plot may be there or not; wherever it is, it must have drawn."""
+    always = len(dash.plots) + (dash.tune.pareto_plot is not None)
+    activity = int(dash.tune.activity_plot is not None)
+    return (always + activity, always + activity) if status_tab else (always,
+                                                                      always + activity)
 
 
 def wait_drawn(page: Any, dash: Any, status_tab: bool = False) -> None:
     charts = 0 if status_tab or dash.charts is None else len(dash.charts.charts)
-    page.wait_for_function(DRAWN_JS, arg=[plot_count(dash, status_tab), charts],
+    page.wait_for_function(DRAWN_JS, arg=[*plot_count(dash, status_tab), charts],
                            timeout=LOAD_MS)
 
 

@@ -213,6 +213,7 @@ def test_tuning_fills_the_pareto_front_and_load_selected_applies_a_trial(
     after = dash.runner.snapshot()  # moved on (or looped back to the start)
     assert (after.run_id, after.t) > (before.run_id, before.t)
     dash.runner.pause()
+    show_tab(page, "Status and preview")  # the second status line: the run's status there
     poll("the status line", lambda: page.get_by_text("tuning finished: 6 / 6 trials").count() >= 2)
     poll("points on the Pareto front in the page",
          lambda: (p := plotly_plot(page, "Pareto front", dash.tune.pareto_plot))
