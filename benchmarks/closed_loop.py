@@ -12,6 +12,7 @@ import numpy as np
 from benchmarks.common import PRESETS, preset, timed
 from uuv_dash import sim as sim_module
 from uuv_dash.config import CONTROLLER_NAMES
+from uuv_dash.metrics import metrics
 from uuv_dash.sim import Simulation, compile_kernels
 
 
@@ -77,32 +78,36 @@ OUTER, INNER, RECORDS = ("outer controller step (MPC)",
 def split(reps: int, name: str = "spiral", controller: str = "mpc-smc") -> list[dict[str, Any]]:
     """The ``closed_loop_split`` table: where a whole run's time goes, by wrapping the parts the
     simulation calls (each wrapped call adds ~0.5 us, so the total is a little above a plain
-    run's). The fastest of ``reps`` runs; "rest" is the simulator's own Python around them:
-    noise, conversions, the record."""
+    run's). The fastest of ``reps`` runs, each with its metrics (what a sweep's run costs);
+    "rest" is the simulator's own Python around them: noise, conversions, the records and
+    the metrics."""
     cfg = preset(name)
     compile_kernels()  # the kernels compiled or loaded before any timing
-    kernel = sim_module.period_kernel
+    # the period's kernel: period_row (the records in arrays), or period_kernel in trees before
+    name_k = "period_row" if hasattr(sim_module, "period_row") else "period_kernel"
+    kernel = getattr(sim_module, name_k)
     best: tuple[float, dict[str, float]] | None = None
     for _ in range(reps):
         sim = Simulation(cfg, controller)
         calls: dict[str, list[float]] = {key: [] for key in (OUTER, INNER, RECORDS)}
         sim.outer = _Timed(sim.outer, "step", calls[OUTER])
-        sim_module.period_kernel = timed(kernel, calls[INNER])
-        # the records' reference: at_period (blocks of periods), or at in trees before it
-        method = "at_period" if hasattr(sim.reference, "at_period") else "at"
+        setattr(sim_module, name_k, timed(kernel, calls[INNER]))
+        # the records' reference: period_block / at_period (blocks of periods), or at before
+        method = next(m for m in ("period_block", "at_period", "at")
+                      if hasattr(sim.reference, m))
         sim.reference = _Timed(sim.reference, method, calls[RECORDS])
         gc.collect()
         try:
             t0 = time.perf_counter()
-            sim.run()
+            metrics(sim.run(), cfg, controller)
             total = time.perf_counter() - t0
         finally:
-            sim_module.period_kernel = kernel
+            setattr(sim_module, name_k, kernel)
         if best is None or total < best[0]:
             best = (total, {key: sum(times) for key, times in calls.items()})
     assert best is not None
     total, spent = best
-    parts = {**spent, "rest (noise, conversions, records)": total - sum(spent.values())}
+    parts = {**spent, "rest (noise, conversions, records, metrics)": total - sum(spent.values())}
     rows = [{"part": k, "ms": 1e3 * v, "share": v / total} for k, v in parts.items()]
     return [*rows, {"part": f"whole {name} {controller} run", "ms": 1e3 * total, "share": 1.0}]
 

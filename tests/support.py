@@ -86,26 +86,31 @@ def run_cli(argv: list[str]) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
+NU_ARG = 7
+"""Where ``period.period_row`` takes the true velocity (``tests/test_sim.py`` checks it)."""
+
+
 class PlantFault:
     """A plant gone bad, injected into the compiled loop: from the ``first``-th control period
-    (0-based, counted from installation) on, ``uuv_dash.sim.period_kernel`` is handed a true
+    (0-based, counted from installation) on, ``uuv_dash.sim.period_row`` is handed a true
     velocity with a NaN in component ``dof``, after the outer controller has measured a finite
     one. The NaN then runs through the real kernel (controller, allocation, RK4) as a blow-up
     would. ``repair()`` ends the fault (it is not in the config, so a reset alone keeps it).
     """
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch, first: int, dof: int) -> None:
-        self.real, self.first, self.dof = sim_module.period_kernel, first, dof
+        self.real, self.first, self.dof = sim_module.period_row, first, dof
         self.calls, self.broken = 0, True
-        monkeypatch.setattr(sim_module, "period_kernel", self)
+        monkeypatch.setattr(sim_module, "period_row", self)
 
-    def __call__(self, state: sim_module.PeriodState, *rest: Any) -> sim_module.PeriodOutput:
+    def __call__(self, *args: Any) -> tuple[bool, int]:
         if self.broken and self.calls >= self.first:
-            nu = state.nu.copy()
+            args = list(args)
+            nu = args[NU_ARG].copy()  # the true velocity (period_row's parameter "nu")
             nu[self.dof] = np.nan
-            state = state._replace(nu=nu)
+            args[NU_ARG] = nu
         self.calls += 1
-        return self.real(state, *rest)
+        return self.real(*args)
 
     def repair(self) -> None:
         self.broken = False

@@ -421,13 +421,22 @@ def test_the_period_kernel_takes_its_bundles_fields_by_name() -> None:
     under their names; its results, PeriodState's and then the rest of PeriodOutput's."""
     import inspect
 
+    from support import NU_ARG
+
     from uuv_dash import sim as sim_module
+    from uuv_dash.period import period_kernel, period_row
 
     params = list(inspect.signature(sim_module._period_steps.py_func).parameters)
     assert params == [*sim_module.PeriodState._fields, *sim_module.PeriodInput._fields,
                       *sim_module.PeriodParams._fields]
     # and the qp allocation's Python loop, which stands in for it, takes the same
     assert list(inspect.signature(Simulation._period_qp).parameters)[1:] == params
+    # the simulator's record-row kernel: the row and the reference first, then the same
+    # fields but dnu (it forms cmd - prev_cmd itself)
+    row_params = list(inspect.signature(period_row.py_func).parameters)
+    assert row_params == ["rows", "row", "t", "eta_d", "nu_d", "ref_row",
+                          *[p for p in params if p != "dnu"]]
+    assert row_params[NU_ARG] == "nu"
     sim = Simulation(config.with_values(RunConfig(), {"sim.duration": 0.1}), "backstepping")
     st = sim.smc_state
     state = sim_module.PeriodState(sim.eta, sim.nu, st.sigma1, st.sigma2, st.tau_est,
@@ -438,7 +447,7 @@ def test_the_period_kernel_takes_its_bundles_fields_by_name() -> None:
     inputs = sim_module.PeriodInput(sim.eta, sim.nu, rows, rows, rows, rows, np.zeros(4), cmd,
                                     cmd, plant_rows[2], plant_rows[3], plant_rows[1],
                                     plant_rows[0])
-    out = sim_module.period_kernel(state, inputs, sim._params)
+    out = period_kernel(state, inputs, sim._params)
     assert isinstance(out.state, sim_module.PeriodState) and out.state.saturated in (True, False)
     np.testing.assert_array_equal(state.eta, sim.eta)  # the inputs are not changed
     assert out.state.nu[0] > 0.0 and out.s.shape == (4,) and out.sat_steps.shape == (5,)

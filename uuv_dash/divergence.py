@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from uuv_dash.jit import kernel
+
 MAX_DISTANCE = 1e5
 """m: a position (x, y or z, earth frame) farther than this from the origin is a blow-up."""
 MAX_SPEED = 1e3
@@ -29,9 +31,27 @@ BLEW_UP = "plant state blew up (beyond 1e5 m or 1e3 m/s)"
 def divergence(eta: np.ndarray, nu: np.ndarray) -> str:
     """Why the plant state (``eta``: pose, positions first, m and rad; ``nu``: body velocity,
     m/s and rad/s) cannot be trusted: :data:`NOT_FINITE`, :data:`BLEW_UP`, or "" if it can."""
-    e, v = eta.tolist(), nu.tolist()  # Python floats: faster than numpy on 4 to 6 values
-    if not all(map(math.isfinite, e + v)):
-        return NOT_FINITE
-    if max(map(abs, e[:3])) > MAX_DISTANCE or max(map(abs, v)) > MAX_SPEED:
-        return BLEW_UP
-    return ""
+    return REASONS[verdict(np.asarray(eta, dtype=float), np.asarray(nu, dtype=float))]
+
+
+@kernel
+def verdict(eta: np.ndarray, nu: np.ndarray) -> int:
+    """The rule as a code, for compiled callers (the simulator's record rows): 0 (trusted),
+    1 (:data:`NOT_FINITE`) or 2 (:data:`BLEW_UP`); :data:`REASONS` names them."""
+    for v in eta:
+        if not math.isfinite(v):
+            return 1
+    for v in nu:
+        if not math.isfinite(v):
+            return 1
+    for j in range(min(3, eta.shape[0])):
+        if abs(eta[j]) > MAX_DISTANCE:
+            return 2
+    for v in nu:
+        if abs(v) > MAX_SPEED:
+            return 2
+    return 0
+
+
+REASONS = ("", NOT_FINITE, BLEW_UP)
+""":func:`verdict`'s codes as :func:`divergence`'s reasons."""

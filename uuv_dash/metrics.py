@@ -15,7 +15,7 @@ import numpy as np
 from uuv_dash.config import LimitsConfig, RunConfig
 from uuv_dash.period import signed_peak
 from uuv_dash.registry import CONTROLLERS
-from uuv_dash.sim import StepRecord
+from uuv_dash.runlog import Records, StepRecord
 from uuv_dash.vehicle import ssa
 
 Array = np.ndarray
@@ -23,8 +23,16 @@ LIMIT_TOL = 1e-9
 
 
 def stack(records: Sequence[StepRecord], name: str) -> Array:
-    """One field of every record as an array, shape (n, ...)."""
+    """One field of every record as an array, shape (n, ...): from a run's arrays
+    (``Records.column``, the same floats) or record by record."""
+    if isinstance(records, Records):
+        return records.column(name)
     return np.array([getattr(r, name) for r in records], dtype=float)
+
+
+def statuses(records: Sequence[StepRecord]) -> list[str]:
+    """Every record's status."""
+    return records.statuses() if isinstance(records, Records) else [r.status for r in records]
 
 
 def limit_violations(nu_cmd: Array, dnu_cmd: Array, limits: LimitsConfig,
@@ -74,6 +82,8 @@ def json_safe(value: Any) -> Any:
 
 def _peak_angle(records: Sequence[StepRecord], i: int) -> float:
     """The largest |roll| (i = 0) or |pitch| (1) over every inner step, rad."""
+    if isinstance(records, Records) and not records.six_dof:
+        return 0.0
     peaks = [r.roll_pitch[i] for r in records if r.roll_pitch is not None]
     return float(max(peaks)) if peaks else 0.0
 
@@ -90,6 +100,7 @@ def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | Non
     err = position_errors(records)
     head = ssa(stack(records, "eta")[:, 3] - stack(records, "eta_d")[:, 3])
     solve_ms = stack(records, "solve_time_s") * 1e3
+    status = statuses(records)
     has_cmd = CONTROLLERS[controller].has_velocity_command
     out: dict[str, Any] = {
         "controller": controller,
@@ -105,11 +116,11 @@ def metrics(records: Sequence[StepRecord], cfg: RunConfig, controller: str | Non
         "solve_time_ms": {"p50": float(np.percentile(solve_ms, 50)),
                           "p95": float(np.percentile(solve_ms, 95)),
                           "max": float(solve_ms.max())},
-        "solver_failures": int(sum(r.status.startswith("fallback") for r in records)),
+        "solver_failures": int(sum(s.startswith("fallback") for s in status)),
         "delivered_tau_error_rms": _round(np.sqrt(stack(records, "tau_error_sq").sum(axis=0)
                                                   / (len(records) * cfg.inner_steps))),
         "peak_delivered_thrust_norm": _round(signed_peak(stack(records, "thrust_delivered"))),
-        "diverged": records[-1].status == "diverged",
+        "diverged": status[-1] == "diverged",
         # the 6-DOF plant's roll and pitch (0 on the 4-DOF plant, which has neither)
         "max_abs_roll_rad": _peak_angle(records, 0),
         "max_abs_pitch_rad": _peak_angle(records, 1),

@@ -18,6 +18,19 @@ import numpy as np
 from uuv_dash.allocation import allocate_units, normalised_thrust
 from uuv_dash.baselines import pid_force
 from uuv_dash.jit import floats, kernel
+from uuv_dash.runlog import (
+    DNU,
+    ETA,
+    INTEGRAL,
+    NU,
+    SIGMA1,
+    SIGMA2,
+    TAU_ERROR_SQ,
+    TAU_EST,
+    THRUST,
+    store,
+)
+from uuv_dash.runlog import S as S_COL
 from uuv_dash.smc import smc_law
 from uuv_dash.vehicle import rk4_step
 
@@ -130,6 +143,15 @@ def thrust_summary(values: Array) -> tuple[Array, Array]:
     """(:func:`signed_peak`, count of entries with |value| > 1) per column of ``values``
     (n, m), shapes (m,) and (m,) int: for normalised thrust, the peak and the saturated steps."""
     peak, count = np.zeros(values.shape[1]), np.zeros(values.shape[1], np.int64)
+    summary_into(values, peak, count)
+    return peak, count
+
+
+@kernel
+def summary_into(values: Array, peak: Array, count: Array) -> None:
+    """:func:`thrust_summary` written into ``peak`` and ``count`` (m,) (int or float)."""
+    peak[:] = 0.0
+    count[:] = 0
     mag = np.zeros(values.shape[1])  # of the peak so far; a NaN never compares greater
     for i in range(values.shape[0]):
         for j in range(values.shape[1]):
@@ -138,7 +160,6 @@ def thrust_summary(values: Array) -> tuple[Array, Array]:
                 mag[j], peak[j] = m, values[i, j]
             if m > 1.0:
                 count[j] += 1
-    return peak, count
 
 
 def period_kernel(state: PeriodState, inputs: PeriodInput, params: PeriodParams,
@@ -182,10 +203,47 @@ def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: 
                   ) -> tuple[Array, Array, Array, Array, Array, Array, bool, Array, Array,
                              Array, Array, Array, Array, Array]:
     """:func:`period_kernel` on the fields of its bundles; returns those of PeriodState, then
-    the rest of PeriodOutput's."""
-    eta, nu, integral = eta.copy(), nu.copy(), integral.copy()  # the state is advanced in these
-    sigma1, sigma2, tau_est = sigma1.copy(), sigma2.copy(), tau_est.copy()
-    s, tau_sum, delivered_sum, error_sq = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
+    the rest of PeriodOutput's, as fresh arrays (:func:`period_into` writes them into given
+    ones)."""
+    n = B.shape[1]
+    out = (np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4),
+           np.empty(4), np.empty(4), np.empty(n), np.empty(n, np.int64), np.empty(4),
+           np.empty(4), np.empty(n))
+    saturated = period_into(eta, nu, sigma1, sigma2, tau_est, integral, saturated, eta_m,
+                            nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd, dnu,
+                            cmd, current, tau_d, B_pinv, efficiency, n_inner, dt, pid, ramp,
+                            feedforward, smc_gains, pid_gains, plant, B, slots, f_lo, f_hi,
+                            saturate, scaled, *out)
+    return (out[0], out[1], out[2], out[3], out[4], out[5], saturated, out[6], out[7],
+            out[8], out[9], out[10], out[11], out[12])
+
+
+@kernel
+def period_into(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
+                integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
+                eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
+                prev_cmd: Array, dnu: Array, cmd: Array, current: Array, tau_d: Array,
+                B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
+                ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
+                plant: Array, B: Array, slots: Array, f_lo: Array, f_hi: Array,
+                saturate: bool, scaled: bool, eta_out: Array, nu_out: Array,
+                sigma1_out: Array, sigma2_out: Array, tau_est_out: Array,
+                integral_out: Array, s: Array, tau_sum: Array, peak: Array,
+                sat_steps: Array, delivered_sum: Array, error_sq: Array,
+                delivered_peak: Array) -> bool:
+    """The period's inner steps, written into the ``*_out`` arrays (the advanced state, each
+    (4,)) and the rest of PeriodOutput's fields (``s`` ... ``delivered_peak``; ``sat_steps``
+    may be int or float); the inputs are not changed. Returns the anti-windup flag. The one
+    loop of the 4-DOF period: :func:`_period_steps` and the simulator's record rows
+    (``uuv_dash.runlog``) both call it."""
+    eta, nu, integral = _copied(eta, eta_out), _copied(nu, nu_out), _copied(integral,
+                                                                            integral_out)
+    sigma1, sigma2 = _copied(sigma1, sigma1_out), _copied(sigma2, sigma2_out)
+    tau_est = _copied(tau_est, tau_est_out)  # the state is advanced in these
+    s[:] = 0.0
+    tau_sum[:] = 0.0
+    delivered_sum[:] = 0.0
+    error_sq[:] = 0.0
     nu_c = cmd.copy()  # the held command, or the ramp's value at each step
     rate = dnu / (n_inner * dt) if ramp else np.zeros(4)
     tau, tau_applied = np.empty(4), np.empty(4)
@@ -227,6 +285,48 @@ def _period_steps(eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: 
                 over = True
         saturated = saturate and over
         rk4_step(eta, nu, tau_applied, dt, plant, current[i], True, tau_d[i])
-    peak, sat_steps = thrust_summary(demands)
-    return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak, sat_steps,
-            delivered_sum, error_sq, thrust_summary(delivered)[0])
+    summary_into(demands, peak, sat_steps)
+    summary_into(delivered, delivered_peak, np.empty(n))
+    return saturated
+
+
+@kernel
+def _copied(src: Array, dst: Array) -> Array:
+    """``dst`` holding a copy of ``src``."""
+    dst[:] = src
+    return dst
+
+
+@kernel
+def period_row(rows: Array, row: int, t: float, eta_d: Array, nu_d: Array, ref_row: int,
+               eta: Array, nu: Array, sigma1: Array, sigma2: Array, tau_est: Array,
+               integral: Array, saturated: bool, eta_m: Array, nu_m: Array,
+               eta_noise: Array, nu_noise: Array, ref_eta: Array, ref_eta_dot: Array,
+               prev_cmd: Array, cmd: Array, current: Array, tau_d: Array,
+               B_pinv: Array, efficiency: Array, n_inner: int, dt: float, pid: bool,
+               ramp: bool, feedforward: bool, smc_gains: Array, pid_gains: Array,
+               plant: Array, B: Array, slots: Array, f_lo: Array, f_hi: Array,
+               saturate: bool, scaled: bool) -> tuple[bool, int]:
+    """One period (:func:`period_into`, the bundles' fields without ``dnu``, which is
+    ``cmd - prev_cmd``) written as record row ``row`` of ``rows`` (``uuv_dash.runlog``): the
+    advanced state, the record's fields, the end time ``t`` (s) and the reference at it, row
+    ``ref_row`` of the blocks ``eta_d``, ``nu_d`` (``Reference.period_block``). Returns the
+    anti-windup flag and the divergence verdict of the new state (``divergence.verdict``)."""
+    r = rows[row]
+    n = B.shape[1]
+    dnu = r[DNU:DNU + 4]  # the dnu_cmd column, written here first
+    for j in range(4):
+        dnu[j] = cmd[j] - prev_cmd[j]
+    tau_sum, delivered_sum = np.empty(4), np.empty(4)
+    sat = period_into(eta, nu, sigma1, sigma2, tau_est, integral, saturated, eta_m, nu_m,
+                      eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd, dnu, cmd, current,
+                      tau_d, B_pinv, efficiency, n_inner, dt, pid, ramp, feedforward,
+                      smc_gains, pid_gains, plant, B, slots, f_lo, f_hi, saturate, scaled,
+                      r[ETA:ETA + 4], r[NU:NU + 4], r[SIGMA1:SIGMA1 + 4],
+                      r[SIGMA2:SIGMA2 + 4], r[TAU_EST:TAU_EST + 4],
+                      r[INTEGRAL:INTEGRAL + 4], r[S_COL:S_COL + 4], tau_sum,
+                      r[THRUST:THRUST + n], r[THRUST + n:THRUST + 2 * n], delivered_sum,
+                      r[TAU_ERROR_SQ:TAU_ERROR_SQ + 4], r[THRUST + 2 * n:THRUST + 3 * n])
+    code = store(r, t, eta_d[ref_row], nu_d[ref_row], cmd, prev_cmd, efficiency[n_inner - 1],
+                 n_inner, tau_sum, delivered_sum, sat)
+    return sat, code

@@ -42,6 +42,10 @@ ARRAY_FIELDS = ("t", "eta", "eta_d", "nu", "nu_cmd", "tau", "thrust", "limits_ac
 
 def record_arrays(records: Sequence[StepRecord]) -> dict[str, Any]:
     """``ARRAY_FIELDS`` of ``records`` stacked: (n,), (n, 4), (n, N), (n, 2, 4) and a list."""
+    from uuv_dash.runlog import Records
+
+    if isinstance(records, Records) and len(records) and not records.six_dof:
+        return records.arrays()
     n_thr = len(records[0].thrust) if records else 5
     out: dict[str, Any] = {
         name: np.array([getattr(r, name) for r in records], dtype=float).reshape(

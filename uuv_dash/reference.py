@@ -103,6 +103,12 @@ class Reference:
         product, one sum), and every ``_evaluate`` is elementwise, so the rows are the floats
         :meth:`at` gives at those times. Returns copies (a record owns its rows).
         """
+        eta, nu, i = self.period_block(t0, period, k)
+        return eta[i].copy(), nu[i].copy()
+
+    def period_block(self, t0: float, period: float, k: int) -> tuple[Array, Array, int]:
+        """:meth:`at_period`'s block and the row of k in it: (eta_d (64, 4), nu_d (64, 4), i),
+        the arrays kept (not copies: read them, do not write them)."""
         b = k // GRID_BLOCK
         key = (t0, period, b)
         if self._period_key != key:
@@ -110,8 +116,7 @@ class Reference:
             eta, eta_dot = self._evaluate(times)
             self._period_key = key
             self._period = (eta, body_velocity(eta, eta_dot), times)
-        i = k - b * GRID_BLOCK
-        return self._period[0][i].copy(), self._period[1][i].copy()
+        return self._period[0], self._period[1], k - b * GRID_BLOCK
 
     def pose_at(self, t: float) -> tuple[Array, Array]:
         """(eta_d, nu_d), each (4,), at one time t (s): ``at(t)``'s, from the last

@@ -8,11 +8,13 @@ measured and recorded). ``Simulation.step`` advances one control period T = ``mp
   with nu_c ramped across the period (``smc.command_hold == "ramp"``) or held;
 * ``pid``: a force-level PID at every inner step (it has no velocity command: nu_cmd is NaN).
 
-The inner steps of a period run as one compiled kernel, ``period.period_kernel``, which calls the
-pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_with_faults``, ``rk4_step``: the
-same code their array APIs wrap); with the ``qp`` allocation the same steps run from Python
-(PIQP is called from Python; docs/plant.md). The outer controller, the noise draw and the
-record stay in Python.
+The inner steps of a period run as one compiled kernel, ``period.period_row``, which calls the
+pieces' own kernels (``smc_law``, ``pid_force``, ``allocate_units``, ``rk4_step``: the
+same code their array APIs wrap) and writes the period's record into a row of arrays
+preallocated for the run (``uuv_dash.runlog``: ``run`` returns them as ``Records``, ``step``
+builds the one ``StepRecord``); with the ``qp`` allocation the same steps run from Python
+(PIQP is called from Python; docs/plant.md), and the 6-DOF plant has its own kernel
+(``period6``). The outer controller and the noise draw stay in Python.
 
 Measurement noise (seeded) corrupts what the controllers see, never the plant's own state.
 """
@@ -20,32 +22,35 @@ Measurement noise (seeded) corrupts what the controllers see, never the plant's 
 from __future__ import annotations
 
 import bisect
+import math
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from uuv_dash import runlog
 from uuv_dash.allocation import QpAllocator, Thrusters, allocate_units, known_pinv
 from uuv_dash.baselines import Pid, pid_force, pose_error
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import RunConfig, for_controller
 from uuv_dash.controllers import OuterController, OuterResult
-from uuv_dash.divergence import divergence
+from uuv_dash.divergence import REASONS
 from uuv_dash.events import disturbance, efficiencies
 from uuv_dash.jit import floats, prune_stale_caches
 from uuv_dash.period import (
     PeriodInput,
+    PeriodOutput,
     PeriodParams,
     PeriodState,
     _period_steps,
-    period_kernel,
+    period_row,
     thrust_summary,
 )
 from uuv_dash.period6 import period6
 from uuv_dash.plant6 import Plant6
 from uuv_dash.reference import make_reference
 from uuv_dash.registry import CONTROLLERS
+from uuv_dash.runlog import Records, RunLog, StepRecord, limits_active, store, store_state
 from uuv_dash.smc import AdaptiveSmc, SmcState, smc_law
 from uuv_dash.vehicle import VehicleModel, rk4_step
 
@@ -54,62 +59,6 @@ Array = np.ndarray
 
 class DivergedError(RuntimeError):
     """The plant state diverged (``divergence``); the run cannot go on (reset recovers)."""
-
-
-@dataclass(frozen=True)
-class StepRecord:
-    """One control period, ending at time ``t`` (s). Vectors are (4,) unless noted."""
-
-    t: float
-    eta: Array
-    """True pose at the end of the period."""
-    nu: Array
-    eta_d: Array
-    """Reference pose at ``t``."""
-    nu_d: Array
-    nu_cmd: Array
-    """Velocity command applied in this period (NaN for pid)."""
-    dnu_cmd: Array
-    """Change of the command from the previous period: the speed jump."""
-    tau: Array
-    """Mean demanded generalised force over the period."""
-    thrust: Array
-    """(N,) demanded normalised thrust, the signed value at its peak |.| within the period."""
-    sat_steps: Array
-    """(N,) inner steps of this period in which |demanded thrust| > 1."""
-    predicted: Array | None
-    """(Np + 1, 4) MPC predicted pose over the horizon, None for the baselines."""
-    solve_time_s: float
-    """The outer controller's solver time (PIQP's own for the MPC)."""
-    step_time_s: float
-    """Wall time of the whole outer step."""
-    status: str
-    iterations: int
-    s: Array
-    """SMC sliding variable at the end of the period (zeros for pid)."""
-    tau_est: Array
-    """SMC adaptive estimate at the end of the period (zeros for pid)."""
-    limits_active: Array = field(default_factory=lambda: np.zeros((2, 4), dtype=bool))
-    """(2, 4) bool per DOF: row 0, the command is at its absolute limit (eq. 12, or at the bound
-    it ramps back along); row 1, its change is at the rate limit (eq. 13). The MPC's active
-    bounds of its first step; all False for the baselines, which have no limits."""
-    tau_delivered: Array = field(default_factory=lambda: np.zeros(4))
-    """Mean generalised force the thrusters delivered over the period, B (e * f), (4,)."""
-    tau_error_sq: Array = field(default_factory=lambda: np.zeros(4))
-    """Sum over the period's inner steps of (delivered - demanded tau)^2 per DOF (4,)."""
-    thrust_delivered: Array = field(default_factory=lambda: np.zeros(5))
-    """(5,) delivered normalised thrust e_i f_i / f_max, the signed value at its peak |.|."""
-    efficiency: Array = field(default_factory=lambda: np.ones(5))
-    """(5,) the thrusters' efficiencies in the period's last inner step (docs/plant.md)."""
-    activity: Array | None = None
-    """(8, Nc) int8 the MPC's constraint activity over its whole plan (``uuv_dash.activity``),
-    None for the baselines."""
-    eta6: Array | None = None
-    """Under plant.model 6dof: the whole pose (x, y, z, phi, theta, psi) and velocity (6,);
-    None under 4dof."""
-    nu6: Array | None = None
-    roll_pitch: Array | None = None
-    """Under 6dof: the largest |phi| and |theta| (rad) within the period (2,)."""
 
 
 class Simulation:
@@ -159,6 +108,8 @@ class Simulation:
         # measurement noise std (4,) of eta and of nu, None for a channel without noise
         self._noise_std = tuple(np.asarray(std, dtype=float) if any(std) else None
                                 for std in (d.noise_eta_std, d.noise_nu_std))
+        self._noisy = any(std is not None for std in self._noise_std)
+        self._width = runlog.width(self.thrusters.n)
         th, alloc = self.thrusters, cfg.thrusters
         self._params = PeriodParams(
             cfg.inner_steps, cfg.sim.inner_dt, self.pid is not None,
@@ -177,6 +128,9 @@ class Simulation:
         self._pinvs: dict[bytes, Array] = {}  # the allocation's pseudo-inverse per known health
         self._static_rows: dict[tuple[int, int], tuple[Array, Array, Array, Array]] = {}
         self._event_times = sorted(ev.at for ev in cfg.faults.events)
+        # no schedule and no fault event: the same rows in every period, per inner step count
+        self._fixed_rows: dict[int, tuple[Array, Array, Array, Array]] | None = \
+            {} if not cfg.disturbance.schedule and not self._event_times else None
 
     def set_config(self, cfg: RunConfig) -> Change:
         """Apply a new config at a step boundary as :func:`~uuv_dash.changes.classify` says,
@@ -215,6 +169,7 @@ class Simulation:
             if self.plant6 is not None else None
         self.nu_cmd = self.nu.copy()  # the "previous command" at t = 0 is the current velocity
         self.smc_state = SmcState()
+        self._log: RunLog | None = None  # the records' rows: a new run, a new log
         self._saturated = False
         self.rng = np.random.default_rng(self.cfg.sim.seed)
         self.diverged = False
@@ -259,77 +214,124 @@ class Simulation:
             raise DivergedError(f"{self.divergence} at t = {self.t:.3f} s; reset")
         # A blow-up is reported through the record's status, not as numpy warnings on stderr.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            return self._step()
+            log, row = self._advance()
+        return log.record(row)
 
-    def _step(self) -> StepRecord:
+    def run(self, duration: float | None = None) -> Records:
+        """Step until ``duration`` (default: the config's) or divergence; returns the records
+        (built from the run's arrays: ``Records.column`` gives a whole field)."""
+        end = self.cfg.sim.duration if duration is None else duration
+        parts: list[list[Any]] = []
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            while self.t < end - 1e-9 and not self.diverged:
+                log, row = self._advance()
+                if parts and parts[-1][0] is log:
+                    parts[-1][2] = row + 1
+                else:
+                    parts.append([log, row, row + 1])
+        return Records([(log, a, b) for log, a, b in parts])
+
+    @property
+    def smc_state(self) -> SmcState:
+        """The SMC's integrators and estimate after the last period (views of its record row)."""
+        if self._smc_state is None:
+            self._smc_state = SmcState(*self._smc)
+        return self._smc_state
+
+    @smc_state.setter
+    def smc_state(self, state: SmcState) -> None:
+        self._smc_state, self._smc = state, (state.sigma1, state.sigma2, state.tau_est)
+
+    def _new_log(self) -> RunLog:
+        """A log for the next periods, when there is none, it is full or the thrusters changed
+        (the records of the old one keep it): rows for the rest of the configured run."""
+        periods = self.cfg.sim.duration / (self.cfg.inner_steps * self.cfg.sim.inner_dt)
+        self._log = RunLog(max(64, min(1 << 16, math.ceil(periods) + 2)), self.thrusters.n)
+        return self._log
+
+    def _advance(self) -> tuple[RunLog, int]:
+        """One control period, written to a log row; returns (the log, the row)."""
         cfg = self.cfg
         n_inner, dt = cfg.inner_steps, cfg.sim.inner_dt
-        eta_noise, nu_noise = self._noise(n_inner)
-        eta_m = self.eta + eta_noise[0] if len(eta_noise) else self.eta
-        nu_m = self.nu + nu_noise[0] if len(nu_noise) else self.nu
+        if self._noisy:
+            eta_noise, nu_noise = self._noise(n_inner)
+            eta_m = self.eta + eta_noise[0] if len(eta_noise) else self.eta
+            nu_m = self.nu + nu_noise[0] if len(nu_noise) else self.nu
+        else:
+            eta_noise, nu_noise, eta_m, nu_m = _NO_ROWS, _NO_ROWS, self.eta, self.nu
         prev_cmd = self.nu_cmd
         plan: OuterResult | None = None
         if self.outer is not None:
             plan = self.outer.step(self.t, eta_m, prev_cmd, self.reference)
             cmd = floats(plan.nu_cmd)
         else:
-            cmd = np.full(4, np.nan)
-        dnu = cmd - prev_cmd
+            cmd = _NAN4
         pid = self.pid
         if pid is not None:  # the reference at every inner step, in one evaluation
             ref = self.reference.window(self.t + dt * np.arange(n_inner))
             ref_eta, ref_eta_dot, integral = floats(ref.eta), floats(ref.eta_dot), pid.integral
         else:
             ref_eta, ref_eta_dot, integral = _NO_ROWS, _NO_ROWS, _ZEROS
-        st = self.smc_state
-        health, pinvs, currents, taus_d = self._plant_rows(n_inner, dt)
-        state = PeriodState(self.eta, self.nu, st.sigma1, st.sigma2, st.tau_est, integral,
-                            self._saturated)
-        inputs = PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd,
-                             dnu, cmd, currents, taus_d, pinvs, health)
-        six: dict[str, Any] = {}
+        rows = self._fixed_rows.get(n_inner) if self._fixed_rows is not None else None
+        health, pinvs, currents, taus_d = rows or self._plant_rows(n_inner, dt)
+        log = self._log
+        if log is None or log.used == len(log.rows) or log.rows.shape[1] != self._width:
+            log = self._new_log()
+        i = log.used
+        k = self.k + 1
+        t = self._t0 + k * (n_inner * dt)
+        eta_d, nu_d, j = self.reference.period_block(self._t0, n_inner * dt, k)  # at t
+        sigma1, sigma2, tau_est = self._smc
+        six: dict[str, Any] | None = None
+        if self.plant6 is None and self._steps is _period_steps:
+            saturated, code = period_row(
+                log.rows, i, t, eta_d, nu_d, j, self.eta, self.nu, sigma1, sigma2, tau_est,
+                integral, self._saturated, eta_m, nu_m, eta_noise, nu_noise, ref_eta,
+                ref_eta_dot, prev_cmd, cmd, currents, taus_d, pinvs, health, *self._params)
+        else:
+            saturated, code, six = self._period_python(
+                log.rows[i], t, eta_d[j], nu_d[j], health, PeriodState(
+                    self.eta, self.nu, sigma1, sigma2, tau_est, integral, self._saturated),
+                PeriodInput(eta_m, nu_m, eta_noise, nu_noise, ref_eta, ref_eta_dot, prev_cmd,
+                            cmd - prev_cmd, cmd, currents, taus_d, pinvs, health))
+        self.k, self.t = k, t
+        row = log.rows[i]
+        self.eta, self.nu = row[_ETA], row[_NU]
+        if pid is None:
+            self._smc, self._smc_state = (row[_SIGMA1], row[_SIGMA2], row[_TAU_EST]), None
+        else:
+            pid.integral = row[_INTEGRAL]
+        self._saturated = saturated
+        if self.outer is not None:
+            self.nu_cmd = cmd
+        self.divergence = REASONS[code]  # the one rule (not finite, or blown up)
+        if code:
+            self.diverged = True
+        log.plans.append(plan)
+        log.statuses.append("diverged" if code else plan.status if plan is not None else "ok")
+        log.six.append(six)
+        log.used += 1
+        return log, i
+
+    def _period_python(self, row: Array, t: float, eta_d: Array, nu_d: Array, health: Array,
+                       state: PeriodState, inputs: PeriodInput,
+                       ) -> tuple[bool, int, dict[str, Any] | None]:
+        """A period run by a kernel that returns its results (the 6-DOF plant, or the qp
+        allocation's Python loop), written into ``row`` as :func:`period.period_row` writes
+        it; returns (the anti-windup flag, the divergence verdict, the 6-DOF fields)."""
+        six: dict[str, Any] | None = None
         if self.plant6 is not None:
             self.x6, out, six = period6(self.x6, self.plant6, self.thrusters, self._params,
                                         state, inputs, floats(self.cfg.plant.attitude))
         else:
-            out = period_kernel(state, inputs, self._params, self._steps)
-        new, s, peak, sat = out.state, out.s, out.peak, out.sat_steps
-        eta, nu = new.eta, new.nu
-
-        self.k += 1
-        self.t = self._t0 + self.k * (n_inner * dt)
-        self.divergence = divergence(eta, nu)  # the one rule (not finite, or blown up)
-        if self.divergence:
-            self.diverged = True
-            status = "diverged"
-        else:
-            status = plan.status if plan is not None else "ok"
-        self.eta, self.nu = eta, nu
-        if pid is None:
-            self.smc_state = SmcState(new.sigma1, new.sigma2, new.tau_est)
-        else:
-            pid.integral = new.integral
-        self._saturated = new.saturated
-        if self.outer is not None:
-            self.nu_cmd = cmd
-        eta_d, nu_d = self.reference.at_period(self._t0, n_inner * dt, self.k)  # at self.t
-        delivered = {"tau_delivered": out.tau_delivered_sum / n_inner,
-                     "tau_error_sq": out.tau_error_sq, "thrust_delivered": out.delivered_peak,
-                     "efficiency": health[-1].copy()}
-        if plan is None:
-            return StepRecord(
-                t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-                tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=None,
-                solve_time_s=0.0, step_time_s=0.0, status=status, iterations=0, s=s,
-                tau_est=self.smc_state.tau_est, limits_active=_NO_LIMITS, **delivered, **six)
-        return StepRecord(
-            t=self.t, eta=eta, nu=nu, eta_d=eta_d, nu_d=nu_d, nu_cmd=cmd, dnu_cmd=dnu,
-            tau=out.tau_sum / n_inner, thrust=peak, sat_steps=sat, predicted=plan.predicted_eta,
-            solve_time_s=float(plan.solve_time_s), step_time_s=float(plan.step_time_s),
-            status=status, iterations=int(plan.iterations), s=s,
-            tau_est=self.smc_state.tau_est, limits_active=_limits_active(plan),
-            activity=plan.activity, **delivered, **six,
-        )
+            out = PeriodOutput(*_split(self._steps(*state, *inputs, *self._params)))
+        new = out.state
+        store_state(row, floats(new.eta), floats(new.nu), new.sigma1, new.sigma2, new.tau_est,
+                    new.integral, out.s, out.peak, floats(out.sat_steps), out.tau_error_sq,
+                    out.delivered_peak)
+        code = store(row, t, eta_d, nu_d, inputs.cmd, inputs.prev_cmd, health[-1],
+                     self.cfg.inner_steps, out.tau_sum, out.tau_delivered_sum, new.saturated)
+        return bool(new.saturated), code, six
 
     def _plant_rows(self, n: int, dt: float) -> tuple[Array, Array, Array, Array]:
         """What the plant and the allocation see at each of the period's ``n`` inner steps
@@ -347,6 +349,8 @@ class Simulation:
                 rows = self._static_rows.get(key)
                 if rows is None:
                     rows = self._static_rows[key] = self._rows(np.full(n, start), n)
+                if self._fixed_rows is not None:
+                    self._fixed_rows[n] = rows
                 return rows
         return self._rows(self.t + dt * np.arange(n), n)
 
@@ -437,14 +441,6 @@ class Simulation:
         return (eta, nu, sigma1, sigma2, tau_est, integral, saturated, s, tau_sum, peak,
                 sat_steps, delivered_sum, error_sq, thrust_summary(delivered)[0])
 
-    def run(self, duration: float | None = None) -> list[StepRecord]:
-        """Step until ``duration`` (default: the config's) or divergence; returns the records."""
-        end = self.cfg.sim.duration if duration is None else duration
-        records: list[StepRecord] = []
-        while self.t < end - 1e-9 and not self.diverged:
-            records.append(self.step())
-        return records
-
     def position_error(self) -> float:
         """Current distance (m) to the reference point."""
         eta_d, _, _ = self.reference.at(self.t)
@@ -455,18 +451,23 @@ _NO_ROWS = np.zeros((0, 4))
 """No noise or no reference rows: the (0, 4) stand-in the period kernel takes."""
 _ZEROS = np.zeros(4)
 _PID_OFF = np.zeros((3, 4))
-_NO_LIMITS = np.zeros((2, 4), dtype=bool)
-_NO_LIMITS.setflags(write=False)  # shared by every record without an outer controller
+_NAN4 = np.full(4, np.nan)
+"""The command of a controller without one (pid); only read."""
+_ETA, _NU, _SIGMA1, _SIGMA2, _TAU_EST, _INTEGRAL = (
+    slice(c, c + 4) for c in (runlog.ETA, runlog.NU, runlog.SIGMA1, runlog.SIGMA2,
+                              runlog.TAU_EST, runlog.INTEGRAL))
 
 
-def _limits_active(plan: OuterResult) -> Array:
-    """StepRecord.limits_active of an outer controller's result (all False without limits)."""
-    if plan.active_nu is None or plan.active_dnu is None:
-        return np.zeros((2, 4), dtype=bool)
-    return np.array((plan.active_nu[0], plan.active_dnu[0]))  # np.stack, without its checks
+def _split(out: tuple[Any, ...]) -> tuple[Any, ...]:
+    """A period kernel's flat tuple as PeriodOutput's fields (the state bundled)."""
+    return (PeriodState(*out[:7]), *out[7:])
 
 
-def run_config(cfg: RunConfig, controller: str | None = None) -> list[StepRecord]:
+_limits_active = limits_active
+"""The records' ``limits_active`` (``uuv_dash.runlog``), under its earlier name."""
+
+
+def run_config(cfg: RunConfig, controller: str | None = None) -> Records:
     """Simulate ``cfg`` from its initial state to its duration."""
     return Simulation(cfg, controller).run()
 
