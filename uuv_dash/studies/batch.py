@@ -249,11 +249,18 @@ class LocalEngine(_Context):
         if pool is None:
             return
         procs = list((getattr(pool, "_processes", None) or {}).values())
+        manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
         for p in procs:
             p.terminate()
         for p in procs:
             p.join(timeout=5)
+        # Wait for the pool's manager thread too: it closes the pool's wake-up pipe as it ends,
+        # and CPython 3.11's exit hook writes to that pipe unlocked (a race fixed in 3.12,
+        # gh-125451), so an exit while the thread is closing it printed "Bad file descriptor".
+        # Once the thread has ended the hook sees the pipe closed and leaves it alone.
+        if manager is not None:
+            manager.join(timeout=10)
 
     def close(self) -> None:
         if self._pool is not None:
