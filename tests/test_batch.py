@@ -143,18 +143,27 @@ def test_dask_reruns_the_runs_of_a_killed_worker(dask_engine: batch.DaskEngine,
 def test_closing_the_iterator_early_stops_the_local_pool(jobs: list[batch.Job]) -> None:
     engine = batch.LocalEngine(1).start()
     pids = engine.worker_pids()
-    manager = engine._pool._executor_manager_thread  # type: ignore[union-attr]
     it = engine.imap(jobs * 4)
     next(it)
     it.close()  # what Ctrl-C in the driver does
     assert engine.worker_pids() == []
-    # The pool's manager thread has ended and closed its wake-up pipe, so the interpreter's
-    # exit hook cannot race it (the "Bad file descriptor" traceback after a Ctrl-C).
-    assert manager is not None and not manager.is_alive()
     for pid in pids:  # the worker ended, it was not left running the queue
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
     engine.close()
+
+
+def test_an_aborted_pool_has_ended_its_manager_thread(jobs: list[batch.Job]) -> None:
+    """Once the abort returns, the pool's manager thread has ended and closed its wake-up
+    pipe, so the interpreter's exit hook cannot race it ("Bad file descriptor" at exit after a
+    Ctrl-C). Without the join about 4 aborts in 10 returned with the thread still closing."""
+    for _ in range(5):
+        engine = batch.LocalEngine(1).start()
+        manager = engine._pool._executor_manager_thread  # type: ignore[union-attr]
+        it = engine.imap(jobs)
+        next(it)
+        it.close()
+        assert manager is not None and not manager.is_alive()
 
 
 def test_make_engine_refuses_an_unknown_kind() -> None:
