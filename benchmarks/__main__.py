@@ -32,11 +32,12 @@ from benchmarks import (  # noqa: E402
     scenarios,
     step_split,
     sweep,
+    vehicles,
 )
 from benchmarks.common import PRESETS, ROOT, machine_info, record_mpc_calls, table  # noqa: E402
 
 TABLES = ("mpc_step", "peers", "closed_loop", "allocation", "dashboard_runner", "sweep",
-          "scenarios", "plot_stream")
+          "scenarios", "vehicles", "plot_stream")
 """Selectable with --tables; mpc_step also gives mpc_step_split, the step's stages."""
 BROWSER_TABLES = ("plot_stream",)
 """Left out of ``--quick`` unless named in --tables: they start Chromium."""
@@ -49,11 +50,11 @@ def _settings(quick: bool) -> dict[str, Any]:
         return {"call_stride": 15, "step_reps": 2, "peer_reps": 1, "closed_loop_reps": 1,
                 "runner_window_s": 2.0, "runner_warmup_s": 0.5, "runner_presets": ["spiral"],
                 "plot_window_s": 3.0, "plot_warmup_s": 1.0, "plot_reps": 1, "plot_pages": [1],
-                "sweep_runs": 4, "sweep_reps": 1}
+                "sweep_runs": 4, "sweep_reps": 1, "vehicle_reps": 1, "vehicle_sweep_runs": 2}
     return {"call_stride": 1, "step_reps": 5, "peer_reps": 1, "closed_loop_reps": 5,
             "runner_window_s": 15.0, "runner_warmup_s": 2.0, "runner_presets": list(PRESETS),
             "plot_window_s": 15.0, "plot_warmup_s": 5.0, "plot_reps": 2, "plot_pages": [1, 2],
-            "sweep_runs": 16, "sweep_reps": 5}
+            "sweep_runs": 16, "sweep_reps": 5, "vehicle_reps": 5, "vehicle_sweep_runs": 16}
 
 
 def _log(text: str) -> None:
@@ -104,6 +105,9 @@ def targets(results: dict[str, Any]) -> list[dict[str, Any]]:
     add("sweep throughput, dask 2 workers / local pool 2 workers (spiral)",
         sweep_ratios["dask2_over_local2"], ">=", 0.9)
 
+    add("closed loop, 6-DOF / 4-DOF plant speed on CPU time (FALCON spiral, mpc-smc)",
+        vehicles.six_over_four(results.get("vehicles", [])), ">=", 0.5)
+
     def stream(pages: int, key: str) -> float | None:
         got = [r[key] for r in results.get("plot_stream", []) if r["path"] == "stream"
                and r["pages"] == pages and r.get("status") == "measured"]
@@ -145,6 +149,10 @@ def report(results: dict[str, Any]) -> str:
                 ("sweep", "Sweep engines on the spiral (whole runs)", sweep.COLUMNS),
                 ("scenarios", "Robustness scenarios on the engines (perturbed spiral runs)",
                  scenarios.COLUMNS),
+                ("vehicles", "Closed loop per vehicle and plant (spiral, mpc-smc)",
+                 vehicles.COLUMNS),
+                ("vehicles_sweep", "Sweep throughput per vehicle, local pool (spiral)",
+                 vehicles.SWEEP_COLUMNS),
                 ("plot_stream", "Live plots in Chromium, spiral at x1: old path (figure) vs "
                  "fast path (stream)", plot_stream.COLUMNS),
                 ("plot_stream_ratios", "Live plots: stream / figure, same run",
@@ -209,6 +217,12 @@ def run(chosen: list[str], quick: bool) -> dict[str, Any]:
     if "scenarios" in chosen:
         _log(f"scenarios: {settings['sweep_runs']} runs x {settings['sweep_reps']} per engine")
         results["scenarios"] = scenarios.run(settings["sweep_runs"], settings["sweep_reps"])
+    if "vehicles" in chosen:
+        _log(f"vehicles: {settings['vehicle_reps']} runs per vehicle and plant, sweeps of "
+             f"{settings['vehicle_sweep_runs']} runs")
+        results["vehicles"] = vehicles.run(settings["vehicle_reps"])
+        results["vehicles_sweep"] = vehicles.sweep(settings["vehicle_sweep_runs"],
+                                                   settings["vehicle_reps"])
     if "plot_stream" in chosen:
         _log(f"plot_stream: {settings['plot_window_s']:g} s windows in Chromium, "
              f"{settings['plot_reps']} repetition(s)")

@@ -18,7 +18,7 @@ import pytest
 pytestmark = pytest.mark.xdist_group("benchmarks")
 
 TABLES = ("mpc_step", "mpc_step_split", "peers", "closed_loop", "closed_loop_split",
-          "dashboard_runner", "sweep", "targets")
+          "dashboard_runner", "sweep", "vehicles", "vehicles_sweep", "targets")
 SIZES = [(10, 5), (20, 10), (30, 30)]
 
 
@@ -105,3 +105,25 @@ def test_sweep_rows_cover_every_engine(results: dict[str, Any]) -> None:
     assert rows["local", 1]["speedup_vs_local_1"] == pytest.approx(1.0)
     names = {t["target"] for t in results["targets"]}
     assert any(n.startswith("sweep throughput, local pool") for n in names)
+
+
+def test_vehicle_rows_pair_each_vehicle_s_two_plants(results: dict[str, Any]) -> None:
+    rows = {(r["vehicle"], r["plant"]): r for r in results["vehicles"]}
+    assert set(rows) == {(v, p) for v in ("falcon", "bluerov2-heavy", "rexrov")
+                         for p in ("4dof", "6dof")}
+    assert rows["falcon", "6dof"]["thrusters"] == 5 and rows["rexrov", "4dof"]["thrusters"] == 8
+    for (vehicle, plant), r in rows.items():
+        assert r["rtf_cpu_median"] == pytest.approx(r["sim_s"] / r["cpu_median_s"])
+        if plant == "4dof":
+            assert r["six_over_four"] is None
+        else:  # the ratio is formed from the two rows of this run
+            assert r["six_over_four"] == pytest.approx(
+                rows[vehicle, "4dof"]["cpu_median_s"] / r["cpu_median_s"])
+    sweeps = {(r["vehicle"], r["workers"]): r for r in results["vehicles_sweep"]}
+    assert set(sweeps) == {(v, w) for v in ("falcon", "bluerov2-heavy") for w in (1, 2)}
+    for (_, w), r in sweeps.items():
+        assert r["throughput_median"] > 0 and r["run_ms"] > 0
+        assert r["vs_falcon"] == pytest.approx(
+            r["throughput_median"] / sweeps["falcon", w]["throughput_median"])
+    assert any(t["target"].startswith("closed loop, 6-DOF / 4-DOF") and t["value"] is not None
+               for t in results["targets"])

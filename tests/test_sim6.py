@@ -168,13 +168,31 @@ def test_a_roll_and_pitch_hold_needs_thrusters_that_make_them() -> None:
     assert err.value.path == "plant.attitude_kp"
 
 
-@pytest.mark.parametrize("name, rms", [("bluerov2-heavy-spiral", 0.06),
-                                       ("bluerov2-heavy-polyline", 0.21)])
-def test_bluerov2_heavy_presets_track_inside_their_limits(name: str, rms: float) -> None:
+# docs/plant.md: re-measured on the gains tune found (RMS after 5 s, peak normalised thrust
+# T1..T8, max |roll|, max |pitch|).
+ROV_RUNS = {
+    "bluerov2-heavy-spiral": (0.0229, (0.773, -0.728, 0.786, -0.795, -0.430, -0.463, 0.401,
+                                       -0.369), 0.126, 0.035),
+    "bluerov2-heavy-polyline": (0.1691, (0.752, 0.657, -0.655, -0.737, -0.850, -0.865, 0.236,
+                                         -0.279), 0.052, 0.169),
+    "rexrov-spiral": (0.0593, (-0.382, -0.523, -0.348, -0.605, 0.718, -0.747, -0.813, -0.418),
+                      0.042, 0.058),
+    "rexrov-polyline": (0.0413, (-0.648, -0.854, -0.572, -0.769, 0.881, 0.612, -0.856, -0.898),
+                        0.058, 0.127),
+}
+MASS = {"bluerov2-heavy": 13.5, "rexrov": 1862.87}
+
+
+@pytest.mark.parametrize("name", sorted(ROV_RUNS))
+def test_eight_thruster_presets_track_inside_their_limits(name: str) -> None:
     cfg = load_preset(name)
-    assert cfg.plant.model == "6dof" and cfg.vehicle.mass == 13.5 and len(cfg.units) == 8
+    assert cfg.plant.model == "6dof" and len(cfg.units) == 8
+    assert cfg.vehicle.mass == MASS[cfg.vehicle.name] and name.startswith(cfg.vehicle.name)
     m = metrics(Simulation(cfg).run(), cfg)
-    assert m["rms_position_error_after_5s_m"] < rms  # docs/plant.md: 0.0554 and 0.1995 m
-    assert max(abs(v) for v in m["peak_thrust_norm"]) <= 1.0  # never saturates
-    assert m["max_abs_roll_rad"] < 0.25 and m["max_abs_pitch_rad"] < 0.25
+    rms, peaks, roll, pitch = ROV_RUNS[name]
+    assert m["rms_position_error_after_5s_m"] == pytest.approx(rms, rel=0.02)
+    assert m["peak_thrust_norm"] == pytest.approx(peaks, abs=0.005)
+    assert max(abs(v) for v in m["peak_thrust_norm"]) <= 0.9  # the study's 10 % margin
+    assert m["max_abs_roll_rad"] == pytest.approx(roll, abs=0.005)
+    assert m["max_abs_pitch_rad"] == pytest.approx(pitch, abs=0.005)
     assert m["cmd_limit_violations"] == 0 and not m["diverged"]

@@ -19,7 +19,7 @@ import pytest
 from support import foreground_sigint, poll, run_cli
 
 from uuv_dash import config
-from uuv_dash.studies import batch, space, trials, tune
+from uuv_dash.studies import batch, command, space, trials, tune
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -302,6 +302,17 @@ def test_search_ranges_from_the_schema() -> None:
     narrowed = space.search_ranges(["mpc.r"], [*space.parse_range("mpc.r[1]=5:50", "--range")])
     assert [(r.lo, r.hi) for r in narrowed][:2] == [(2.0, 200.0), (5.0, 50.0)]
     assert narrowed[1].log  # a log field stays log when narrowed
+    # a field without a default range (bounds 0..1e6) is tunable once --range gives it
+    with pytest.raises(command.BadInputError, match=r"plant.attitude_kp\[1\]"):
+        space.search_ranges(["plant.attitude_kp"],
+                            space.parse_range("plant.attitude_kp[0]=1:40:log", "--range"))
+    given = space.search_ranges(["smc.k", "plant.attitude_kp"], [
+        *space.parse_range("plant.attitude_kp=1:40:log", "--range"),
+        *space.parse_range("smc.k[3]=0.2:20:log", "--range")])
+    assert [(r.field, r.lo, r.hi, r.log) for r in given[3:]] == [
+        ("smc.k[3]", 0.2, 20.0, True), ("plant.attitude_kp[0]", 1.0, 40.0, True),
+        ("plant.attitude_kp[1]", 1.0, 40.0, True)]
+    assert (given[0].lo, given[0].hi) == pytest.approx((9.0, 900.0))  # the default's decade
 
 
 def test_objective_metrics_are_the_runs_numeric_metrics(spiral_cfg: config.RunConfig) -> None:

@@ -105,7 +105,8 @@ def cmd_read(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    return reproduce(args.out, quick=args.quick, calibrated=args.calibrated)
+    presets = [p.strip() for p in args.presets.split(",")] if args.presets else None
+    return reproduce(args.out, quick=args.quick, calibrated=args.calibrated, presets=presets)
 
 
 def cmd_dash(args: argparse.Namespace) -> int:
@@ -147,6 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--calibrated", nargs="?", const=str(CALIBRATED_DIR), metavar="DIR",
                      help="also run the calibrated presets (default folder presets/calibrated) "
                           "and show paper / assumed / calibrated side by side")
+    rep.add_argument("--presets", metavar="SPIRAL,POLYLINE",
+                     help="run these two presets in place of the paper's (another vehicle, "
+                          "e.g. bluerov2-heavy-spiral,bluerov2-heavy-polyline)")
     rep.set_defaults(func=cmd_reproduce)
     dash = sub.add_parser("dash", help="serve the live-tuning dashboard in the browser")
     dash.add_argument("--preset", default=None,

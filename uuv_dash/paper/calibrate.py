@@ -58,6 +58,7 @@ from uuv_dash.studies.command import (
     check_engine_options,
     engine_from_args,
 )
+from uuv_dash.vehicles import falcon_units
 
 if TYPE_CHECKING:
     import optuna
@@ -386,10 +387,26 @@ def check_args(args: argparse.Namespace) -> tuple[list[str], Values]:
     if args.workers == 0 and (args.engine != "local" or args.scheduler):
         raise BadInputError("--workers: 0 (run here) needs the local engine")
     try:
-        start = values_of(cfgmod.load(args.start)) if args.start else {}
+        start_cfg = cfgmod.load(args.start) if args.start else None
     except cfgmod.ConfigError as err:
         raise BadInputError(f"{args.start}: {err}") from None
-    return names, start
+    if start_cfg is not None:
+        check_paper_vehicle(start_cfg, args.start)
+    return names, values_of(start_cfg) if start_cfg is not None else {}
+
+
+def check_paper_vehicle(cfg: cfgmod.RunConfig, where: str) -> None:
+    """Refuse (BadInputError naming ``thrusters.units``) a config that is not the paper's
+    vehicle: the unknowns are the FALCON's (its 4-DOF derivatives and the ``alpha_deg``, ``lx``,
+    ``ly`` that generate its five thrusters), fitted to the paper's five-thruster tables, so
+    another layout's values cannot be read as a start. Any vehicle runs under ``tune``."""
+    t = cfg.thrusters
+    if cfg.units != falcon_units(t.alpha_deg, t.lx, t.ly, t.f_max):
+        raise BadInputError(
+            f"{where}: thrusters.units: calibration fits the paper's FALCON (five thrusters "
+            f"from alpha_deg, lx, ly) to its Tables 2 and 3; this config has another layout "
+            f"({len(cfg.units)} thrusters{', ' + cfg.vehicle.name if cfg.vehicle.name else ''})"
+            f"; use tune for other vehicles")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -84,14 +84,15 @@ def fig_rows(runs: list[Run], field: str, titles: tuple[str, ...], lo: tuple, hi
 def scenario_figures(runs: list[Run]) -> dict[str, go.Figure]:
     """The figures of one scenario, keyed by FIGURES' id suffixes."""
     lim = runs[0].cfg.limits
+    n = len(runs[0].cfg.units)  # one thrust subplot per thruster, any vehicle
     # the paper zooms the spiral to 5 s (also a calibrated spiral, "spiral-calibrated")
     t_end = 5.0 if runs[0].scenario.startswith("spiral") else None
     return {
         "3d": fig_3d(runs), "error": fig_error(runs),
         "velocity": fig_rows(runs, "nu_cmd", DOF, lim.nu_min, lim.nu_max, None),
         "dvelocity": fig_rows(runs, "dnu_cmd", DOF, lim.dnu_min, lim.dnu_max, t_end),
-        "thrust": fig_rows(runs, "thrust", tuple(f"T{i}" for i in range(1, 6)), (-1.0,) * 5,
-                           (1.0,) * 5, t_end),
+        "thrust": fig_rows(runs, "thrust", tuple(u.name for u in runs[0].cfg.units),
+                           (-1.0,) * n, (1.0,) * n, t_end),
     }
 
 
@@ -120,7 +121,10 @@ def build_report(runs: list[Run], claims: list[Claim], tables: dict[str, str]) -
     parts = ["<h1>uuv-dash: reproduction of the cascaded MPC-SMC paper</h1>",
              "<p>Spiral (Sec. IV.1) and polyline (Sec. IV.2) with MPC-SMC, backstepping and "
              "PID. The vehicle parameters are assumed (docs/paper.md), so numbers differ from "
-             "the paper's; the claims are what must hold.</p>", "<h2>Claims</h2><ul>"]
+             "the paper's; the claims are what must hold.</p>"]
+    vehicles = sorted({f"{r.cfg.vehicle.name or 'falcon'} ({len(r.cfg.units)} thrusters, "
+                       f"{r.cfg.plant.model} plant)" for r in runs})
+    parts += [f"<p>Vehicle: {html.escape(', '.join(vehicles))}.</p>", "<h2>Claims</h2><ul>"]
     for c in claims:
         mark = "PASS" if c.passed else "FAIL"
         parts.append(f"<li class='{mark.lower()}'><b>{mark}</b> {html.escape(c.text)}: "

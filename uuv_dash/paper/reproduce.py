@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -44,16 +44,21 @@ CONVERGED_M = 0.05
 
 
 def run_all(duration: float | None = None, controllers: Sequence[str] = PAPER_CONTROLLERS,
-            scenarios: Sequence[str] = SCENARIOS, folder: Path | None = None) -> list[Run]:
+            scenarios: Sequence[str] = SCENARIOS, folder: Path | None = None,
+            files: Mapping[str, str] | None = None) -> list[Run]:
     """Every scenario (a preset name or path; with ``folder``, the name's file in that folder,
-    e.g. the calibrated presets) under every controller (any registered one), from the
-    presets' own configs with a calibration's per-controller overrides applied."""
+    e.g. the calibrated presets; with ``files``, the preset it maps the scenario to, e.g. the
+    BlueROV2 Heavy's) under every controller (any registered one), from the presets' own
+    configs with a calibration's per-controller overrides applied."""
     unknown = [c for c in controllers if c not in CONTROLLERS]
     if unknown:
         raise ValueError(f"unknown controller {unknown[0]!r} (known: {', '.join(CONTROLLERS)})")
     runs = []
     for scenario in scenarios:
-        cfg = load_preset(scenario if folder is None else str(folder / f"{scenario}.json"))
+        if files is not None:
+            cfg = load_preset(files[scenario])
+        else:
+            cfg = load_preset(scenario if folder is None else str(folder / f"{scenario}.json"))
         if duration is not None:
             cfg = cfgmod.with_values(cfg, {"sim.duration": duration})
         for controller in controllers:
@@ -98,9 +103,10 @@ def claims(runs: list[Run]) -> list[Claim]:
         peak = max(abs(x) for x in m(s, "mpc-smc")["peak_thrust_norm"])
         out.append(Claim(f"every MPC-SMC normalised thrust stays below 1 ({s})", peak < 1.0,
                          f"max |T| {peak:.3f}", 1 - peak))
-        over = sum(abs(x) > 1.0 for x in m(s, "backstepping")[TABLE_METRIC[s]])
+        peaks = m(s, "backstepping")[TABLE_METRIC[s]]
+        over = sum(abs(x) > 1.0 for x in peaks)
         out.append(Claim(f"several backstepping thrusts exceed 1 ({s})", over >= 2,
-                         f"{over} of 5 thrusters above 1", over - 1.5))
+                         f"{over} of {len(peaks)} thrusters above 1", over - 1.5))
     return out
 
 
@@ -110,8 +116,12 @@ def table_text(runs: list[Run], scenario: str, calibrated: list[Run] | None = No
     number = 2 if scenario == "spiral" else 3
     span = " (first 5 s)" if scenario == "spiral" else ""
     width = 34 if calibrated else 22
-    lines = [f"Table {number}: peak normalised thrust, {scenario}{span}",
-             f"  {'method':<{width}}" + "".join(f"{f'T{i}':>9}" for i in range(1, 6))]
+    mine = find(runs, scenario, "mpc-smc").cfg
+    n = len(mine.units)
+    lines = [f"Table {number}: peak normalised thrust, {scenario}{span}"
+             + (f" ({mine.name}: {n} thrusters; the paper's values are the FALCON's five)"
+                if n != len(PAPER_TABLES[scenario]["mpc-smc"]) else ""),
+             f"  {'method':<{width}}" + "".join(f"{u.name:>9}" for u in mine.units)]
 
     def row(label: str, values: tuple[float, ...] | list[float], fmt: str = ">9.3f") -> None:
         lines.append(f"  {label:<{width}}" + "".join(f"{v:{fmt}}" for v in values))
@@ -119,6 +129,9 @@ def table_text(runs: list[Run], scenario: str, calibrated: list[Run] | None = No
     for c in ("backstepping", "mpc-smc"):
         paper = PAPER_TABLES[scenario][c]
         ours = find(runs, scenario, c).metrics[TABLE_METRIC[scenario]]
+        if len(ours) != len(paper):  # another vehicle: nothing of the paper's to set beside
+            row(f"{c} (ours)", ours)
+            continue
         row(f"{c} (paper)", paper)
         if calibrated is None:
             row(f"{c} (ours)", ours)
@@ -131,8 +144,13 @@ def table_text(runs: list[Run], scenario: str, calibrated: list[Run] | None = No
     return "\n".join(lines)
 
 
-def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None) -> int:
+def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None,
+              presets: Sequence[str] | None = None) -> int:
     """Run everything, print the tables and claims, write the report; 0 if every claim holds.
+
+    With ``presets`` (two preset names or files, the spiral's and the polyline's), those run
+    in place of the paper's presets: the reproduction of another vehicle (its tables have one
+    column per thruster, without the paper's values, which are the FALCON's).
 
     With ``calibrated`` (a folder of calibrated presets, e.g. ``presets/calibrated``) the same
     runs from those presets too: the tables show paper / assumed / calibrated, the claims are
@@ -144,13 +162,26 @@ def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None) 
 
     duration = 8.0 if quick else None
     fitted: list[Run] = []
+    files = None
+    if presets is not None:
+        if len(presets) != len(SCENARIOS) or calibrated is not None:
+            print("error: --presets: expected SPIRAL,POLYLINE (two presets), without "
+                  "--calibrated", file=sys.stderr)
+            return 2
+        files = dict(zip(SCENARIOS, presets, strict=True))
+        try:  # first, so that a bad name fails before the long runs
+            for name in presets:
+                load_preset(name)
+        except cfgmod.ConfigError as err:
+            print(f"error: --presets: {err}", file=sys.stderr)
+            return 2
     if calibrated is not None:  # first, so that a bad folder fails before the long runs
         try:
             fitted = run_all(duration=duration, folder=Path(calibrated))
         except cfgmod.ConfigError as err:
             print(f"error: calibrated presets in {calibrated}: {err}", file=sys.stderr)
             return 2
-    runs = run_all(duration=duration)
+    runs = run_all(duration=duration, files=files)
     checked = claims(runs)
     checked_fit = claims(fitted) if fitted else []
     out = Path(out_dir)
@@ -170,6 +201,8 @@ def reproduce(out_dir: str, quick: bool = False, calibrated: str | None = None) 
                    for c in checked],
         "configs": {s: cfgmod.to_dict(find(runs, s, "mpc-smc").cfg) for s in SCENARIOS},
     }
+    if files is not None:
+        doc["presets"] = files
     if fitted:
         doc["calibrated"] = {
             "metrics": {f"{r.scenario}/{r.controller}": r.metrics for r in fitted},

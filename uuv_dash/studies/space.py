@@ -106,7 +106,10 @@ def latin_hypercube(n: int, d: int, seed: int) -> list[list[float]]:
 def search_ranges(params: Sequence[str], narrowed: Sequence[Range] = ()) -> list[Range]:
     """One Range per scalar of ``params`` (vectors per element), from the schema, with
     ``narrowed`` (parsed ``--range``, one per element) replacing the default of its element."""
-    out: list[Range] = []
+    # An element --range gives needs no default range (a field without finite, narrow
+    # bounds is tunable once its range is given).
+    given = {r.field for r in narrowed}
+    out: list[tuple[str, Range | None]] = []
     for name in params:
         meta = check_field(name, "--params")
         if meta["item"] not in ("float", "int"):
@@ -116,8 +119,9 @@ def search_ranges(params: Sequence[str], narrowed: Sequence[Range] = ()) -> list
         elements = ([(f"{name}[{i}]", meta["default"][i]) for i in range(meta["length"])]
                     if meta["vector"] else [(name, meta["default"])])
         for element, default in elements:
-            out.append(_default_range(element, default, meta))
-    by_name = {r.field: r for r in out}
+            out.append((element, None if element in given
+                        else _default_range(element, default, meta)))
+    by_name = dict(out)
     for r in narrowed:
         if r.field not in by_name:
             raise BadInputError(f"--range {r.field}: not one of the tuned parameters")
@@ -126,9 +130,13 @@ def search_ranges(params: Sequence[str], narrowed: Sequence[Range] = ()) -> list
                 meta["hi"] is not None and r.hi > meta["hi"]):
             raise BadInputError(f"--range {r.field}: {r.lo:g}:{r.hi:g} leaves the field's bounds "
                            f"[{meta['lo']:g}, {meta['hi']:g}]")
-        by_name[r.field] = Range(r.field, r.lo, r.hi, r.log or by_name[r.field].log,
-                                 by_name[r.field].integer)
-    return [by_name[r.field] for r in out]
+        before = by_name[r.field]
+        by_name[r.field] = Range(r.field, r.lo, r.hi,
+                                 r.log or (before.log if before else bool(meta.get("log"))),
+                                 before.integer if before else meta["item"] == "int")
+    ranges = [by_name[field] for field, _ in out]
+    assert all(r is not None for r in ranges)  # every element without a default was given
+    return [r for r in ranges if r is not None]
 
 
 def _default_range(element: str, default: float, meta: dict[str, Any]) -> Range:
