@@ -13,7 +13,7 @@ left out: they are the only numbers of a run that are not a function of its conf
 The file ``tests/data/records_golden.json`` was written by the code before the records moved
 into preallocated arrays (``8542589``), from a checkout of it:
 ``PYTHONPATH=<old checkout> python tests/records_golden.py --write tests/data/records_golden.json``;
-``tests/test_records_golden.py`` recomputes every digest with this tree and compares.
+``tests/test_records_golden.py`` reruns every stored config with this tree and compares.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import dataclasses
 import hashlib
 import json
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -103,16 +103,15 @@ def _live(cfg: config.RunConfig, controller: str) -> list[Any]:
     return recs
 
 
-def scenarios() -> Iterator[tuple[str, Callable[[], tuple[list[Any], config.RunConfig,
-                                                           str | None]]]]:
-    """(name, run) for every golden run; ``run()`` gives (records, config, controller)."""
+def scenarios() -> Iterator[tuple[str, config.RunConfig, str, str]]:
+    """(name, config, controller, kind) of every golden run; kind "run" (``Simulation.run``)
+    or "live" (:func:`_live`)."""
     presets = [(name, load_preset(name)) for name in preset_names()]
     presets += [(f"calibrated/{name}", load_preset(str(CALIBRATED_DIR / f"{name}.json")))
                 for name in preset_names(CALIBRATED_DIR)]
     for name, cfg in presets:
         for ctl in CONTROLLERS:
-            yield f"{name}/{ctl}", lambda cfg=cfg, ctl=ctl: (
-                Simulation(cfg, ctl).run(), cfg, ctl)
+            yield f"{name}/{ctl}", cfg, ctl, "run"
     spiral = load_preset("spiral")
     extra = {
         "noise": {"disturbance.noise_eta_std": [0.02, 0.01, 0.0, 0.01],
@@ -132,15 +131,25 @@ def scenarios() -> Iterator[tuple[str, Callable[[], tuple[list[Any], config.RunC
     for name, values in extra.items():
         cfg = config.with_values(spiral, values)
         for ctl in CONTROLLERS:
-            yield f"{name}/{ctl}", lambda cfg=cfg, ctl=ctl: (
-                Simulation(cfg, ctl).run(), cfg, ctl)
+            yield f"{name}/{ctl}", cfg, ctl, "run"
     for base in ("spiral", "polyline", "falcon-6dof-spiral"):
         cfg = load_preset(base)
         for ctl in CONTROLLERS:
-            def live(cfg: config.RunConfig = cfg, ctl: str = ctl) -> tuple[Any, ...]:
-                recs = _live(cfg, ctl)
-                return recs, config.with_values(cfg, {"controller": ctl}), ctl
-            yield f"live/{base}/{ctl}", live
+            yield f"live/{base}/{ctl}", cfg, ctl, "live"
+
+
+def run(cfg: config.RunConfig, controller: str, kind: str) -> dict[str, Any]:
+    """The golden entry of one scenario (a run that raises is recorded by its error)."""
+    with np.errstate(all="ignore"):
+        try:
+            if kind == "live":
+                records = _live(cfg, controller)
+                cfg = config.with_values(cfg, {"controller": controller})
+            else:
+                records = Simulation(cfg, controller).run()
+        except Exception as err:  # noqa: BLE001 - a refused run is golden too
+            return {"error": f"{type(err).__name__}: {err}"}
+        return digest(records, cfg, controller)
 
 
 def machine() -> str:
@@ -167,17 +176,10 @@ def machine() -> str:
 
 
 def compute() -> dict[str, Any]:
-    """Every scenario's golden entry (a run that raises is recorded by its error)."""
-    out: dict[str, Any] = {}
-    with np.errstate(all="ignore"):
-        for name, run in scenarios():
-            try:
-                records, cfg, ctl = run()
-            except Exception as err:
-                out[name] = {"error": f"{type(err).__name__}: {err}"}
-                continue
-            out[name] = digest(records, cfg, ctl)
-    return out
+    """Every scenario's entry: its config (JSON), controller, kind and :func:`run`'s digests.
+    The test reruns the stored configs, so a preset retuned since leaves the golden as it is."""
+    return {name: {"config": config.dumps(cfg), "controller": ctl, "kind": kind,
+                   **run(cfg, ctl, kind)} for name, cfg, ctl, kind in scenarios()}
 
 
 if __name__ == "__main__":

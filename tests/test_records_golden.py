@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from records_golden import compute, digest, machine
+from records_golden import digest, machine, run
 
+from uuv_dash import config
 from uuv_dash.metrics import metrics, stack
 from uuv_dash.presets import load_preset
 from uuv_dash.records import record_arrays
@@ -27,11 +28,10 @@ MACHINE = GOLDEN.pop("_machine")
 
 
 @pytest.fixture(scope="module")
-def now() -> dict:
+def same_machine() -> None:
     if machine() != MACHINE:
         pytest.skip("the golden digests were recorded on a machine whose BLAS, numpy or PIQP "
                     "round differently (tests/records_golden.py: machine)")
-    return compute()
 
 
 def test_the_golden_covers_every_kind_of_run() -> None:
@@ -44,8 +44,9 @@ def test_the_golden_covers_every_kind_of_run() -> None:
 
 
 @pytest.mark.parametrize("name", sorted(GOLDEN))
-def test_records_and_metrics_equal_the_golden(now: dict, name: str) -> None:
-    want, got = GOLDEN[name], now[name]
+def test_records_and_metrics_equal_the_golden(same_machine: None, name: str) -> None:
+    want = GOLDEN[name]
+    got = run(config.loads(want["config"]), want["controller"], want["kind"])
     assert got.get("error") == want.get("error")
     if "error" in want:
         return
