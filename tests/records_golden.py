@@ -147,7 +147,7 @@ def run(cfg: config.RunConfig, controller: str, kind: str) -> dict[str, Any]:
                 cfg = config.with_values(cfg, {"controller": controller})
             else:
                 records = Simulation(cfg, controller).run()
-        except Exception as err:  # noqa: BLE001 - a refused run is golden too
+        except Exception as err:  # a refused run is golden too
             return {"error": f"{type(err).__name__}: {err}"}
         return digest(records, cfg, controller)
 
