@@ -23,6 +23,7 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterable, Iterator
@@ -44,18 +45,51 @@ class Job:
     controller: str | None = None
 
 
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""Set to 1 in every worker, before numpy loads, unless set already."""
+
+
+def blas_env() -> None:
+    """One BLAS thread (the QPs are small: a threaded BLAS only adds hand-off latency and fights
+    the other workers for cores). Only effective before numpy loads."""
+    for name in BLAS_THREADS:
+        os.environ.setdefault(name, "1")
+
+
 def worker_init() -> None:
-    """Prepare a worker process: one BLAS thread (the QPs are small: a threaded BLAS only adds
-    hand-off latency and fights the other workers for cores), Ctrl-C left to the driver, and
-    the compiled kernels loaded once (not by the first run)."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    """Prepare a worker process: one BLAS thread (:func:`blas_env`), Ctrl-C left to the driver,
+    and the compiled kernels loaded once (not by the first run; a worker forked from the warm
+    fork server, :func:`prestart`, has them already and only checks)."""
+    blas_env()
     with contextlib.suppress(ValueError):  # not the main thread (a Dask plugin): the nanny's
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _INIT["warm"] = _kernels_loaded()
+    start = time.perf_counter()
     from uuv_dash.sim import compile_kernels
 
     compile_kernels()
+    _INIT["init_s"] = time.perf_counter() - start
+
+
+_INIT: dict[str, Any] = {"warm": False, "init_s": None}
+"""This worker's start: were the kernels loaded before :func:`worker_init` (forked warm), and
+the seconds it took to import the simulator and load or check them."""
+DRIVER_ONLY = ("optuna", "plotly", "viser", "rich", "uuv_dash.dashboard", "uuv_dash.paper")
+"""Packages a worker never needs (the driver's: tuning, reports, the dashboard)."""
+
+
+def _kernels_loaded() -> bool:
+    period = sys.modules.get("uuv_dash.period")
+    return bool(period is not None and period.period_row.signatures)
+
+
+def worker_info() -> dict[str, Any]:
+    """What a worker's start left it with (run in the worker, e.g. ``pool.submit``): its pid,
+    ``warm`` and ``init_s`` (see ``_INIT``), and which of :data:`DRIVER_ONLY` it imported."""
+    return {"pid": os.getpid(), **_INIT,
+            "driver_modules": sorted(m for m in sys.modules
+                                     if m.split(".")[0] in DRIVER_ONLY or m.startswith(
+                                         DRIVER_ONLY[-2:]))}
 
 
 @contextlib.contextmanager
@@ -158,11 +192,33 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+WARM_MODULE = "uuv_dash.studies.warm"
+"""What the fork server imports before it forks a worker: the simulator and its compiled
+kernels, loaded once for every worker of every pool of this process."""
+
+
 def _mp_context() -> multiprocessing.context.BaseContext:
     # forkserver where there is one: a fork of a clean server process, never of a driver that
     # may hold threads and locks (the dashboard); spawn elsewhere. Both import evaluate by name.
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    return multiprocessing.get_context(method)
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    # Preloaded instead of the default ("__main__": the driver's own script, which a worker
+    # does not need). Takes effect when the server starts: once per driver process.
+    ctx.set_forkserver_preload([WARM_MODULE])
+    return ctx
+
+
+def prestart() -> None:
+    """Start the local pool's fork server now, in the background: it imports the simulator and
+    loads the compiled kernels (about a second of CPU) while the caller does its own start-up,
+    and every worker forked from it later starts warm, in milliseconds: the workers of the
+    first pool, of a pool replaced after a crash, of every later study or dashboard job of
+    this process. Without the fork server (spawn), nothing to do: each worker loads its own."""
+    if _mp_context().get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
 
 
 class LocalEngine(_Context):
@@ -177,6 +233,7 @@ class LocalEngine(_Context):
         self.restarts = 0
         """Pools replaced after a worker died."""
         self._pool: cf.ProcessPoolExecutor | None = None
+        prestart()  # the workers warm before the first run is due
 
     def _executor(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
