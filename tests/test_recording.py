@@ -126,17 +126,21 @@ def test_pose_and_scene_are_foxglove_messages_in_a_z_up_world(
         np.testing.assert_allclose(fwd, [math.sin(psi), math.cos(psi), 0.0], atol=1e-12)
         ns = tf["timestamp"]["sec"] * 10**9 + tf["timestamp"]["nsec"]
         assert ns == EPOCH_NS + round(rec.t * 1e9)
-    first = got["/scene"][0][1]["entities"]
-    assert [e["id"] for e in first] == ["reference"]
-    assert len(first[0]["lines"][0]["points"]) > 100
+    reference, vehicle = got["/scene"][0][1]["entities"]  # at the start: the static parts
+    assert reference["id"] == "reference" and len(reference["lines"][0]["points"]) > 100
+    assert (vehicle["id"], vehicle["frame_id"], vehicle["frame_locked"]) == \
+        ("vehicle", "vehicle", True)
+    assert len(vehicle["cubes"]) == 1 and len(vehicle["arrows"]) == 5
+    # each period: the prediction, in world (ENU), to the millimetre
     for (_, upd), rec in zip(got["/scene"][1:], records, strict=True):
-        vehicle, pred = upd["entities"]
-        assert (vehicle["id"], vehicle["frame_id"], vehicle["frame_locked"]) == \
-            ("vehicle", "vehicle", True)
-        assert len(vehicle["cubes"]) == 1 and len(vehicle["arrows"]) == len(rec.thrust)
-        pts = pred["lines"][0]["points"]
-        np.testing.assert_array_equal([[p["x"], p["y"], p["z"]] for p in pts],
-                                      fg.enu(rec.predicted[:, :3]))
+        (pred,) = upd["entities"]
+        assert (pred["id"], pred["frame_id"]) == ("prediction", "world")
+        ns = pred["timestamp"]["sec"] * 10**9 + pred["timestamp"]["nsec"]
+        assert ns == EPOCH_NS + round(rec.t * 1e9)
+        pts = np.array([[p["x"], p["y"], p["z"]] for p in pred["lines"][0]["points"]])
+        assert pts.shape == (len(rec.predicted), 3)
+        np.testing.assert_allclose(pts, fg.enu(rec.predicted[:, :3]), rtol=0, atol=5e-4)
+        assert np.array_equal(pts, np.round(pts, 3))
     (_, cfg_msg), = got["/uuv/config"]
     assert cfg_msg["change"] == "start"
     assert config.from_dict(config.RunConfig, cfg_msg["config"]) == spiral_recording["cfg"]
@@ -252,8 +256,15 @@ def test_live_changes_are_recorded_with_their_class(spiral_cfg: config.RunConfig
         [(0.0, "start"), (0.5, classes[0]), (1.0, classes[1])]
     assert classes[0] == "hot"
     assert back.configs[2].config["mpc"]["np"] == 8
-    last = messages(tmp_path / "live.mcap")["/scene"][-1][1]["entities"][1]
-    assert len(last["lines"][0]["points"]) == 9  # the new horizon's Np + 1
+    scenes = messages(tmp_path / "live.mcap")["/scene"]
+    # the reference and the vehicle at the start and at each change, then each period's
+    # prediction (the new horizon's Np + 1 points after the change of Np)
+    static = [t for t, m in scenes if [e["id"] for e in m["entities"]] == ["reference",
+                                                                             "vehicle"]]
+    assert static == [EPOCH_NS + round(c.t * 1e9) for c in back.configs]
+    assert len(scenes) == 20 + 3
+    (last,) = scenes[-1][1]["entities"]
+    assert last["id"] == "prediction" and len(last["lines"][0]["points"]) == 9
 
 
 def test_the_shipped_foxglove_layout(root: Path) -> None:

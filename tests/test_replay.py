@@ -47,8 +47,10 @@ def test_the_replay_at_t_is_what_the_live_run_showed_at_t(
     for name in ("t", "eta", "eta_d", "nu", "nu_d", "nu_cmd", "dnu_cmd", "thrust", "error",
                  "trail", "tau", "tau_delivered"):
         np.testing.assert_array_equal(getattr(replay, name), getattr(live, name), err_msg=name)
-    # the MPC's predicted path, read back from the recording's scene: exact
-    np.testing.assert_array_equal(replay.predicted, live.predicted[:, :3])
+    # the MPC's predicted path, read back from the recording's scene, which draws it to the
+    # millimetre (scene.PREDICTION_DECIMALS)
+    assert replay.predicted.shape == live.predicted[:, :3].shape
+    np.testing.assert_allclose(replay.predicted, live.predicted[:, :3], rtol=0, atol=5e-4)
     assert replay.status == live.status
     assert replay.peak_thrust == live.peak_thrust and replay.peak_thruster == live.peak_thruster
     # between two periods the replay shows the earlier one; before the first, nothing

@@ -14,7 +14,6 @@ starboard, down); ``world -> vehicle`` is the pose, one transform per control pe
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Any
 
@@ -101,19 +100,32 @@ def frame_transform(ns: int, eta: Array) -> dict[str, Any]:
             "rotation": {"x": x, "y": y, "z": z, "w": w}}
 
 
-_TF_TEMPLATE = ('{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":"' + WORLD
-                + '","child_frame_id":"' + VEHICLE + '","translation":{"x":%.16e,"y":%.16e,'
-                '"z":%.16e},"rotation":{"x":%.16e,"y":%.16e,"z":%.16e,"w":%.16e}}')
+def stamps(ns: Array) -> Array:
+    """Foxglove's times of ``ns`` (n,) int64 nanoseconds: (n, 2) seconds, nanoseconds."""
+    return np.stack([ns // 1_000_000_000, ns % 1_000_000_000], axis=1)
 
 
-def frame_transform_json(ns: int, eta: Array) -> bytes:
-    """:func:`frame_transform` as JSON bytes, written straight from a template (a recording
-    writes one every control period)."""
-    x, y, z, psi = (float(v) for v in eta)
-    if not all(map(math.isfinite, (x, y, z, psi))):  # a diverged plant: strict JSON's null
-        return json.dumps(frame_transform(ns, eta), separators=(",", ":")).encode()
-    return (_TF_TEMPLATE % (ns // 1_000_000_000, ns % 1_000_000_000, y, x, -z,
-                            *vehicle_rotation(psi))).encode()
+def frame_transform_doc(sec: Any, nsec: Any, values: list[Any]) -> dict[str, Any]:
+    """:func:`frame_transform` with its timestamp and its ``values`` (the columns of
+    :func:`frame_transform_columns`) given: the template of a recording's ``/tf``."""
+    return {"timestamp": {"sec": sec, "nsec": nsec}, "parent_frame_id": WORLD,
+            "child_frame_id": VEHICLE,
+            "translation": dict(zip("xyz", values[:3], strict=True)),
+            "rotation": {"x": values[3], "y": values[4], "z": 0.0, "w": 0.0}}
+
+
+def frame_transform_columns(eta: Array) -> Array:
+    """The values of :func:`frame_transform_doc` for each pose ``eta`` (n, 4) NED: the
+    translation in ``world`` and the rotation's x and y (n, 5). ``vehicle_rotation`` of a yaw
+    about NED's z has z = w = 0 in ``world``: its product is written out here. A value that
+    is not finite (a diverged plant) is NaN, written as null (as :func:`xyz` does)."""
+    eta = np.asarray(eta, dtype=float).reshape(-1, 4)
+    half = eta[:, 3] / 2.0
+    s, c = np.sin(half), np.cos(half)
+    k = _Q_ENU_NED[0]
+    out = np.column_stack([eta[:, 1], eta[:, 0], -eta[:, 2], k * c + k * s, k * c - k * s])
+    out[~np.isfinite(out)] = np.nan
+    return out
 
 
 IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},

@@ -1,10 +1,11 @@
 """The recording's 3D scene (``/scene``, foxglove.SceneUpdate) and its Foxglove layout.
 
-Entities: ``reference`` (the whole reference path, grey, in ``world``), ``vehicle`` (the hull as
-a translucent box and one arrow per thruster along its force, scaled and coloured by the
-normalised demand, in the body frame ``vehicle`` so it moves with the pose) and ``prediction``
-(the MPC's predicted path of the period, orange). Each is replaced by the next message with
-its id.
+Entities: ``reference`` (the whole reference path, grey, in ``world``) and ``vehicle`` (the
+hull as a translucent box and one arrow per thruster along its force, in the body frame
+``vehicle`` so it moves with the pose), both at the start and after each change of the config;
+``prediction`` (the MPC's predicted path, orange) every control period. Each replaces the last
+one with its id. A period's update is formatted in bulk with the other periods of its chunk
+(``prediction_updates``).
 """
 
 from __future__ import annotations
@@ -20,13 +21,15 @@ import numpy as np
 from uuv_dash.config import ThrusterConfig
 from uuv_dash.config.vehicle import thruster_units
 from uuv_dash.recording import foxglove as fg
+from uuv_dash.recording.assemble import json_rows
 
 Array = np.ndarray
 HULL = (1.0, 0.6, 0.5)
 """FALCON length, width, height (m)."""
-ARROW_PER_UNIT, ARROW_MIN, ARROW_MAX = 0.5, 0.05, 1.0
-"""Thruster arrow length (m) per unit of normalised thrust, and its bounds."""
+ARROW_LENGTH = 0.3
+"""Thruster arrow length (m)."""
 REF_GREY, HULL_YELLOW, PRED_ORANGE = (0.6, 0.6, 0.6), (0.94, 0.78, 0.16), (1.0, 0.47, 0.0)
+THRUSTER_BLUE = (0.2, 0.5, 0.9)
 LAYOUT_FILE = "foxglove-layout.json"
 """The shipped layout (``uuv_dash/data``), ``layout(5)``."""
 
@@ -49,15 +52,6 @@ def _turn_from_x(d: Array) -> dict[str, float]:
     return dict(zip("xyzw", map(float, q), strict=True))
 
 
-THRUST_RGB = ((0.16, 0.71, 0.27), (1.0, 0.67, 0.0), (1.0, 0.35, 0.0), (0.86, 0.12, 0.12))
-"""Green up to 0.6 of the limit, amber below 0.85, orange below 1, red from 1."""
-
-
-def thrust_level(m: float) -> int:
-    """The index in ``THRUST_RGB`` of |normalised thrust| ``m``."""
-    return 0 if m <= 0.6 else 1 if m < 0.85 else 2 if m < 1.0 else 3
-
-
 def _dumps(value: Any) -> str:
     return json.dumps(value, separators=(",", ":"))
 
@@ -70,58 +64,40 @@ def _entity_json(ns: int, frame: str, ident: str, **primitives: str) -> str:
 
 def _entity_template(frame: str, ident: str, **primitives: str) -> str:
     """:func:`_entity_json` as a ``%`` template of the timestamp's seconds and nanoseconds
-    (``%d``, ``%d``), then a ``%s`` wherever a primitive's text is ``"%s"``."""
+    (``%s``, ``%s``), then a ``%s`` wherever a primitive's text is ``"%s"``."""
     text = _dumps(fg.entity(0, frame, ident, **{k: [] for k in primitives})).replace("%", "%%")
-    text = text.replace('"sec":0,"nsec":0', '"sec":%d,"nsec":%d', 1)  # the timestamp, first
+    text = text.replace('"sec":0,"nsec":0', '"sec":%s,"nsec":%s', 1)  # the timestamp, first
     for kind, body in primitives.items():
         text = text.replace(f'"{kind}":[]', f'"{kind}":{body}', 1)
     return text
 
 
-_ARROW = ('{"pose":%s,"shaft_length":%.6g,"shaft_diameter":0.03,"head_length":%.6g,'
-          '"head_diameter":0.07,"color":%s}')
-
-
-class VehicleDrawing:
-    """The ``vehicle`` entity of one vehicle: the hull as a translucent box and one arrow per
-    thruster along its force, its length |T| * ``ARROW_PER_UNIT`` (within ``ARROW_MIN``,
-    ``ARROW_MAX``, to the millimetre) and its colour by |T|. The parts that do not change are
-    written once, as JSON text: a recording writes this entity every control period."""
-
-    def __init__(self, pos: Array, direction: Array) -> None:
-        self.n = len(pos)
-        hull = {"pose": fg.IDENTITY, "size": dict(zip("xyz", HULL, strict=True)),
-                "color": fg.color(HULL_YELLOW, 0.35)}
-        self._cubes = _dumps([hull])
-        self._poses = [[_dumps({"position": fg.xyz(p), "orientation": _turn_from_x(sign * d)})
-                        for sign in (1.0, -1.0)] for p, d in zip(pos, direction, strict=True)]
-        self._colors = [_dumps(fg.color(rgb)) for rgb in THRUST_RGB]
-        self._template = _entity_template(fg.VEHICLE, "vehicle", cubes=self._cubes,
-                                          arrows="[%s]")
-
-    def entity_json(self, ns: int, thrust: Array) -> str:
-        """The entity for normalised demands ``thrust`` (n,), as JSON text."""
-        arrows = []
-        for poses, t in zip(self._poses, thrust.tolist(), strict=True):
-            t = t if math.isfinite(t) else 0.0
-            m = abs(t)
-            length = round(min(max(m * ARROW_PER_UNIT, ARROW_MIN), ARROW_MAX), 3)
-            arrows.append(_ARROW % (poses[t < 0], 0.75 * length, 0.25 * length,
-                                    self._colors[thrust_level(m)]))
-        return self._template % (ns // 1_000_000_000, ns % 1_000_000_000, ",".join(arrows))
-
-
-_POINT = '{"x":%.16e,"y":%.16e,"z":%.16e}'
+def vehicle_entity(ns: int, pos: Array, direction: Array) -> str:
+    """The ``vehicle`` entity, in the body frame (it moves with ``/tf``): the hull as a
+    translucent box and one arrow per thruster at its position ``pos`` (n, 3) along its
+    force's direction ``direction`` (n, 3) when it pushes forward. Written once per config:
+    the thrusters' demand is in ``/uuv/state`` (the layout plots it)."""
+    hull = {"pose": fg.IDENTITY, "size": dict(zip("xyz", HULL, strict=True)),
+            "color": fg.color(HULL_YELLOW, 0.35)}
+    arrows = [{"pose": {"position": fg.xyz(p), "orientation": _turn_from_x(d)},
+               "shaft_length": 0.75 * ARROW_LENGTH, "shaft_diameter": 0.03,
+               "head_length": 0.25 * ARROW_LENGTH, "head_diameter": 0.07,
+               "color": fg.color(THRUSTER_BLUE)} for p, d in zip(pos, direction, strict=True)]
+    return _entity_json(ns, fg.VEHICLE, "vehicle", cubes=_dumps([hull]),
+                        arrows=_dumps(arrows))
 
 
 @lru_cache(maxsize=8)
-def _points_template(n: int) -> str:
-    return "[" + ",".join([_POINT] * n) + "]"
+def _points_template(n: int) -> bytes:
+    return ("[" + ",".join(['{"x":%s,"y":%s,"z":%s}'] * n) + "]").encode()
 
 
 def points_json(p: Array) -> str:
-    """Finite positions (n, 3) as a JSON array of {x, y, z} (17 significant digits: exact)."""
-    return _points_template(len(p)) % tuple(p.ravel().tolist())
+    """Positions (n, 3) as a JSON array of {x, y, z}, each number exact (``json_rows``)."""
+    if len(p) == 0:
+        return "[]"
+    (tokens,) = json_rows(np.asarray(p, dtype=float).reshape(1, -1))
+    return (_points_template(len(p)) % tuple(tokens)).decode()
 
 
 def line_json(points_enu: Array, rgb: tuple[float, float, float], thickness: float) -> str:
@@ -135,20 +111,38 @@ def reference_entity(ns: int, path_ned: Array) -> str:
                         lines=line_json(fg.enu(path_ned), REF_GREY, 0.02))
 
 
-_PREDICTION = _entity_template(fg.WORLD, "prediction", lines=line_json(
-    np.zeros((0, 3)), PRED_ORANGE, 0.03).replace('"points":[]', '"points":%s', 1))
+PREDICTION_DECIMALS = 3
+"""The predicted path is drawn to the millimetre: its numbers are then a few digits each,
+written by the kernel from whole millimetres (``assemble.milli_slot``)."""
 
 
-def prediction_entity(ns: int, predicted: Array | None) -> str:
-    """The ``prediction`` entity: the MPC's predicted positions (Np + 1, 3+) NED, or none."""
-    sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
-    if predicted is None:
-        return _PREDICTION % (sec, nsec, "[]")
-    pts = np.asarray(predicted, dtype=float)[:, [1, 0, 2]]  # NED -> ENU: (y, x, -z)
-    pts[:, 2] *= -1.0
-    if not np.isfinite(pts).all():
-        return _PREDICTION % (sec, nsec, "[]")
-    return _PREDICTION % (sec, nsec, points_json(pts))
+def prediction_doc(sec: Any, nsec: Any, points: list[tuple[Any, Any, Any]]) -> dict[str, Any]:
+    """The scene update of the ``prediction`` entity (``world``) with its timestamp and its
+    points' (x, y, z) given: the template of a recording's per-period ``/scene``."""
+    entity = fg.entity(0, fg.WORLD, "prediction", lines=[{
+        **fg.line(np.zeros((0, 3)), PRED_ORANGE, 0.03),
+        "points": [dict(zip("xyz", p, strict=True)) for p in points]}])
+    entity["timestamp"] = {"sec": sec, "nsec": nsec}
+    return {"deletions": [], "entities": [entity]}
+
+
+def prediction_columns(predicted: list[Array | None]) -> tuple[Array, Array]:
+    """The points of the MPC's predicted poses (Np + 1, 4) NED of each period, in ``world``
+    (ENU), in whole millimetres (n, 3 (Np + 1)) int64 (``assemble.milli_slot``'s columns),
+    zero where a period has none; and whether it has (n,) bool (not if it has none, or one
+    that is not finite, or of another length than the first's)."""
+    length = next((len(p) for p in predicted if p is not None and len(p)), 0)
+    has = np.array([p is not None and len(p) == length > 0 for p in predicted], dtype=bool)
+    pts = np.zeros((len(predicted), length, 3))
+    if has.any():
+        pts[has] = np.array([p for p, h in zip(predicted, has, strict=True) if h],
+                            dtype=float)[:, :, [1, 0, 2]]  # NED -> ENU: (y, x, -z)
+        pts[:, :, 2] *= -1.0
+        finite = np.isfinite(pts).all(axis=(1, 2))
+        has &= finite & (np.abs(pts) < 1e12).all(axis=(1, 2))
+        pts[~has] = 0.0
+    return np.rint(pts * 10**PREDICTION_DECIMALS).astype(np.int64).reshape(
+        len(predicted), 3 * length), has
 
 
 def scene_update(*entities: str) -> bytes:

@@ -2,15 +2,15 @@
 
 Foxglove's Plot panel reads a field by its path, e.g. ``/uuv/state.eta.x``,
 ``/uuv/state.thrusters[2].demanded`` or ``/uuv/state.speed_jump.u``; the fields are listed in
-docs/recording.md. Floats are written with Python's shortest exact repr, so reading a message
-back gives the very number that was written. JSON has no NaN or infinity: NaN (the PID's
+docs/recording.md; ``uuv_dash.recording.periods`` writes the messages. Floats are written as
+the shortest text that reads back to the very same double, so reading a message back gives
+the very number that was written. JSON has no NaN or infinity: NaN (the PID's
 velocity command, a timing not recorded) is written as null, +-infinity as the strings "inf"
 and "-inf" (a plot skips both).
 """
 
 from __future__ import annotations
 
-import json
 import math
 from typing import Any
 
@@ -28,7 +28,7 @@ VECTORS: dict[str, tuple[str, ...]] = {
     "speed_jump": VELOCITY, "tau": FORCE, "tau_delivered": FORCE,
 }
 """The state message's named 4-vectors and their components."""
-_FIELD = {"speed_jump": "dnu_cmd"}  # message name -> record field, where they differ
+FIELD = {"speed_jump": "dnu_cmd"}  # message name -> record field, where they differ
 THRUSTER_FIELDS = {"demanded": "thrust", "delivered": "thrust_delivered",
                    "efficiency": "efficiency"}
 """Per thruster: normalised demanded and delivered thrust (|.| > 1 is saturation), its
@@ -49,75 +49,6 @@ def unnum(v: float | str | None) -> float:
     return math.nan if v is None else float(v)
 
 
-_NUM_SLOT, _TEXT_SLOT = "\x00num\x00", "\x00text\x00"
-NUMBER_FORMAT = "%.16e"
-"""Seventeen significant digits in exponent form: C's formatting, which reads back to the very
-same double, about three times faster than the shortest repr (which a period would otherwise
-spend most of its time in). A JSON float literal, so -0.0 stays -0.0."""
-
-
-def compile_template(doc: Any) -> tuple[str, str]:
-    """Two ``%`` templates of the JSON of ``doc``: in the first every value equal to
-    ``_NUM_SLOT`` is a ``NUMBER_FORMAT`` field and every ``_TEXT_SLOT`` a ``%s`` one (integers
-    and texts); in the
-    second all are ``%s`` (for numbers given as texts, when one is not finite). The message's
-    shape is written once, and a period only formats its values into it."""
-    text = json.dumps(doc, separators=(",", ":")).replace("%", "%%")
-    num, txt = json.dumps(_NUM_SLOT), json.dumps(_TEXT_SLOT)
-    return (text.replace(num, NUMBER_FORMAT).replace(txt, "%s"),
-            text.replace(num, "%s").replace(txt, "%s"))
-
-
-def fill(templates: tuple[str, str], numbers: list[float], texts: tuple[str, ...] = ()
-         ) -> bytes:
-    """``templates`` (``compile_template``) filled with ``numbers``, then ``texts``."""
-    if all(map(math.isfinite, numbers)):
-        return (templates[0] % (*numbers, *texts)).encode()
-    return (templates[1] % (*(json.dumps(num(v)) for v in numbers), *texts)).encode()
-
-
-class StateEncoder:
-    """Writes the ``/uuv/state`` message of a period of a vehicle of ``n_thrusters``
-    thrusters of limit ``f_max`` (N). ``timings=False`` leaves the wall-clock solver and step
-    times out (null), so that two runs of one config give the same bytes."""
-
-    def __init__(self, n_thrusters: int, f_max: float, timings: bool = True) -> None:
-        self.n, self.f_max, self.timings = n_thrusters, f_max, timings
-        vec = {name: dict.fromkeys(comps, _NUM_SLOT) for name, comps in VECTORS.items()}
-        thr = dict.fromkeys(("demanded", "delivered", "efficiency", "demanded_N",
-                             "delivered_N"), _NUM_SLOT)
-        # the numbers first, in the order encode() lays them out, then the texts
-        doc = {"t": _NUM_SLOT, **vec, "speed_jump_max": _NUM_SLOT, "thrust_max": _NUM_SLOT,
-               "thrusters": [thr] * n_thrusters,
-               "smc": {"s": dict.fromkeys(VELOCITY, _NUM_SLOT),
-                       "tau_est": dict.fromkeys(FORCE, _NUM_SLOT)},
-               "solver": {"time_ms": _NUM_SLOT, "step_time_ms": _NUM_SLOT,
-                          "iterations": _TEXT_SLOT, "status": _TEXT_SLOT},
-               "saturated_steps": [_TEXT_SLOT] * n_thrusters,
-               "limits": {k: dict.fromkeys(VELOCITY, _TEXT_SLOT) for k in ("nu", "dnu")}}
-        self.templates = compile_template(doc)
-        self._per = np.empty((n_thrusters, 5))
-
-    def encode(self, r: Period) -> bytes:
-        """The message of one period's record, as JSON bytes."""
-        per = self._per
-        per[:, 0], per[:, 1], per[:, 2] = r.thrust, r.thrust_delivered, r.efficiency
-        np.multiply(per[:, 0], self.f_max, out=per[:, 3])
-        np.multiply(per[:, 1], self.f_max, out=per[:, 4])
-        times = (r.solve_time_s * 1e3, r.step_time_s * 1e3) if self.timings \
-            else (math.nan, math.nan)
-        values = np.concatenate([
-            (r.t,), r.eta, r.eta_d, r.nu, r.nu_d, r.nu_cmd, r.dnu_cmd, r.tau, r.tau_delivered,
-            (0.0, 0.0), per.ravel(), r.s, r.tau_est, times]).tolist()
-        jump, thr = values[21:25], values[35:35 + 5 * self.n:5]
-        # the largest |speed jump| and |thrust| (NaN if one is: the PID has no command)
-        values[33] = max(map(abs, jump)) if all(map(math.isfinite, jump)) else math.nan
-        values[34] = max(map(abs, thr)) if all(map(math.isfinite, thr)) else math.nan
-        flags = ["true" if a else "false" for a in r.limits_active.ravel().tolist()]
-        return fill(self.templates, values, (str(int(r.iterations)), json.dumps(r.status),
-                                             *map(str, r.sat_steps.tolist()), *flags))
-
-
 def decode(messages: list[dict[str, Any]]) -> dict[str, Any]:
     """The arrays of a run's ``/uuv/state`` messages, named as the record's fields:
     ``t`` (n,), the 4-vectors (n, 4), the per-thruster ones (n, N), ``limits_active`` (n, 2, 4)
@@ -125,7 +56,7 @@ def decode(messages: list[dict[str, Any]]) -> dict[str, Any]:
     int, ``s``, ``tau_est`` (n, 4)."""
     out: dict[str, Any] = {"t": np.array([unnum(m["t"]) for m in messages])}
     for name, comps in VECTORS.items():
-        out[_FIELD.get(name, name)] = np.array(
+        out[FIELD.get(name, name)] = np.array(
             [[unnum(m[name][c]) for c in comps] for m in messages]).reshape(-1, 4)
     n_thr = len(messages[0]["thrusters"]) if messages else 0
     for key, field in THRUSTER_FIELDS.items():

@@ -1,12 +1,12 @@
-"""``Recorder``: a run as an MCAP file, written with the ``mcap`` package (docs/recording.md).
+"""``Recorder``: a run as an MCAP file (docs/recording.md).
 
 Channels (all JSON; the schemas are JSON Schema):
 
 ========================  ======================  ==============================================
 ``/tf``                   foxglove.FrameTransform  world -> vehicle, each control period
-``/scene``                foxglove.SceneUpdate     reference path once (and after a change),
-                                                   vehicle and MPC prediction each period
-``/uuv/state``            uuv_dash.State           the period's numbers (``state.encode``)
+``/scene``                foxglove.SceneUpdate     reference path and vehicle at the start (and
+                                                   after a change), MPC prediction each period
+``/uuv/state``            uuv_dash.State           the period's numbers (``state.StateEncoder``)
 ``/uuv/config``           uuv_dash.Config          the config at the start and at each change
 ``/uuv/metrics``          uuv_dash.Metrics         the metrics at the end
 ========================  ======================  ==============================================
@@ -14,6 +14,13 @@ Channels (all JSON; the schemas are JSON Schema):
 Log time is the simulation time from the fixed ``EPOCH_NS``: the file holds no wall-clock
 time, so the same records give the same bytes (``timings=False`` also leaves the measured
 solver times out, so two runs of one config do too).
+
+What it costs. The periods are kept until ``CHUNK_PERIODS`` of them (or a change of the
+config, or the end) make a chunk; their messages are then made together (``periods``: the
+numbers of all of them formatted by one call, the records put together by a compiled kernel)
+and written as one MCAP chunk (``mcapfile.ChunkWriter``). A period formatted and written on
+its own, as it came, cost about as much CPU as simulating it (docs/recording.md, "Cost and
+size").
 """
 
 from __future__ import annotations
@@ -23,13 +30,15 @@ import os
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from mcap.writer import CompressionType, Writer
+import numpy as np
 
 from uuv_dash.config import RunConfig, to_dict
 from uuv_dash.files import AtomicFile
 from uuv_dash.recording import foxglove as fg
 from uuv_dash.recording import scene
-from uuv_dash.recording.state import CONFIG_SCHEMA, METRICS_SCHEMA, STATE_SCHEMA, StateEncoder
+from uuv_dash.recording.mcapfile import ChunkWriter
+from uuv_dash.recording.periods import PeriodEncoder
+from uuv_dash.recording.state import CONFIG_SCHEMA, METRICS_SCHEMA, STATE_SCHEMA
 from uuv_dash.reference import make_reference
 
 if TYPE_CHECKING:
@@ -41,7 +50,14 @@ LIBRARY = "uuv-dash"
 PROFILE = ""  # no ROS profile: the messages are JSON
 TOPICS = {"/tf": fg.FRAME_TRANSFORM, "/scene": fg.SCENE_UPDATE, "/uuv/state": STATE_SCHEMA,
           "/uuv/config": CONFIG_SCHEMA, "/uuv/metrics": METRICS_SCHEMA}
+_SCHEMAS = [(topic, "json", schema["title"], json.dumps(schema, sort_keys=True).encode())
+            for topic, schema in TOPICS.items()]
+"""Each channel's topic, message encoding, schema name and schema (JSON Schema)."""
 REFERENCE_POINTS = 600
+CHUNK_PERIODS = 512
+"""Control periods per MCAP chunk: about 1.5 MB of messages before compression (the ``mcap``
+package's default chunk size is 1 MiB), and in a live recording about 10 ms of the simulation
+thread every 51.2 s of the paper's 0.1 s period."""
 
 
 def log_time(t: float) -> int:
@@ -58,7 +74,8 @@ class Recorder:
     finished: ``files.AtomicFile``; or a binary stream). ``cfg`` is the config at t = 0;
     then, in time order, :meth:`period` for every record and :meth:`config_change` for every
     live change, and :meth:`finish` once. Usable as a context manager (``finish`` without
-    metrics)."""
+    metrics). The records are kept (not copied: a record is not changed after its period)
+    until their chunk is written."""
 
     def __init__(self, target: str | os.PathLike[str] | IO[bytes], cfg: RunConfig,
                  timings: bool = True) -> None:
@@ -69,14 +86,9 @@ class Recorder:
         else:
             self._stream = target  # type: ignore[assignment]
         self.timings = timings
-        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
-        self._writer.start(profile=PROFILE, library=LIBRARY)
-        self._channels: dict[str, int] = {}
-        for topic, schema in TOPICS.items():
-            sid = self._writer.register_schema(schema["title"], "jsonschema",
-                                               json.dumps(schema, sort_keys=True).encode())
-            self._channels[topic] = self._writer.register_channel(topic, "json", sid)
-        self._seq = 0
+        self._writer = ChunkWriter(self._stream)
+        self._channels = self._writer.start(PROFILE, LIBRARY, _SCHEMAS)
+        self._records: list[Period] = []
         self._t = 0.0
         self.periods = 0
         self._finished = False
@@ -85,40 +97,49 @@ class Recorder:
 
     def _use(self, cfg: RunConfig) -> None:
         self.cfg = cfg
-        self._vehicle = scene.VehicleDrawing(*scene.thruster_layout(cfg.thrusters))
-        self._state = StateEncoder(self._vehicle.n, float(cfg.thrusters.f_max), self.timings)
+        self._layout = scene.thruster_layout(cfg.thrusters)
+        self._periods = PeriodEncoder(self._channels, len(self._layout[0]),
+                                      float(cfg.thrusters.f_max), self.timings)
 
     def _log(self, topic: str, t: float, msg: dict[str, Any] | bytes) -> None:
-        ns = log_time(t)
-        data = msg if isinstance(msg, bytes) else _dumps(msg)
-        self._writer.add_message(self._channels[topic], log_time=ns, data=data,
-                                 publish_time=ns, sequence=self._seq)
-        self._seq += 1
+        self._writer.message(self._channels[topic], log_time(t),
+                             msg if isinstance(msg, bytes) else _dumps(msg))
 
     def _config(self, t: float, cfg: RunConfig, change: str) -> None:
         self._log("/uuv/config", t, {"t": t, "change": change, "config": to_dict(cfg)})
         ref = make_reference(cfg.reference)
         end = cfg.sim.duration if ref.duration is None else max(ref.duration, 1e-3)
         path = ref.path(end, REFERENCE_POINTS)
-        self._log("/scene", t, scene.scene_update(scene.reference_entity(log_time(t), path)))
+        ns = log_time(t)
+        self._log("/scene", t, scene.scene_update(scene.reference_entity(ns, path),
+                                                  scene.vehicle_entity(ns, *self._layout)))
+
+    def _encode(self) -> None:
+        """The kept records' messages into the open chunk, after the messages before them."""
+        records, self._records = self._records, []
+        if records:
+            ns = EPOCH_NS + np.rint(np.array([r.t for r in records], dtype=float) * 1e9
+                                    ).astype(np.int64)
+            self._writer.records(*self._periods.encode(records, ns, self._writer.sequence))
+
+    def _write(self) -> None:
+        self._encode()
+        self._writer.end_chunk()
 
     def config_change(self, t: float, cfg: RunConfig, change: str) -> None:
         """A live change at simulation time ``t`` of class ``change`` (``hot``, ``rebuild``,
         ``restart``: ``uuv_dash.changes.Change``'s values) to ``cfg``."""
+        self._encode()  # the periods before it, with the vehicle they ran with
         self._use(cfg)
         self._config(t, cfg, change)
 
     def period(self, record: Period) -> None:
         """One control period's pose, scene and numbers, at the record's time."""
-        t = float(record.t)
-        ns = log_time(t)
-        self._log("/tf", t, fg.frame_transform_json(ns, record.eta))
-        self._log("/scene", t, scene.scene_update(
-            self._vehicle.entity_json(ns, record.thrust),
-            scene.prediction_entity(ns, record.predicted)))
-        self._log("/uuv/state", t, self._state.encode(record))
-        self._t = t
+        self._records.append(record)
+        self._t = float(record.t)
         self.periods += 1
+        if len(self._records) >= CHUNK_PERIODS:
+            self._write()
 
     def finish(self, metrics: dict[str, Any] | None = None) -> None:
         """Write the metrics (JSON-safe: ``uuv_dash.metrics.json_safe``), close the file and
@@ -126,6 +147,7 @@ class Recorder:
         if self._finished:
             return
         self._finished = True
+        self._encode()
         if metrics is not None:
             if not self.timings and "solve_time_ms" in metrics:  # measured, not simulated
                 metrics = {**metrics, "solve_time_ms": None}
