@@ -294,3 +294,17 @@ def test_non_finite_numbers_survive_as_strict_json(spiral_recording: dict[str, A
     assert last["eta"] == {"x": "inf", "y": None, "z": "-inf", "psi": 1.0}
     assert got["/tf"][-1][1]["translation"]["x"] is None
     assert arrays_csv(read_recording(tmp_path / "d.mcap").arrays) == records_csv(records)
+
+
+def test_a_run_is_recorded_from_its_arrays_as_from_its_records(spiral_cfg: config.RunConfig,
+                                                               tmp_path: Path) -> None:
+    """``record_run`` reads a run's ``Records`` whole (its columns and plans); a list of the
+    same records, read one by one, gives the very same file."""
+    cfg = config.with_values(spiral_cfg, {"sim.duration": 60.0})  # 600 periods: two chunks
+    records = Simulation(cfg).run()
+    assert hasattr(records, "column")
+    record_run(tmp_path / "arrays.mcap", cfg, records, timings=False)
+    record_run(tmp_path / "list.mcap", cfg, list(records), timings=False)
+    data = (tmp_path / "arrays.mcap").read_bytes()
+    assert data == (tmp_path / "list.mcap").read_bytes()
+    assert len(messages(tmp_path / "arrays.mcap")["/uuv/state"]) == 600

@@ -12,6 +12,8 @@ from __future__ import annotations
 import functools
 import json
 import operator
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -83,30 +85,54 @@ class StateEncoder:
         doc["limits"] = text_slot(t0 + 1)
         return doc
 
-    def columns(self, records: list[Period]) -> tuple[Array, Array, list[str], Array]:
-        """The slots' values of ``records`` (one period's ``StepRecord`` each): floats
-        (n, ``floats``; the pose is columns 1 to 4), integers (n, ``ints``), the status of
-        each and the code of its limits (n,) (``LIMITS_TEXTS``)."""
-        n, m = len(records), self.n
-        arrays = _flat([a for r in records for a in _ARRAYS(r)], np.float64).reshape(n, -1)
-        scalars = np.array([_SCALARS(r) for r in records], dtype=float).reshape(n, 4)
-        vectors, rest = arrays[:, :4 * len(VECTORS)], arrays[:, 4 * len(VECTORS):]
-        thrust, delivered = rest[:, 8:8 + m], rest[:, 8 + m:8 + 2 * m]
-        efficiency = rest[:, 8 + 2 * m:]
-        per = np.stack([thrust, delivered, efficiency, thrust * self.f_max,
-                        delivered * self.f_max], axis=2).reshape(n, 5 * m)
-        times = scalars[:, 1:3] * 1e3 if self.timings else np.full((n, 2), np.nan)
-        jump = vectors[:, 20:24]
+    def columns(self, block: Block) -> tuple[Array, Array]:
+        """The slots' values of ``block``'s periods: floats (n, ``floats``; the pose is
+        columns 1 to 4) and integers (n, ``ints``)."""
+        n = len(block)
+        thrust, delivered = block.thrusters[:, 0], block.thrusters[:, 1]
+        per = np.stack([thrust, delivered, block.thrusters[:, 2], thrust * self.f_max,
+                        delivered * self.f_max], axis=2).reshape(n, 5 * self.n)
+        times = block.times * 1e3 if self.timings else np.full((n, 2), np.nan)
+        vectors = block.vectors
         floats = np.concatenate([
-            scalars[:, :1], vectors,
+            block.t[:, None], vectors[:, :32],
             # the largest |speed jump| and |thrust| (NaN if one is: the PID has no command)
-            np.abs(jump).max(axis=1)[:, None], np.abs(thrust).max(axis=1)[:, None],
-            per, rest[:, :8], times], axis=1)
-        ints = np.column_stack([
-            scalars[:, 3].astype(np.int64),
-            _flat([r.sat_steps for r in records], np.int64).reshape(n, m)])
-        codes = _flat([r.limits_active for r in records], np.bool_).reshape(n, 8) @ _BITS
-        return floats, ints, [r.status for r in records], codes
+            np.abs(vectors[:, 20:24]).max(axis=1)[:, None], np.abs(thrust).max(axis=1)[:, None],
+            per, vectors[:, 32:], times], axis=1)
+        return floats, np.column_stack([block.iterations, block.saturated])
+
+
+@dataclass(frozen=True)
+class Block:
+    """The record fields of n control periods, as the messages take them: ``t`` (n,);
+    ``vectors`` (n, 40), the 4-vectors of ``VECTORS`` (``speed_jump`` is ``dnu_cmd``), then
+    ``s`` and ``tau_est``; ``thrusters`` (n, 3, N) the demanded and delivered normalised
+    thrust and the efficiency; ``times`` (n, 2) the solver and step time (s); ``iterations``
+    (n,) and ``saturated`` (n, N) int64; ``limits`` (n,) the codes of ``limits_active``
+    (``LIMITS_TEXTS``); ``status`` and ``predicted`` (each period's, or None)."""
+
+    t: Array
+    vectors: Array
+    thrusters: Array
+    times: Array
+    iterations: Array
+    saturated: Array
+    limits: Array
+    status: list[str]
+    predicted: list[Array | None]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def rows(self, a: int, b: int) -> Block:
+        """Periods ``a`` to ``b`` (excluded)."""
+        return Block(*(f[a:b] for f in (self.t, self.vectors, self.thrusters, self.times,
+                                         self.iterations, self.saturated, self.limits,
+                                         self.status, self.predicted)))
+
+
+_VECTOR_FIELDS = (*(FIELD.get(name, name) for name in VECTORS), "s", "tau_est")
+_THRUSTER_FIELDS = ("thrust", "thrust_delivered", "efficiency")
 
 
 def _flat(arrays: list[Array], dtype: type) -> Array:
@@ -122,9 +148,38 @@ def _flat(arrays: list[Array], dtype: type) -> Array:
     return np.concatenate([np.asarray(a, dtype=dtype).ravel() for a in arrays])
 
 
-_ARRAYS = operator.attrgetter(*(FIELD.get(name, name) for name in VECTORS), "s", "tau_est",
-                              "thrust", "thrust_delivered", "efficiency")
-"""A record's arrays, in the order :meth:`StateEncoder.columns` stacks them."""
+def block_of(records: Sequence[Period]) -> Block:
+    """The fields of ``records``: a list of ``StepRecord`` or a run's ``Records``, whose
+    arrays are read whole (``column``, ``plans``) without a record per period."""
+    if hasattr(records, "column") and hasattr(records, "plans"):
+        return _block_of_run(records)
+    n = len(records)
+    arrays = _flat([a for r in records for a in _ARRAYS(r)], np.float64).reshape(n, -1)
+    scalars = np.array([_SCALARS(r) for r in records], dtype=float).reshape(n, 4)
+    return Block(
+        scalars[:, 0], arrays[:, :40], arrays[:, 40:].reshape(n, 3, -1), scalars[:, 1:3],
+        scalars[:, 3].astype(np.int64),
+        _flat([r.sat_steps for r in records], np.int64).reshape(n, -1),
+        _flat([r.limits_active for r in records], np.bool_).reshape(n, 8) @ _BITS,
+        [r.status for r in records], [r.predicted for r in records])
+
+
+def _block_of_run(records: Any) -> Block:
+    plans = records.plans()
+    n = len(plans)
+    arrays = records.arrays()  # t, limits_active and status, as the CSV has them
+    return Block(
+        arrays["t"], np.hstack([records.column(f) for f in _VECTOR_FIELDS]).reshape(n, 40),
+        np.stack([records.column(f) for f in _THRUSTER_FIELDS], axis=1).reshape(n, 3, -1),
+        np.column_stack([records.column("solve_time_s"), records.column("step_time_s")]),
+        np.array([0 if p is None else p.iterations for p in plans], dtype=np.int64),
+        np.asarray(records.column("sat_steps")).astype(np.int64).reshape(n, -1),
+        np.asarray(arrays["limits_active"], dtype=bool).reshape(n, 8) @ _BITS,
+        list(arrays["status"]), [None if p is None else p.predicted_eta for p in plans])
+
+
+_ARRAYS = operator.attrgetter(*_VECTOR_FIELDS, *_THRUSTER_FIELDS)
+"""A record's arrays, in the order of :class:`Block`'s ``vectors`` and ``thrusters``."""
 _SCALARS = operator.attrgetter("t", "solve_time_s", "step_time_s", "iterations")
 
 
@@ -159,21 +214,21 @@ class PeriodEncoder:
         """The templates, with a prediction of ``points`` points."""
         return _templates(tuple(self.channels.items()), self.state.n, points)
 
-    def encode(self, records: list[Period], ns: Array, seq0: int
+    def encode(self, block: Block, ns: Array, seq0: int
                ) -> tuple[memoryview, Array, Array, Array]:
-        """The records of ``records``' messages, logged at ``ns`` (n,) int64 and numbered
-        from ``seq0``: ``assemble``'s bytes, offsets, channels and times."""
-        floats, ints, status, limits = self.state.columns(records)
-        points, has = scene.prediction_columns([r.predicted for r in records])
+        """The records of the messages of ``block``'s periods, logged at ``ns`` (n,) int64
+        and numbered from ``seq0``: ``assemble``'s bytes, offsets, channels and times."""
+        floats, ints = self.state.columns(block)
+        points, has = scene.prediction_columns(block.predicted)
         texts = list(LIMITS_TEXTS)
         codes: dict[str, int] = {}
-        for s in dict.fromkeys(status):
+        for s in dict.fromkeys(block.status):
             codes[s] = len(texts)
             texts.append(json.dumps(s).encode())
-        emit = np.empty((len(records), 3), dtype=np.int64)
+        emit = np.empty((len(block), 3), dtype=np.int64)
         emit[:, 0], emit[:, 1], emit[:, 2] = TF, np.where(has, PREDICTION, NO_PREDICTION), STATE
         return assemble(
             self.templates(points.shape[1] // 3), emit, ns, seq0,
             np.hstack([fg.frame_transform_columns(floats[:, 1:5]), floats]),
             np.hstack([fg.stamps(ns), ints, points]), texts,
-            np.column_stack([[codes[s] for s in status], limits]))
+            np.column_stack([[codes[s] for s in block.status], block.limits]))

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -37,7 +38,7 @@ from uuv_dash.files import AtomicFile
 from uuv_dash.recording import foxglove as fg
 from uuv_dash.recording import scene
 from uuv_dash.recording.mcapfile import ChunkWriter
-from uuv_dash.recording.periods import PeriodEncoder
+from uuv_dash.recording.periods import Block, PeriodEncoder, block_of
 from uuv_dash.recording.state import CONFIG_SCHEMA, METRICS_SCHEMA, STATE_SCHEMA
 from uuv_dash.reference import make_reference
 
@@ -118,9 +119,11 @@ class Recorder:
         """The kept records' messages into the open chunk, after the messages before them."""
         records, self._records = self._records, []
         if records:
-            ns = EPOCH_NS + np.rint(np.array([r.t for r in records], dtype=float) * 1e9
-                                    ).astype(np.int64)
-            self._writer.records(*self._periods.encode(records, ns, self._writer.sequence))
+            self._block(block_of(records))
+
+    def _block(self, block: Block) -> None:
+        ns = EPOCH_NS + np.rint(block.t * 1e9).astype(np.int64)
+        self._writer.records(*self._periods.encode(block, ns, self._writer.sequence))
 
     def _write(self) -> None:
         self._encode()
@@ -140,6 +143,19 @@ class Recorder:
         self.periods += 1
         if len(self._records) >= CHUNK_PERIODS:
             self._write()
+
+    def run(self, records: Sequence[Period]) -> None:
+        """Every period of a run at once: :meth:`period` of each, from the run's arrays when
+        it is ``Simulation.run``'s ``Records`` (no record built per period)."""
+        self._encode()
+        block = block_of(records)
+        for a in range(0, len(block), CHUNK_PERIODS):
+            self._block(block.rows(a, a + CHUNK_PERIODS))
+            if a + CHUNK_PERIODS < len(block):
+                self._writer.end_chunk()
+        if len(block):
+            self._t = float(block.t[-1])
+            self.periods += len(block)
 
     def finish(self, metrics: dict[str, Any] | None = None) -> None:
         """Write the metrics (JSON-safe: ``uuv_dash.metrics.json_safe``), close the file and
@@ -173,10 +189,9 @@ class Recorder:
 
 
 def record_run(target: str | os.PathLike[str] | IO[bytes], cfg: RunConfig,
-               records: list[Period], metrics: dict[str, Any] | None = None,
+               records: Sequence[Period], metrics: dict[str, Any] | None = None,
                timings: bool = True) -> None:
     """A finished run's records as one recording."""
     with Recorder(target, cfg, timings) as rec:
-        for r in records:
-            rec.period(r)
+        rec.run(records)
         rec.finish(metrics)
