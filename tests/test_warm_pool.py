@@ -1,6 +1,7 @@
-"""The local pool's workers start warm: forked from a fork server that has imported the
-simulator and loaded the compiled kernels once (``batch.prestart``, ``studies/warm.py``), without
-the driver's own imports, for the first pool of a process and for every later one."""
+"""The engines' start and their tasks. The local pool's workers start warm: forked from a fork
+server that has imported the simulator and loaded the compiled kernels once
+(``batch.prestart``, ``studies/warm.py``), without the driver's own imports, for the first pool
+of a process and for every later one. Dask gets its runs in guided chunks (``batch.chunks``)."""
 
 from __future__ import annotations
 
@@ -46,3 +47,14 @@ def test_a_warm_worker_gives_the_same_metrics_as_this_process(spiral_cfg) -> Non
     with batch.LocalEngine(1) as engine:
         ((_, result),) = list(engine.imap([batch.Job(job)]))
     assert result["metrics"] == batch.evaluate(job)["metrics"]
+
+
+@pytest.mark.parametrize(("n", "workers"), [(0, 2), (1, 2), (3, 2), (96, 2), (97, 3), (10, 1)])
+def test_dask_chunks_cover_every_run_once_and_end_with_single_runs(n: int, workers: int) -> None:
+    chunks = batch.chunks(n, workers)
+    assert [i for a, b in chunks for i in range(a, b)] == list(range(n))
+    sizes = [b - a for a, b in chunks]
+    assert sizes == sorted(sizes, reverse=True) and all(s >= 1 for s in sizes)
+    if n >= 4 * workers:
+        assert sizes[-workers:] == [1] * workers  # no worker waits on a long last task
+        assert len(chunks) < n  # and fewer tasks than runs

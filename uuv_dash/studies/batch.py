@@ -150,6 +150,42 @@ def evaluate(config_json: str, controller: str | None = None) -> dict[str, Any]:
             "timing": timing, "wall_s": time.perf_counter() - start}
 
 
+def evaluate_many(jobs: list[tuple[str, str | None]]) -> list[dict[str, Any]]:
+    """:func:`evaluate` of each (config JSON, controller), in order: one Dask task of several
+    runs (:func:`chunks`)."""
+    return [evaluate(config_json, controller) for config_json, controller in jobs]
+
+
+def chunks(n: int, workers: int) -> list[tuple[int, int]]:
+    """``n`` runs as consecutive (start, stop) ranges for ``workers`` workers, guided: each
+    takes a quarter of the remaining runs' share per worker, at least one, so the first tasks
+    are several runs and the last ones single (a worker never idles long at the end).
+
+    Why: every Dask task costs the scheduler, the worker's event loop and the client a few ms
+    of CPU (graph update, transitions, messages), on the same cores as the runs; a run now
+    costs some 30 ms. 96 runs on 2 workers are 29 tasks instead of 96."""
+    out, start = [], 0
+    while start < n:
+        size = max(1, (n - start) // (4 * max(1, workers)))
+        out.append((start, start + size))
+        start += size
+    return out
+
+
+DASK_LOCAL_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+"""The settings of the LocalCluster the Dask engine starts (not of a cluster it joins): its
+periodic work, which shares the cores with the runs. The workers' sampling profiler walks
+the running task's stack every 10 ms (it would show our own code, which the benchmarks time
+by themselves); the event loops' blocked-loop check ticks every 20 ms and the system and
+memory monitors poll psutil every 0.1-0.5 s in every process. Idle, a 2-worker cluster on this
+machine used 0.14 of a core with the defaults and 0.04 with these (docs/performance.md)."""
+
+
 def _lost(error: str) -> dict[str, Any]:
     return {"status": "error", "error": error, "metrics": None, "timing": {}, "wall_s": 0.0}
 
@@ -361,9 +397,12 @@ class DaskEngine(_Context):
         else:
             # Workers inherit the environment: one BLAS thread before their numpy loads.
             os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-            self._cluster = LocalCluster(n_workers=workers or default_workers(),
-                                         threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
+            import dask
+
+            with dask.config.set(DASK_LOCAL_CONFIG):  # the nannies pass it to their workers
+                self._cluster = LocalCluster(n_workers=workers or default_workers(),
+                                             threads_per_worker=1, processes=True,
+                                             dashboard_address=None, silence_logs=40)
             self._client = Client(self._cluster)
         self._client.register_plugin(_kernels_plugin())
         # nthreads() lists every worker (scheduler_info() may list only a few).
@@ -379,20 +418,23 @@ class DaskEngine(_Context):
     def imap(self, jobs: Iterable[Job]) -> Iterator[tuple[int, dict[str, Any]]]:
         from distributed import as_completed
 
+        todo = list(jobs)
         futures = {}
-        for i, job in enumerate(jobs):
+        for a, b in chunks(len(todo), self.workers):
             # pure=False: every call is its own task, even for two equal configs.
-            fut = self._client.submit(evaluate, job.config_json, job.controller, pure=False,
+            fut = self._client.submit(evaluate_many, [(j.config_json, j.controller)
+                                                      for j in todo[a:b]], pure=False,
                                       retries=self.retries)
-            futures[fut] = i
+            futures[fut] = (a, b)
         done_ok = False
         try:
             for fut in as_completed(list(futures)):
-                i = futures[fut]
+                a, b = futures[fut]
                 try:
-                    yield i, fut.result()
+                    results = fut.result()
                 except Exception as err:  # the task failed past its retries
-                    yield i, _lost(f"{type(err).__name__}: {err}")
+                    results = [_lost(f"{type(err).__name__}: {err}")] * (b - a)
+                yield from zip(range(a, b), results, strict=True)
             done_ok = True
         finally:
             if not done_ok:
