@@ -16,9 +16,9 @@ import numpy as np
 
 from uuv_dash.config import BacksteppingConfig, PidConfig, RunConfig
 from uuv_dash.controllers import OuterResult
-from uuv_dash.jit import floats, kernel
+from uuv_dash.jit import floats, fma, kernel
 from uuv_dash.reference import Reference
-from uuv_dash.vehicle import rotate, rotate_k, rotation, ssa, wrap_angle
+from uuv_dash.vehicle import rotate_k, ssa, wrap_angle
 
 Array = np.ndarray
 
@@ -36,6 +36,7 @@ class Backstepping:
 
     def __init__(self, cfg: BacksteppingConfig) -> None:
         self.k = np.asarray(cfg.k)
+        self._gains = floats(cfg.k)
 
     @classmethod
     def from_config(cls, cfg: RunConfig) -> Backstepping:
@@ -44,25 +45,42 @@ class Backstepping:
     def configure(self, cfg: RunConfig) -> None:
         """New gains, applied from the next step (the law has no state)."""
         self.k = np.asarray(cfg.backstepping.k)
+        self._gains = floats(cfg.backstepping.k)
 
     def reset(self) -> None:
         """Nothing to forget: the law is static."""
 
     def command(self, eta_d: Array, nu_d: Array, eta: Array) -> Array:
-        """u_c, v_c, w_c, r_c (4,) from the body-frame pose error."""
-        e = rotation(eta[3]).T @ pose_error(eta_d, eta)
-        u_c, v_c = rotate(np.cos(e[3]), np.sin(e[3]), nu_d[0], nu_d[1])  # J(e_psi) nu_d
-        k1, k2, k3 = self.k
-        return np.array([u_c + k1 * e[0], v_c + k1 * e[1], nu_d[2] + k2 * e[2],
-                         nu_d[3] + k3 * e[3]])
+        """u_c, v_c, w_c, r_c (4,) from the body-frame pose error (:func:`backstepping_command`)."""
+        return backstepping_command(self._gains, floats(eta_d), floats(nu_d), floats(eta))
 
     def step(self, t: float, eta: Array, nu_prev: Array, reference: Reference) -> OuterResult:
         """The command (4,) for the period starting at ``t``; ``nu_prev`` is not used."""
         start = time.perf_counter()
         eta_d, nu_d = reference.pose_at(t)
-        cmd = self.command(eta_d, nu_d, eta)
+        cmd = backstepping_command(self._gains, eta_d, nu_d, floats(eta))
         elapsed = time.perf_counter() - start
         return OuterResult(cmd, solve_time_s=elapsed, step_time_s=elapsed)
+
+
+@kernel
+def backstepping_command(k: Array, eta_d: Array, nu_d: Array, eta: Array) -> Array:
+    """The backstepping law: e = J(psi)^T (eta_d - eta) (heading error wrapped,
+    :func:`pose_error`), nu_c = (J(e_psi) nu_d)[u, v] + k1 e[x, y], w_d + k2 e_z, r_d + k3 e_psi;
+    gains ``k`` (3,), poses and velocities (4,); returns nu_c (4,).
+
+    The rotation's two rows are written as the fused multiply-adds OpenBLAS's matrix-vector
+    kernel forms them (the law was ``rotation(psi).T @ e`` before it was compiled; the floats
+    are the same, tests/test_records_golden.py); the rest is the written order."""
+    c, s = cos(eta[3]), sin(eta[3])
+    p0, p1, p2 = eta_d[0] - eta[0], eta_d[1] - eta[1], eta_d[2] - eta[2]
+    p3 = wrap_angle(eta_d[3] - eta[3])
+    e0, e1 = fma(c, p0, s * p1), fma(-s, p0, c * p1)  # J(psi)^T on (x, y)
+    u_c, v_c = rotate_k(cos(p3), sin(p3), nu_d[0], nu_d[1])  # J(e_psi) nu_d
+    out = np.empty(4)
+    out[0], out[1] = u_c + k[0] * e0, v_c + k[0] * e1
+    out[2], out[3] = nu_d[2] + k[1] * p2, nu_d[3] + k[2] * p3
+    return out
 
 
 class Pid:

@@ -129,3 +129,16 @@ def floats(v: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
     if not (a.flags.c_contiguous and a.flags.writeable):
         a = a.copy(order="C")
     return a
+
+
+@numba.extending.intrinsic
+def fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
+    """a * b + c rounded once (a fused multiply-add), in compiled code: what OpenBLAS's matrix
+    -vector kernels compute on this machine's CPUs, so a kernel that replaces a numpy ``@`` of
+    a small matrix gives its floats (``baselines.backstepping_command``)."""
+    sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.fma(*args)
+
+    return sig, codegen
