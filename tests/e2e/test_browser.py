@@ -170,18 +170,25 @@ def test_export_downloads_a_config_the_cli_reruns(page: Any, dash: Any, tmp_path
 
 
 def choose_file(page: Any, button: str, file: dict[str, Any], attempts: int = 3) -> None:
-    """Click an upload button and give its file chooser ``file``. On a starved machine a
-    click has been seen to open no chooser within minutes (the click is viser's button
-    forwarding to a hidden file input); each attempt waits a third of the patience, and the
-    button is clicked again only when no chooser came."""
+    """Click the upload button labelled ``button`` (its exact label: the page has more than
+    one) and give its file chooser ``file``, checking that the chooser is that button's own
+    (viser's button clicks a hidden ``<input type=file id="file_upload_<button id>">``). On a
+    starved machine a click has been seen to open no chooser within minutes; each attempt
+    waits a third of the patience, and the button is clicked again only when no chooser
+    came."""
+    target = page.get_by_role("button", name=button, exact=True)
+    expect(target).to_have_count(1)
     for attempt in range(attempts):
         try:
             with page.expect_file_chooser(timeout=PATIENCE * 1000 / attempts) as chooser:
-                page.get_by_role("button", name=button, exact=True).click()
+                target.click()
         except PlaywrightTimeout:
             if attempt == attempts - 1:
                 raise
             continue
+        own = f"file_upload_{target.get_attribute('id')}"
+        got = chooser.value.element.get_attribute("id")
+        assert got == own, f"the chooser of {got}, not of the {button!r} button ({own})"
         chooser.value.set_files(file)
         return
 

@@ -146,9 +146,9 @@ class RecordingsUi:
                                            hint="record the live run to MCAP (docs/recording.md)")
             self.save_to = gui.add_text("Save to", "", hint="a path on the dashboard's machine; "
                                         "empty: offered as a download when recording stops")
-            # No upload button of its own yet: with a second upload button in the panel the
-            # config import's file chooser stopped opening in headless Chromium (under study);
-            # a recording is opened with ``dash --replay FILE``.
+            self.upload = gui.add_upload_button(
+                "Open recording", icon=viser.Icon.FILE_UPLOAD, mime_type=".mcap",
+                hint="replay an MCAP recording of uuv-dash (up to 200 MB)")
             self.info = gui.add_markdown("No recording open.")
             self.slider = gui.add_slider("Replay time", 0.0, 1.0, 0.1, 0.0, disabled=True)
             self.play = gui.add_button("Play replay", icon=viser.Icon.PLAYER_PLAY,
@@ -158,6 +158,7 @@ class RecordingsUi:
             self.compare = gui.add_button("Compare with recording", disabled=True)
             self.live = gui.add_button("Back to live", disabled=True)
         self.record.on_update(self._on_record)
+        self.upload.on_upload(self._on_upload)
         self.slider.on_update(self._on_slider)
         self.play.on_click(lambda _: self._toggle_play())
         self.speed.on_update(self._on_speed)

@@ -1,0 +1,163 @@
+"""Replay and comparison with a recording, in headless Chromium: the time slider moves the
+vehicle and the plots' cursor (their window ends at the replay's time), Play advances it, and a
+recording opened from the page's file chooser drawn as the ghost beside the live run. Every
+page is watched for page and console errors from before its first navigation
+(``tests/e2e/conftest.py``): any fails the test."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from support import extra, poll
+from test_browser import LOAD_MS, PATIENCE, PRESETS, VIEWPORT, choose_file, control_id
+
+from uuv_dash import config
+from uuv_dash.metrics import json_safe, metrics
+from uuv_dash.presets import load_preset
+from uuv_dash.recording.writer import record_run
+from uuv_dash.sim import Simulation
+
+pytestmark = [pytest.mark.e2e, pytest.mark.xdist_group("browser")]
+
+THRUST_PLOT = """() => {
+  for (const gd of document.querySelectorAll('.js-plotly-plot')) {
+    if (gd.data && gd.data.length > 5 && gd.data[0].name === 'T1' && gd._fullData) return gd;
+  }
+  return null;
+}"""
+PLOT_END = f"""() => {{
+  const gd = ({THRUST_PLOT})();
+  const x = gd ? gd._fullData[0].x : null;
+  return x && x.length ? x[x.length - 1] : null;
+}}"""
+"""The last time on the thrust plot's T1 trace (the right end of its window; plotly's decoded
+data: ``data`` keeps the typed-array spec that was sent)."""
+GHOST = f"""() => {{
+  const gd = ({THRUST_PLOT})();
+  if (!gd) return null;
+  const g = gd._fullData[5];  // "ghost T1": the comparison's trace of T1
+  return {{visible: g.visible === true, name: g.name || '', n: (g.x || []).length}};
+}}"""
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 8.0})
+    records = Simulation(cfg).run()
+    path = tmp_path_factory.mktemp("replay") / "spiral.mcap"
+    record_run(path, cfg, records, json_safe(metrics(records, cfg)))
+    return path
+
+
+def _start(replay: Path | None) -> Any:
+    from uuv_dash.dashboard.server import Dashboard
+
+    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
+    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
+                  scene_hz=10.0, replay=str(replay) if replay else None)
+    d.start()
+    return d
+
+
+@pytest.fixture
+def page(contexts: Any) -> Any:
+    """A page in a watched context (its errors fail the test), not yet navigated."""
+    context = contexts(viewport=VIEWPORT)
+    context.set_default_timeout(PATIENCE * 1000)
+    return context.new_page()
+
+
+def _open(page: Any, dash: Any) -> None:
+    page.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
+    page.get_by_text("Replay time", exact=True).first.wait_for(timeout=LOAD_MS)
+    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
+
+
+def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: Path) -> None:
+    from uuv_dash.dashboard.scene import to_display
+
+    dash = _start(recording)
+    try:
+        _open(page, dash)
+        data = dash.recordings.data
+        assert dash.recordings.mode == "replay" and not dash.runner.snapshot().playing
+        poll("the plots at the replay's start",
+             lambda: page.evaluate(PLOT_END) is None or page.evaluate(PLOT_END) <= 0.11)
+        thumb = page.locator(f'[id="{control_id(page, "Replay time")}"] [role=slider]')
+        thumb.focus()
+        for _ in range(25):
+            page.keyboard.press("ArrowRight")  # 25 steps of the 0.1 s period: t = 2.5 s
+        poll("the replay at 2.5 s", lambda: abs(dash.recordings.clock.t - 2.5) < 1e-6)
+        k = data.index(2.5)
+        want = to_display(data.arrays["eta"][k, :3])
+        poll("the vehicle at the recorded pose of 2.5 s",
+             lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
+        poll("the plots' window to end at 2.5 s",
+             lambda: (end := page.evaluate(PLOT_END)) is not None and abs(end - 2.5) < 1e-4)
+        # back: the vehicle returns; Play then advances the replay and the plots with it
+        thumb.focus()
+        for _ in range(10):
+            page.keyboard.press("ArrowLeft")
+        poll("the replay at 1.5 s", lambda: abs(dash.recordings.clock.t - 1.5) < 1e-6)
+        want = to_display(data.arrays["eta"][data.index(1.5), :3])
+        poll("the vehicle back at 1.5 s",
+             lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
+        page.get_by_role("button", name="Play replay", exact=True).click()
+        poll("the replay to play on", lambda: dash.recordings.clock.t > 2.0)
+        poll("the plots to follow", lambda: (page.evaluate(PLOT_END) or 0.0) > 2.0)
+        page.get_by_role("button", name="Pause replay", exact=True).click()
+        poll("the replay to pause", lambda: not dash.recordings.clock.playing)
+        assert not dash.runner.snapshot().playing  # the live run waited meanwhile
+        page.get_by_role("button", name="Back to live", exact=True).click()
+        poll("the live run playing again", lambda: dash.runner.snapshot().playing)
+    finally:
+        dash.stop()
+
+
+def test_a_recording_opened_in_the_page_as_the_comparison_ghost(page: Any,
+                                                               recording: Path) -> None:
+    dash = _start(None)
+    try:
+        _open(page, dash)
+        assert dash.recordings.mode == "live"
+        poll("no ghost yet", lambda: (g := page.evaluate(GHOST)) is not None
+             and not g["visible"])
+        choose_file(page, "Open recording", {"name": recording.name,
+                                             "mimeType": "application/octet-stream",
+                                             "buffer": recording.read_bytes()})
+        poll("the recording open", lambda: dash.recordings.mode == "replay")
+        page.get_by_role("button", name="Compare with recording", exact=True).click()
+        poll("the comparison mode", lambda: dash.recordings.mode == "compare")
+        poll("the live run playing", lambda: dash.runner.snapshot().playing)
+        ghost = poll("the recording drawn as the ghost in the plots",
+                     lambda: (g := page.evaluate(GHOST)) is not None and g["visible"]
+                     and g["n"] > 0 and g)
+        assert "recording (mpc-smc)" in ghost["name"]
+        assert dash.scene.ghost.frame.visible
+    finally:
+        dash.stop()
+
+
+def test_a_bad_recording_from_the_page_is_refused_and_the_run_goes_on(
+        page: Any, recording: Path) -> None:
+    expect = extra("playwright.sync_api").expect
+    dash = _start(None)
+    try:
+        _open(page, dash)
+        before = dash.runner.snapshot()
+        data = recording.read_bytes()
+        choose_file(page, "Open recording", {"name": "cut.mcap",
+                                             "mimeType": "application/octet-stream",
+                                             "buffer": data[: len(data) // 2]})
+        expect(page.get_by_text("Recording rejected: cut.mcap").first).to_be_visible()
+        expect(page.get_by_text(re.compile(r"cut\.mcap: not a readable uuv-dash recording"))
+               .first).to_be_visible()
+        poll("the live run going on", lambda: dash.runner.snapshot().t > before.t + 0.5)
+        assert dash.recordings.mode == "live" and dash.recordings.data is None
+        assert dash.runner.snapshot().run_id == before.run_id
+    finally:
+        dash.stop()
