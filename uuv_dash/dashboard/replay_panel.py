@@ -32,6 +32,7 @@ from uuv_dash.config import RunConfig
 from uuv_dash.dashboard.panels import notify
 from uuv_dash.dashboard.replay import REPLAY_SPEEDS, ReplayClock, ReplayData
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
+from uuv_dash.recording.assemble import warm
 from uuv_dash.recording.reader import RecordingError
 from uuv_dash.recording.writer import Recorder
 
@@ -129,6 +130,8 @@ class RecordingsUi:
         self.server, self.runner = server, runner
         self.recorder = LiveRecorder()
         runner.period_hook = self.recorder.period
+        # the recording's kernels loaded now, not in the simulation thread at the first chunk
+        threading.Thread(target=warm, name="recording-warm", daemon=True).start()
         self.data: ReplayData | None = None
         self.clock = ReplayClock(1.0)
         self.mode = "live"  # "live", "replay" or "compare"

@@ -272,3 +272,13 @@ def assemble(templates: Templates, emit: Array, times: Array, seq0: int, floats:
         rec_channel, rec_time)
     assert count == records
     return memoryview(out[:end]), rec_at, rec_channel, rec_time
+
+
+def warm() -> None:
+    """Compile (or load from numba's cache) the kernels, on a one-message chunk: a caller that
+    must not stall later (the dashboard, before its first recording's first chunk) calls it up
+    front."""
+    docs = [(1, {"f": num_slot(0), "i": int_slot(0), "m": milli_slot(1), "t": text_slot(0)})]
+    assemble(Templates(docs), np.zeros((1, 1), dtype=np.int64), np.zeros(1, dtype=np.int64), 0,
+             np.zeros((1, 1)), np.zeros((1, 2), dtype=np.int64), [b"0"],
+             np.zeros((1, 1), dtype=np.int64))
