@@ -32,6 +32,7 @@ from uuv_dash.config import RunConfig
 from uuv_dash.dashboard.panels import notify
 from uuv_dash.dashboard.replay import REPLAY_SPEEDS, ReplayClock, ReplayData
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
+from uuv_dash.recording.assemble import warm
 from uuv_dash.recording.reader import RecordingError
 from uuv_dash.recording.writer import Recorder
 
@@ -129,6 +130,8 @@ class RecordingsUi:
         self.server, self.runner = server, runner
         self.recorder = LiveRecorder()
         runner.period_hook = self.recorder.period
+        # the recording's kernels loaded now, not in the simulation thread at the first chunk
+        threading.Thread(target=warm, name="recording-warm", daemon=True).start()
         self.data: ReplayData | None = None
         self.clock = ReplayClock(1.0)
         self.mode = "live"  # "live", "replay" or "compare"
@@ -146,9 +149,9 @@ class RecordingsUi:
                                            hint="record the live run to MCAP (docs/recording.md)")
             self.save_to = gui.add_text("Save to", "", hint="a path on the dashboard's machine; "
                                         "empty: offered as a download when recording stops")
-            # No upload button of its own yet: with a second upload button in the panel the
-            # config import's file chooser stopped opening in headless Chromium (under study);
-            # a recording is opened with ``dash --replay FILE``.
+            self.upload = gui.add_upload_button(
+                "Open recording", icon=viser.Icon.FILE_UPLOAD, mime_type=".mcap",
+                hint="replay an MCAP recording of uuv-dash (up to 200 MB)")
             self.info = gui.add_markdown("No recording open.")
             self.slider = gui.add_slider("Replay time", 0.0, 1.0, 0.1, 0.0, disabled=True)
             self.play = gui.add_button("Play replay", icon=viser.Icon.PLAYER_PLAY,
@@ -158,6 +161,7 @@ class RecordingsUi:
             self.compare = gui.add_button("Compare with recording", disabled=True)
             self.live = gui.add_button("Back to live", disabled=True)
         self.record.on_update(self._on_record)
+        self.upload.on_upload(self._on_upload)
         self.slider.on_update(self._on_slider)
         self.play.on_click(lambda _: self._toggle_play())
         self.speed.on_update(self._on_speed)
