@@ -23,6 +23,7 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterable, Iterator
@@ -44,18 +45,51 @@ class Job:
     controller: str | None = None
 
 
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""Set to 1 in every worker, before numpy loads, unless set already."""
+
+
+def blas_env() -> None:
+    """One BLAS thread (the QPs are small: a threaded BLAS only adds hand-off latency and fights
+    the other workers for cores). Only effective before numpy loads."""
+    for name in BLAS_THREADS:
+        os.environ.setdefault(name, "1")
+
+
 def worker_init() -> None:
-    """Prepare a worker process: one BLAS thread (the QPs are small: a threaded BLAS only adds
-    hand-off latency and fights the other workers for cores), Ctrl-C left to the driver, and
-    the compiled kernels loaded once (not by the first run)."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    """Prepare a worker process: one BLAS thread (:func:`blas_env`), Ctrl-C left to the driver,
+    and the compiled kernels loaded once (not by the first run; a worker forked from the warm
+    fork server, :func:`prestart`, has them already and only checks)."""
+    blas_env()
     with contextlib.suppress(ValueError):  # not the main thread (a Dask plugin): the nanny's
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _INIT["warm"] = _kernels_loaded()
+    start = time.perf_counter()
     from uuv_dash.sim import compile_kernels
 
     compile_kernels()
+    _INIT["init_s"] = time.perf_counter() - start
+
+
+_INIT: dict[str, Any] = {"warm": False, "init_s": None}
+"""This worker's start: were the kernels loaded before :func:`worker_init` (forked warm), and
+the seconds it took to import the simulator and load or check them."""
+DRIVER_ONLY = ("optuna", "plotly", "viser", "rich", "uuv_dash.dashboard", "uuv_dash.paper")
+"""Packages a worker never needs (the driver's: tuning, reports, the dashboard)."""
+
+
+def _kernels_loaded() -> bool:
+    period = sys.modules.get("uuv_dash.period")
+    return bool(period is not None and period.period_row.signatures)
+
+
+def worker_info() -> dict[str, Any]:
+    """What a worker's start left it with (run in the worker, e.g. ``pool.submit``): its pid,
+    ``warm`` and ``init_s`` (see ``_INIT``), and which of :data:`DRIVER_ONLY` it imported."""
+    return {"pid": os.getpid(), **_INIT,
+            "driver_modules": sorted(m for m in sys.modules
+                                     if m.split(".")[0] in DRIVER_ONLY or m.startswith(
+                                         DRIVER_ONLY[-2:]))}
 
 
 @contextlib.contextmanager
@@ -116,6 +150,42 @@ def evaluate(config_json: str, controller: str | None = None) -> dict[str, Any]:
             "timing": timing, "wall_s": time.perf_counter() - start}
 
 
+def evaluate_many(jobs: list[tuple[str, str | None]]) -> list[dict[str, Any]]:
+    """:func:`evaluate` of each (config JSON, controller), in order: one Dask task of several
+    runs (:func:`chunks`)."""
+    return [evaluate(config_json, controller) for config_json, controller in jobs]
+
+
+def chunks(n: int, workers: int) -> list[tuple[int, int]]:
+    """``n`` runs as consecutive (start, stop) ranges for ``workers`` workers, guided: each
+    takes a quarter of the remaining runs' share per worker, at least one, so the first tasks
+    are several runs and the last ones single (a worker never idles long at the end).
+
+    Why: every Dask task costs the scheduler, the worker's event loop and the client a few ms
+    of CPU (graph update, transitions, messages), on the same cores as the runs; a run now
+    costs some 30 ms. 96 runs on 2 workers are 29 tasks instead of 96."""
+    out, start = [], 0
+    while start < n:
+        size = max(1, (n - start) // (4 * max(1, workers)))
+        out.append((start, start + size))
+        start += size
+    return out
+
+
+DASK_LOCAL_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+"""The settings of the LocalCluster the Dask engine starts (not of a cluster it joins): its
+periodic work, which shares the cores with the runs. The workers' sampling profiler walks
+the running task's stack every 10 ms (it would show our own code, which the benchmarks time
+by themselves); the event loops' blocked-loop check ticks every 20 ms and the system and
+memory monitors poll psutil every 0.1-0.5 s in every process. Idle, a 2-worker cluster on this
+machine used 0.14 of a core with the defaults and 0.04 with these (docs/performance.md)."""
+
+
 def _lost(error: str) -> dict[str, Any]:
     return {"status": "error", "error": error, "metrics": None, "timing": {}, "wall_s": 0.0}
 
@@ -158,11 +228,33 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+WARM_MODULE = "uuv_dash.studies.warm"
+"""What the fork server imports before it forks a worker: the simulator and its compiled
+kernels, loaded once for every worker of every pool of this process."""
+
+
 def _mp_context() -> multiprocessing.context.BaseContext:
     # forkserver where there is one: a fork of a clean server process, never of a driver that
     # may hold threads and locks (the dashboard); spawn elsewhere. Both import evaluate by name.
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    return multiprocessing.get_context(method)
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    # Preloaded instead of the default ("__main__": the driver's own script, which a worker
+    # does not need). Takes effect when the server starts: once per driver process.
+    ctx.set_forkserver_preload([WARM_MODULE])
+    return ctx
+
+
+def prestart() -> None:
+    """Start the local pool's fork server now, in the background: it imports the simulator and
+    loads the compiled kernels (about a second of CPU) while the caller does its own start-up,
+    and every worker forked from it later starts warm, in milliseconds: the workers of the
+    first pool, of a pool replaced after a crash, of every later study or dashboard job of
+    this process. Without the fork server (spawn), nothing to do: each worker loads its own."""
+    if _mp_context().get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
 
 
 class LocalEngine(_Context):
@@ -177,6 +269,7 @@ class LocalEngine(_Context):
         self.restarts = 0
         """Pools replaced after a worker died."""
         self._pool: cf.ProcessPoolExecutor | None = None
+        prestart()  # the workers warm before the first run is due
 
     def _executor(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
@@ -249,11 +342,18 @@ class LocalEngine(_Context):
         if pool is None:
             return
         procs = list((getattr(pool, "_processes", None) or {}).values())
+        manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
         for p in procs:
             p.terminate()
         for p in procs:
             p.join(timeout=5)
+        # Wait for the pool's manager thread too: it closes the pool's wake-up pipe as it ends,
+        # and CPython 3.11's exit hook writes to that pipe unlocked (a race fixed in 3.12,
+        # gh-125451), so an exit while the thread is closing it printed "Bad file descriptor".
+        # Once the thread has ended the hook sees the pipe closed and leaves it alone.
+        if manager is not None:
+            manager.join(timeout=10)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -297,9 +397,12 @@ class DaskEngine(_Context):
         else:
             # Workers inherit the environment: one BLAS thread before their numpy loads.
             os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-            self._cluster = LocalCluster(n_workers=workers or default_workers(),
-                                         threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
+            import dask
+
+            with dask.config.set(DASK_LOCAL_CONFIG):  # the nannies pass it to their workers
+                self._cluster = LocalCluster(n_workers=workers or default_workers(),
+                                             threads_per_worker=1, processes=True,
+                                             dashboard_address=None, silence_logs=40)
             self._client = Client(self._cluster)
         self._client.register_plugin(_kernels_plugin())
         # nthreads() lists every worker (scheduler_info() may list only a few).
@@ -315,20 +418,23 @@ class DaskEngine(_Context):
     def imap(self, jobs: Iterable[Job]) -> Iterator[tuple[int, dict[str, Any]]]:
         from distributed import as_completed
 
+        todo = list(jobs)
         futures = {}
-        for i, job in enumerate(jobs):
+        for a, b in chunks(len(todo), self.workers):
             # pure=False: every call is its own task, even for two equal configs.
-            fut = self._client.submit(evaluate, job.config_json, job.controller, pure=False,
+            fut = self._client.submit(evaluate_many, [(j.config_json, j.controller)
+                                                      for j in todo[a:b]], pure=False,
                                       retries=self.retries)
-            futures[fut] = i
+            futures[fut] = (a, b)
         done_ok = False
         try:
             for fut in as_completed(list(futures)):
-                i = futures[fut]
+                a, b = futures[fut]
                 try:
-                    yield i, fut.result()
+                    results = fut.result()
                 except Exception as err:  # the task failed past its retries
-                    yield i, _lost(f"{type(err).__name__}: {err}")
+                    results = [_lost(f"{type(err).__name__}: {err}")] * (b - a)
+                yield from zip(range(a, b), results, strict=True)
             done_ok = True
         finally:
             if not done_ok:
