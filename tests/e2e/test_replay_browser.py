@@ -23,25 +23,39 @@ from uuv_dash.sim import Simulation
 
 pytestmark = [pytest.mark.e2e, pytest.mark.xdist_group("browser")]
 
-THRUST_PLOT = """() => {
-  for (const gd of document.querySelectorAll('.js-plotly-plot')) {
-    if (gd.data && gd.data.length > 5 && gd.data[0].name === 'T1' && gd._fullData) return gd;
+THRUST_TITLE = "Normalised thrust"
+GHOST_T1 = "T1 (comparison)"
+"""The comparison's (the ghost's) line of T1 in the thrust chart."""
+LINE_JS = """([title, index]) => {
+  // The uPlot chart whose title starts with ``title``: the last time at which its series
+  // ``index`` holds a number (the right end of that line), and how many numbers it holds.
+  const charts = Object.values((window.__viserTestpoints || {}).uplots || {});
+  for (const {chart} of charts) {
+    const t = chart.root.querySelector('.u-title');
+    if (!t || !t.textContent.startsWith(title)) continue;
+    const x = chart.data[0], ys = chart.data[index];
+    let end = null, n = 0;
+    for (let i = 0; i < ys.length; i++) {
+      if (Number.isFinite(ys[i])) { end = x[i]; n += 1; }
+    }
+    return {end, n};
   }
   return null;
 }"""
-PLOT_END = f"""() => {{
-  const gd = ({THRUST_PLOT})();
-  const x = gd ? gd._fullData[0].x : null;
-  return x && x.length ? x[x.length - 1] : null;
-}}"""
-"""The last time on the thrust plot's T1 trace (the right end of its window; plotly's decoded
-data: ``data`` keeps the typed-array spec that was sent)."""
-GHOST = f"""() => {{
-  const gd = ({THRUST_PLOT})();
-  if (!gd) return null;
-  const g = gd._fullData[5];  // "ghost T1": the comparison's trace of T1
-  return {{visible: g.visible === true, name: g.name || '', n: (g.x || []).length}};
-}}"""
+
+
+def thrust_line(page: Any, dash: Any, label: str) -> dict[str, Any] | None:
+    """The page's thrust chart's line ``label`` (a label of the dashboard's own chart spec):
+    {end: its last time with a number, n: how many numbers}; None before the chart is there."""
+    spec = dash.charts.charts[0]
+    index = 1 + [line.label for line in spec.lines].index(label)  # data[0] is the time
+    return page.evaluate(LINE_JS, [THRUST_TITLE, index])
+
+
+def plot_end(page: Any, dash: Any) -> float | None:
+    """The last time on the thrust chart's T1 line (the right end of the plots' window)."""
+    line = thrust_line(page, dash, "T1")
+    return None if line is None else line["end"]
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +100,7 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
         data = dash.recordings.data
         assert dash.recordings.mode == "replay" and not dash.runner.snapshot().playing
         poll("the plots at the replay's start",
-             lambda: page.evaluate(PLOT_END) is None or page.evaluate(PLOT_END) <= 0.11)
+             lambda: (end := plot_end(page, dash)) is None or end <= 0.11)
         thumb = page.locator(f'[id="{control_id(page, "Replay time")}"] [role=slider]')
         thumb.focus()
         for _ in range(25):
@@ -97,7 +111,7 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
         poll("the vehicle at the recorded pose of 2.5 s",
              lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
         poll("the plots' window to end at 2.5 s",
-             lambda: (end := page.evaluate(PLOT_END)) is not None and abs(end - 2.5) < 1e-4)
+             lambda: (end := plot_end(page, dash)) is not None and abs(end - 2.5) < 1e-4)
         # back: the vehicle returns; Play then advances the replay and the plots with it
         thumb.focus()
         for _ in range(10):
@@ -108,7 +122,7 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
              lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
         page.get_by_role("button", name="Play replay", exact=True).click()
         poll("the replay to play on", lambda: dash.recordings.clock.t > 2.0)
-        poll("the plots to follow", lambda: (page.evaluate(PLOT_END) or 0.0) > 2.0)
+        poll("the plots to follow", lambda: (plot_end(page, dash) or 0.0) > 2.0)
         page.get_by_role("button", name="Pause replay", exact=True).click()
         poll("the replay to pause", lambda: not dash.recordings.clock.playing)
         assert not dash.runner.snapshot().playing  # the live run waited meanwhile
@@ -124,19 +138,24 @@ def test_a_recording_opened_in_the_page_as_the_comparison_ghost(page: Any,
     try:
         _open(page, dash)
         assert dash.recordings.mode == "live"
-        poll("no ghost yet", lambda: (g := page.evaluate(GHOST)) is not None
-             and not g["visible"])
+        poll("no ghost yet", lambda: (g := thrust_line(page, dash, GHOST_T1)) is not None
+             and g["n"] == 0)
         choose_file(page, "Open recording", {"name": recording.name,
                                              "mimeType": "application/octet-stream",
                                              "buffer": recording.read_bytes()})
         poll("the recording open", lambda: dash.recordings.mode == "replay")
+        # The ghost is drawn at the live run's times: the live run from t = 0 again, so that
+        # its window meets the 8 s recording (a slow page load leaves it well past 8 s).
+        run_id = dash.runner.snapshot().run_id
+        dash.runner.reset()
+        poll("the live run back at the start", lambda: dash.runner.snapshot().run_id > run_id)
         page.get_by_role("button", name="Compare with recording", exact=True).click()
         poll("the comparison mode", lambda: dash.recordings.mode == "compare")
         poll("the live run playing", lambda: dash.runner.snapshot().playing)
-        ghost = poll("the recording drawn as the ghost in the plots",
-                     lambda: (g := page.evaluate(GHOST)) is not None and g["visible"]
-                     and g["n"] > 0 and g)
-        assert "recording (mpc-smc)" in ghost["name"]
+        poll("the recording drawn as the ghost in the plots",
+             lambda: (g := thrust_line(page, dash, GHOST_T1)) is not None and g["n"] > 0)
+        # Named as the comparison in the status table (the charts' legend says "comparison").
+        poll("the ghost named", lambda: "recording (mpc-smc)" in dash.status.content)
         assert dash.scene.ghost.frame.visible
     finally:
         dash.stop()
