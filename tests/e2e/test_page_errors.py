@@ -82,10 +82,21 @@ def through_the_tabs(page: Any, dash: Any) -> None:
     wait_drawn(page, dash)
 
 
-def folders(dash: Any) -> list[str]:
-    """The labels of every folder of the dashboard's GUI, in creation order."""
-    return [h.label for h in dash.server.gui._container_handle_from_uuid.values()
-            if isinstance(h, viser.GuiFolderHandle) and h.label]
+def folders(dash: Any) -> list[tuple[str, list[str]]]:
+    """Every folder of the dashboard's GUI, in creation order: its label and the labels of the
+    folders it sits in, outermost first (an ``exact values`` folder sits in its slider's)."""
+    handles = dash.server.gui._container_handle_from_uuid
+    out = []
+    for h in handles.values():
+        if not (isinstance(h, viser.GuiFolderHandle) and h.label):
+            continue
+        outer: list[str] = []
+        parent = handles.get(h._impl.parent_container_id)
+        while isinstance(parent, viser.GuiFolderHandle):
+            outer.insert(0, parent.label)
+            parent = handles.get(parent._impl.parent_container_id)
+        out.append((h.label, outer))
+    return out
 
 
 FOLDER_OPEN_JS = """(label) => {
@@ -177,12 +188,17 @@ def test_a_session_of_every_folder_preset_tuning_job_and_a_second_page_has_no_pa
         through_the_tabs(page, dash)
     poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
 
-    names = folders(dash)
-    assert {"MPC", "Limits", "Tune", "Baseline"} <= set(names)
-    for label in names:  # open and close, leaving each as it was
+    found = folders(dash)
+    assert {"MPC", "Limits", "Tune", "Baseline", "SMC exact values"} <= {f for f, _ in found}
+    for label, outer in found:  # open and close, leaving each (and those around it) as it was
+        were_open = [page.evaluate(FOLDER_OPEN_JS, o) for o in outer]
+        for o in outer:
+            toggle_folder(page, o, True)
         was_open = page.evaluate(FOLDER_OPEN_JS, label)
         toggle_folder(page, label, not was_open)
         toggle_folder(page, label, was_open)
+        for o, state in reversed(list(zip(outer, were_open, strict=True))):
+            toggle_folder(page, o, state)
     page_errors.check("the folder toggles")
 
     others = [n for n in page_presets(PRESETS) if n != "spiral"]
