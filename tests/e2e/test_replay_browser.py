@@ -23,25 +23,53 @@ from uuv_dash.sim import Simulation
 
 pytestmark = [pytest.mark.e2e, pytest.mark.xdist_group("browser")]
 
-THRUST_PLOT = """() => {
+THRUST_TITLE = "Normalised thrust"
+PLOTLY_SERIES = """(ghost) => {
+  // The plotly thrust plot: the right end of its window (the last time of its T1 trace) and
+  // how many samples it draws of T1, or of the ghost's T1 (plots.py: the thrusters' traces,
+  // then the comparison's in the same order; a ghost trace is renamed after its run).
   for (const gd of document.querySelectorAll('.js-plotly-plot')) {
-    if (gd.data && gd.data.length > 5 && gd.data[0].name === 'T1' && gd._fullData) return gd;
+    if (!gd._fullData || !gd.data || !gd.data.length || gd.data[0].name !== 'T1') continue;
+    const x = gd._fullData[0].x || [];
+    let n = 0;
+    while (n < gd.data.length && /^T[0-9]+$/.test(gd.data[n].name || '')) n += 1;
+    const line = gd._fullData[ghost ? n : 0];
+    if (!line) return null;
+    return {end: x.length ? x[x.length - 1] : null,
+            drawn: line.visible === true ? (line.x || []).length : 0};
   }
   return null;
 }"""
-PLOT_END = f"""() => {{
-  const gd = ({THRUST_PLOT})();
-  const x = gd ? gd._fullData[0].x : null;
-  return x && x.length ? x[x.length - 1] : null;
-}}"""
-"""The last time on the thrust plot's T1 trace (the right end of its window; plotly's decoded
-data: ``data`` keeps the typed-array spec that was sent)."""
-GHOST = f"""() => {{
-  const gd = ({THRUST_PLOT})();
-  if (!gd) return null;
-  const g = gd._fullData[5];  // "ghost T1": the comparison's trace of T1
-  return {{visible: g.visible === true, name: g.name || '', n: (g.x || []).length}};
-}}"""
+UPLOT_SERIES = """([title, index]) => {
+  // The uPlot chart titled ``title...``: the right end of its window (its x, data[0]) and how
+  // many finite samples its series ``index`` draws.
+  const charts = Object.values((window.__viserTestpoints || {}).uplots || {});
+  for (const {chart} of charts) {
+    const t = chart.root.querySelector('.u-title');
+    if (!t || !t.textContent.startsWith(title)) continue;
+    const x = Array.from(chart.data[0] || []), y = Array.from(chart.data[index] || []);
+    return {end: x.length ? x[x.length - 1] : null,
+            drawn: y.filter(Number.isFinite).length};
+  }
+  return null;
+}"""
+
+
+def thrust_plot(page: Any, dash: Any, line: str = "T1") -> dict[str, Any] | None:
+    """The page's thrust plot: the right end of its window (``end``) and the samples it draws
+    of ``line`` (``T1``, or ``T1 (comparison)``: the ghost's), read from the uPlot charts when
+    the dashboard has them (by the labels of its own chart spec), else from plotly's."""
+    charts = getattr(dash, "charts", None)
+    if charts is not None:
+        spec = next(c for c in charts.charts if (c.title or "").startswith(THRUST_TITLE))
+        index = 1 + [ln.label for ln in spec.lines].index(line)
+        return page.evaluate(UPLOT_SERIES, [THRUST_TITLE, index])  # type: ignore[no-any-return]
+    return page.evaluate(PLOTLY_SERIES, line != "T1")  # type: ignore[no-any-return]
+
+
+def plot_end(page: Any, dash: Any) -> float | None:
+    got = thrust_plot(page, dash)
+    return None if got is None or not got["drawn"] else got["end"]
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +114,7 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
         data = dash.recordings.data
         assert dash.recordings.mode == "replay" and not dash.runner.snapshot().playing
         poll("the plots at the replay's start",
-             lambda: page.evaluate(PLOT_END) is None or page.evaluate(PLOT_END) <= 0.11)
+             lambda: (end := plot_end(page, dash)) is None or end <= 0.11)
         thumb = page.locator(f'[id="{control_id(page, "Replay time")}"] [role=slider]')
         thumb.focus()
         for _ in range(25):
@@ -97,7 +125,7 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
         poll("the vehicle at the recorded pose of 2.5 s",
              lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
         poll("the plots' window to end at 2.5 s",
-             lambda: (end := page.evaluate(PLOT_END)) is not None and abs(end - 2.5) < 1e-4)
+             lambda: (end := plot_end(page, dash)) is not None and abs(end - 2.5) < 1e-4)
         # back: the vehicle returns; Play then advances the replay and the plots with it
         thumb.focus()
         for _ in range(10):
@@ -108,7 +136,7 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
              lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
         page.get_by_role("button", name="Play replay", exact=True).click()
         poll("the replay to play on", lambda: dash.recordings.clock.t > 2.0)
-        poll("the plots to follow", lambda: (page.evaluate(PLOT_END) or 0.0) > 2.0)
+        poll("the plots to follow", lambda: (plot_end(page, dash) or 0.0) > 2.0)
         page.get_by_role("button", name="Pause replay", exact=True).click()
         poll("the replay to pause", lambda: not dash.recordings.clock.playing)
         assert not dash.runner.snapshot().playing  # the live run waited meanwhile
@@ -124,8 +152,8 @@ def test_a_recording_opened_in_the_page_as_the_comparison_ghost(page: Any,
     try:
         _open(page, dash)
         assert dash.recordings.mode == "live"
-        poll("no ghost yet", lambda: (g := page.evaluate(GHOST)) is not None
-             and not g["visible"])
+        poll("no ghost yet", lambda: (g := thrust_plot(page, dash, "T1 (comparison)")) is not None
+             and not g["drawn"])
         choose_file(page, "Open recording", {"name": recording.name,
                                              "mimeType": "application/octet-stream",
                                              "buffer": recording.read_bytes()})
@@ -133,10 +161,11 @@ def test_a_recording_opened_in_the_page_as_the_comparison_ghost(page: Any,
         page.get_by_role("button", name="Compare with recording", exact=True).click()
         poll("the comparison mode", lambda: dash.recordings.mode == "compare")
         poll("the live run playing", lambda: dash.runner.snapshot().playing)
-        ghost = poll("the recording drawn as the ghost in the plots",
-                     lambda: (g := page.evaluate(GHOST)) is not None and g["visible"]
-                     and g["n"] > 0 and g)
-        assert "recording (mpc-smc)" in ghost["name"]
+        poll("the recording drawn as the ghost in the plots",
+             lambda: (g := thrust_plot(page, dash, "T1 (comparison)")) is not None
+             and g["drawn"] > 0)
+        drawn = dash.recordings.present(dash.runner.snapshot(), 0.0)  # what the page draws
+        assert drawn.ghost is not None and drawn.ghost.controller == "recording (mpc-smc)"
         assert dash.scene.ghost.frame.visible
     finally:
         dash.stop()
