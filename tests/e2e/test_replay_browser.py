@@ -24,38 +24,52 @@ from uuv_dash.sim import Simulation
 pytestmark = [pytest.mark.e2e, pytest.mark.xdist_group("browser")]
 
 THRUST_TITLE = "Normalised thrust"
-GHOST_T1 = "T1 (comparison)"
-"""The comparison's (the ghost's) line of T1 in the thrust chart."""
-LINE_JS = """([title, index]) => {
-  // The uPlot chart whose title starts with ``title``: the last time at which its series
-  // ``index`` holds a number (the right end of that line), and how many numbers it holds.
+PLOTLY_SERIES = """(ghost) => {
+  // The plotly thrust plot: the right end of its window (the last time of its T1 trace) and
+  // how many samples it draws of T1, or of the ghost's T1 (plots.py: the thrusters' traces,
+  // then the comparison's in the same order; a ghost trace is renamed after its run).
+  for (const gd of document.querySelectorAll('.js-plotly-plot')) {
+    if (!gd._fullData || !gd.data || !gd.data.length || gd.data[0].name !== 'T1') continue;
+    const x = gd._fullData[0].x || [];
+    let n = 0;
+    while (n < gd.data.length && /^T[0-9]+$/.test(gd.data[n].name || '')) n += 1;
+    const line = gd._fullData[ghost ? n : 0];
+    if (!line) return null;
+    return {end: x.length ? x[x.length - 1] : null,
+            drawn: line.visible === true ? (line.x || []).length : 0};
+  }
+  return null;
+}"""
+UPLOT_SERIES = """([title, index]) => {
+  // The uPlot chart titled ``title...``: the right end of its window (its x, data[0]) and how
+  // many finite samples its series ``index`` draws.
   const charts = Object.values((window.__viserTestpoints || {}).uplots || {});
   for (const {chart} of charts) {
     const t = chart.root.querySelector('.u-title');
     if (!t || !t.textContent.startsWith(title)) continue;
-    const x = chart.data[0], ys = chart.data[index];
-    let end = null, n = 0;
-    for (let i = 0; i < ys.length; i++) {
-      if (Number.isFinite(ys[i])) { end = x[i]; n += 1; }
-    }
-    return {end, n};
+    const x = Array.from(chart.data[0] || []), y = Array.from(chart.data[index] || []);
+    return {end: x.length ? x[x.length - 1] : null,
+            drawn: y.filter(Number.isFinite).length};
   }
   return null;
 }"""
 
 
-def thrust_line(page: Any, dash: Any, label: str) -> dict[str, Any] | None:
-    """The page's thrust chart's line ``label`` (a label of the dashboard's own chart spec):
-    {end: its last time with a number, n: how many numbers}; None before the chart is there."""
-    spec = dash.charts.charts[0]
-    index = 1 + [line.label for line in spec.lines].index(label)  # data[0] is the time
-    return page.evaluate(LINE_JS, [THRUST_TITLE, index])
+def thrust_plot(page: Any, dash: Any, line: str = "T1") -> dict[str, Any] | None:
+    """The page's thrust plot: the right end of its window (``end``) and the samples it draws
+    of ``line`` (``T1``, or ``T1 (comparison)``: the ghost's), read from the uPlot charts when
+    the dashboard has them (by the labels of its own chart spec), else from plotly's."""
+    charts = getattr(dash, "charts", None)
+    if charts is not None:
+        spec = next(c for c in charts.charts if (c.title or "").startswith(THRUST_TITLE))
+        index = 1 + [ln.label for ln in spec.lines].index(line)
+        return page.evaluate(UPLOT_SERIES, [THRUST_TITLE, index])  # type: ignore[no-any-return]
+    return page.evaluate(PLOTLY_SERIES, line != "T1")  # type: ignore[no-any-return]
 
 
 def plot_end(page: Any, dash: Any) -> float | None:
-    """The last time on the thrust chart's T1 line (the right end of the plots' window)."""
-    line = thrust_line(page, dash, "T1")
-    return None if line is None else line["end"]
+    got = thrust_plot(page, dash)
+    return None if got is None or not got["drawn"] else got["end"]
 
 
 @pytest.fixture(scope="module")
@@ -138,8 +152,8 @@ def test_a_recording_opened_in_the_page_as_the_comparison_ghost(page: Any,
     try:
         _open(page, dash)
         assert dash.recordings.mode == "live"
-        poll("no ghost yet", lambda: (g := thrust_line(page, dash, GHOST_T1)) is not None
-             and g["n"] == 0)
+        poll("no ghost yet", lambda: (g := thrust_plot(page, dash, "T1 (comparison)")) is not None
+             and not g["drawn"])
         choose_file(page, "Open recording", {"name": recording.name,
                                              "mimeType": "application/octet-stream",
                                              "buffer": recording.read_bytes()})
@@ -153,9 +167,10 @@ def test_a_recording_opened_in_the_page_as_the_comparison_ghost(page: Any,
         poll("the comparison mode", lambda: dash.recordings.mode == "compare")
         poll("the live run playing", lambda: dash.runner.snapshot().playing)
         poll("the recording drawn as the ghost in the plots",
-             lambda: (g := thrust_line(page, dash, GHOST_T1)) is not None and g["n"] > 0)
-        # Named as the comparison in the status table (the charts' legend says "comparison").
-        poll("the ghost named", lambda: "recording (mpc-smc)" in dash.status.content)
+             lambda: (g := thrust_plot(page, dash, "T1 (comparison)")) is not None
+             and g["drawn"] > 0)
+        drawn = dash.recordings.present(dash.runner.snapshot(), 0.0)  # what the page draws
+        assert drawn.ghost is not None and drawn.ghost.controller == "recording (mpc-smc)"
         assert dash.scene.ghost.frame.visible
     finally:
         dash.stop()
