@@ -269,7 +269,7 @@ def _stamp_stages(dash: Any) -> tuple[dict[str, float], list[float]]:
         if published is not None:
             published()
 
-    def _table(current: Any, base: Any, pending: bool) -> str:
+    def _table(current: Any, base: Any = None, pending: bool = False) -> str:
         if current is not None and not pending and current.cfg.mpc.r[0] == wanted[0]:
             stamp("table")
         return table(current, base, pending)
@@ -287,7 +287,7 @@ def _stages(t0: float, stamps: dict[str, float], t1: float) -> dict[str, float]:
     (``t1``) and the server's stamps, all wall clock (one machine, one clock)."""
     points = [t0, *(stamps.get(k, math.nan) for k in ("received", "proposed", "submitted",
                                                        "published", "table")), t1]
-    return {k: (b - a) * 1e3 for k, a, b in zip(STAGES, points, points[1:], strict=True)}
+    return {k: (b - a) * 1e3 for k, a, b in zip(STAGES, points[:-1], points[1:], strict=True)}
 
 
 def main() -> None:
