@@ -19,7 +19,7 @@ from support import PATIENCE, poll
 from uuv_dash import config as conf
 from uuv_dash.dashboard import plots
 from uuv_dash.dashboard.history import RunHistory
-from uuv_dash.dashboard.panels import THRUSTER_LABELS, Panels
+from uuv_dash.dashboard.panels import CUSTOM_VEHICLE, Panels
 from uuv_dash.dashboard.runner import SimRunner
 from uuv_dash.dashboard.scene import DEAD_GREY, fault_colors, thrust_colors
 from uuv_dash.sim import Simulation
@@ -89,7 +89,65 @@ def test_folder_has_every_thruster_and_the_allocation_choices(
     assert {"faults.aware", "thrusters.allocation"} <= keys
     allocation = next(b for b in panels.bindings if b.key == "thrusters.allocation")
     assert tuple(allocation.handle.options) == conf.ALLOCATIONS
-    assert tuple(panels.fail_choice.options) == THRUSTER_LABELS
+    assert tuple(panels.fail_choice.options) == ("T1", "T2", "T3", "T4", "T5")
+    assert panels.vehicle.value == "falcon"
+
+
+class _Event:
+    client = CLIENT
+
+
+def test_another_vehicle_gets_a_fault_control_per_thruster(
+        panel: tuple[Panels, SimRunner]) -> None:
+    """Choosing the BlueROV2 Heavy (a restart) rebuilds the Faults folder for its eight
+    thrusters; the quick fault and a slider then act on T8, and the choice shows what runs."""
+    panels, runner = panel
+    panels.vehicle.value = "bluerov2-heavy"
+    panels._on_vehicle(_Event())  # type: ignore[arg-type]
+    cfg = runner.latest_config()
+    assert cfg.vehicle.name == "bluerov2-heavy" and len(cfg.units) == 8
+    panels.tick(runner.snapshot(), now=1e12)
+    keys = [b.key for b in panels.bindings]
+    assert [k for k in keys if k.startswith("faults.efficiency")] == [
+        f"faults.efficiency[{i}]" for i in range(8)]  # each once: the old five are gone
+    assert tuple(panels.fail_choice.options) == tuple(f"T{i}" for i in range(1, 9))
+    panels.fail_choice.value = "T8"
+    panels._fail_thruster(CLIENT)  # type: ignore[arg-type]
+    assert runner.latest_config().faults.efficiency == (1.0,) * 7 + (0.0,)
+    slider = next(b for b in panels.bindings if b.key == "faults.efficiency[6]")
+    assert slider.handle.label == "T7 efficiency"
+    slider.handle.value = 0.5
+    panels._record(slider, CLIENT)  # type: ignore[arg-type]
+    panels.tick(runner.snapshot(), now=2e12)
+    assert runner.latest_config().faults.efficiency[6] == pytest.approx(0.5)
+    assert panels.vehicle.value == "bluerov2-heavy"
+    # edited vehicle data is no longer the shipped vehicle's
+    runner.propose({"vehicle.mass": 14.0})
+    panels.tick(runner.snapshot(), now=3e12)
+    assert panels.vehicle.value == CUSTOM_VEHICLE
+    # back to the FALCON: five again
+    panels.vehicle.value = "falcon"
+    panels._on_vehicle(_Event())  # type: ignore[arg-type]
+    panels.tick(runner.snapshot(), now=4e12)
+    assert tuple(panels.fail_choice.options) == ("T1", "T2", "T3", "T4", "T5")
+    assert runner.latest_config().vehicle.name == ""
+
+
+def test_a_hold_the_new_vehicle_cannot_make_is_switched_off(tmp_path: Path) -> None:
+    cfg = conf.load(str(ROOT / "presets" / "bluerov2-heavy-spiral.json"))
+    runner = SimRunner(cfg, preset="bluerov2-heavy-spiral", speed=None, playing=False)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        panels = Panels(server, runner, ROOT / "presets")
+        assert panels.vehicle.value == "bluerov2-heavy"
+        assert len([b for b in panels.bindings if b.key.startswith("faults.eff")]) == 8
+        panels.vehicle.value = "falcon"
+        panels._on_vehicle(_Event())  # type: ignore[arg-type]
+        new = runner.latest_config()
+        assert len(new.units) == 5 and new.plant.attitude_kp == (0.0, 0.0)
+        assert new.plant.model == "6dof"  # the plant is kept
+    finally:
+        server.stop()
 
 
 def test_force_plot_shows_delivered_against_demanded() -> None:

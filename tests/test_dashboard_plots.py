@@ -22,6 +22,7 @@ from uuv_dash.dashboard.scene import (
 )
 from uuv_dash.dashboard.status import status_markdown
 from uuv_dash.sim import Simulation
+from uuv_dash.vehicles import hull_box, load_vehicle
 
 N = 50
 
@@ -201,14 +202,43 @@ def test_thrust_colours_go_green_amber_red() -> None:
 
 
 def test_thruster_arrows_follow_the_force() -> None:
-    cfg = RunConfig().thrusters
-    arrows = thruster_arrows(cfg, np.array([1.0, -1.0, 0.0, 0.5, 1.0]))
-    length = np.linalg.norm(arrows[:, 1] - arrows[:, 0], axis=1)
-    np.testing.assert_allclose(length, [0.5, 0.5, 0.02, 0.25, 0.5])
-    c, s = np.cos(np.deg2rad(cfg.alpha_deg)), np.sin(np.deg2rad(cfg.alpha_deg))
-    np.testing.assert_allclose((arrows[0, 1] - arrows[0, 0]) / 0.5, [c, s, 0], atol=1e-12)
-    np.testing.assert_allclose((arrows[1, 1] - arrows[1, 0]) / 0.5, [-c, s, 0], atol=1e-12)
-    assert arrows[4, 1, 2] > arrows[4, 0, 2] > 0  # T5 pushing down: below the hull, downwards
+    falcon = RunConfig().vehicle_data
+    length = hull_box(falcon)[1][0]  # 0.91 m: arrows in hull lengths
+    arrows = thruster_arrows(falcon, np.array([1.0, -1.0, 0.0, 0.5, 1.0]))
+    np.testing.assert_allclose(arrows[:, 0], [u.position for u in falcon.units])  # from each
+    got = np.linalg.norm(arrows[:, 1] - arrows[:, 0], axis=1)
+    np.testing.assert_allclose(got, np.array([0.5, 0.5, 0.02, 0.25, 0.5]) * length)
+    c, s = np.cos(np.deg2rad(45.0)), np.sin(np.deg2rad(45.0))
+    np.testing.assert_allclose((arrows[0, 1] - arrows[0, 0]) / (0.5 * length), [c, s, 0],
+                               atol=1e-12)
+    np.testing.assert_allclose((arrows[1, 1] - arrows[1, 0]) / (0.5 * length), [-c, s, 0],
+                               atol=1e-12)  # reverse thrust: against the direction
+    assert arrows[4, 1, 2] > arrows[4, 0, 2]  # T5 pushing down
+
+
+def test_eight_thrusters_drawn_at_their_poses_on_a_hull_from_the_data() -> None:
+    rov = load_vehicle("bluerov2-heavy")
+    centre, size = hull_box(rov)
+    np.testing.assert_allclose(size, [0.444, 0.567, 0.178], atol=1e-3)  # maker: .46 .58 .25
+    pos = np.array([u.position for u in rov.units])
+    assert np.all(np.abs(pos - centre) <= size / 2)  # every thruster inside its hull
+    arrows = thruster_arrows(rov, np.array([1.0, 0, 0, 0, 0, 0, 0, -0.5]))
+    assert arrows.shape == (8, 2, 3)
+    np.testing.assert_allclose(arrows[7, 1] - arrows[7, 0], [0, 0, 0.25 * size[0]])  # up, -T8
+    rex = hull_box(load_vehicle("rexrov"))[1]
+    assert 2.0 < rex[0] < 2.6 and rex[2] > 1.0  # a work-class ROV: metres, not decimetres
+
+
+def test_roll_and_pitch_turn_the_drawn_body() -> None:
+    import viser.transforms as vtf
+
+    rot = vtf.SO3(body_wxyz(0.0, phi=0.3)).as_matrix()  # roll to starboard about x (north)
+    np.testing.assert_allclose(rot @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(rot @ [0, 1, 0], to_display([0, np.cos(0.3), np.sin(0.3)]),
+                               atol=1e-12)  # starboard dips down
+    rot = vtf.SO3(body_wxyz(0.0, theta=0.2)).as_matrix()  # bow up
+    np.testing.assert_allclose(rot @ [1, 0, 0], to_display([np.cos(0.2), 0, -np.sin(0.2)]),
+                               atol=1e-12)
 
 
 def test_polyline_padding_and_dashes() -> None:

@@ -275,10 +275,10 @@ def test_the_dashboard_finds_the_shipped_presets_from_any_folder(
                          playing=False)
     try:
         offered = dash.panels.preset.options
-        # every shipped preset the page can run (docs/plant.md: five-thruster vehicles)
-        from uuv_dash.dashboard.files import page_presets
+        # every shipped preset, whatever its vehicle (docs/dashboard.md)
+        from uuv_dash.presets import preset_names
 
-        assert set(offered) >= set(page_presets(PRESETS)) and "spiral" in offered
+        assert set(offered) >= set(preset_names(PRESETS)) and "spiral" in offered
         assert dash.panels.preset.value == "spiral"
         loaded: list[Any] = []
         monkeypatch.setattr(dash.runner, "load_config", lambda *a, **k: loaded.append(a))

@@ -388,3 +388,28 @@ def load_vehicle(name: str) -> Vehicle:
         raise VehicleError("vehicle.name", f"no shipped vehicle {name!r} (shipped: "
                                            f"{', '.join(shipped_vehicles())})")
     return from_dict(json.loads(path.read_text(encoding="utf-8")))
+
+
+HULL_FILL = 0.3
+"""Share of its bounding box an ROV's displaced volume fills (frame, foam and housings leave
+most of it open water): sets a drawn hull's height."""
+
+
+def hull_box(v: Vehicle) -> tuple[Array, Array]:
+    """A box standing for the hull in drawings, from the vehicle's data alone: its centre (3,)
+    and size (length, width, height) (3,) in body axes, m.
+
+    Length and width span the thrusters with a margin of 0.3 times the largest horizontal
+    half-extent on each side; the height holds the thrusters and the displaced volume
+    B / (rho g) at :data:`HULL_FILL` of the box. The BlueROV2 Heavy comes out 0.44 x 0.57 x
+    0.18 m (the maker's 0.46 x 0.58 x 0.25), the RexROV 2.3 x 1.6 x 1.7 m, the FALCON
+    0.91 x 0.65 x 0.33 m (its brochure 1.0 x 0.6 x 0.5)."""
+    pos = np.array([u.position for u in v.units], dtype=float)
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    half = np.maximum(np.abs(lo), np.abs(hi))
+    pad = 0.3 * float(max(half[0], half[1]))
+    length, width = 2.0 * half[0] + 2.0 * pad, 2.0 * half[1] + 2.0 * pad
+    volume = v.buoyancy / (v.rho * v.gravity)
+    height = max(float(hi[2] - lo[2]) + pad, volume / (HULL_FILL * length * width))
+    centre = np.array([0.0, 0.0, (lo[2] + hi[2]) / 2.0])
+    return centre, np.array([length, width, height])

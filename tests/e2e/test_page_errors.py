@@ -19,8 +19,7 @@ from support import PATIENCE, extra, poll
 from test_browser import LOAD_MS, PRESETS, choose, open_page
 from test_tuning import fill_number, open_folder, plotly_plot
 
-from uuv_dash.dashboard.files import page_presets
-from uuv_dash.presets import load_preset
+from uuv_dash.presets import load_preset, preset_names
 
 extra("playwright.sync_api")
 pytestmark = [
@@ -201,7 +200,7 @@ def test_a_session_of_every_folder_preset_tuning_job_and_a_second_page_has_no_pa
             toggle_folder(page, o, state)
     page_errors.check("the folder toggles")
 
-    others = [n for n in page_presets(PRESETS) if n != "spiral"]
+    others = [n for n in preset_names(PRESETS) if n != "spiral"]
     assert others
     for name in [*others, "spiral"]:
         run_id = dash.runner.snapshot().run_id

@@ -25,9 +25,9 @@ from test_browser import PRESETS, choose, choose_file, open_page
 
 from uuv_dash import config
 from uuv_dash.config import get_path
-from uuv_dash.dashboard import camera, files
+from uuv_dash.dashboard import camera
 from uuv_dash.dashboard.scene import to_display
-from uuv_dash.presets import load_preset
+from uuv_dash.presets import load_preset, preset_names
 
 extra("playwright.sync_api")
 pytestmark = [
@@ -36,9 +36,9 @@ pytestmark = [
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
 WIDE = {"width": 1500, "height": 950}
-POLYLINE_PRESETS = tuple(name for name in files.page_presets(PRESETS)
+POLYLINE_PRESETS = tuple(name for name in preset_names(PRESETS)
                          if load_preset(name, PRESETS).reference.kind == "waypoints")
-"""The polyline presets the page offers (a vehicle it refuses is not in its dropdown)."""
+"""The polyline presets the page offers (every shipped one, whatever its vehicle)."""
 PLOT_RECT_JS = """(title) => {
   // A live plot's box on the page, found by its title (plotly's or uPlot's).
   for (const el of document.querySelectorAll('.js-plotly-plot, .uplot')) {

@@ -13,7 +13,6 @@ import sys
 from pathlib import Path
 
 from uuv_dash import config
-from uuv_dash.dashboard.files import page_refusal
 from uuv_dash.dashboard.replay import ReplayData
 from uuv_dash.dashboard.server import Dashboard
 from uuv_dash.presets import PRESET_DIR, load_preset, preset_path
@@ -29,10 +28,6 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_preset(name)
     except config.ConfigError as err:
         print(f"error: {name}: {err}", file=sys.stderr)
-        return 2
-    refusal = page_refusal(cfg)
-    if refusal:
-        print(f"error: {name}: {refusal}", file=sys.stderr)
         return 2
     preset = cfg.meta.preset or preset_path(name).stem
     replay = None

@@ -13,7 +13,7 @@ import datetime as dt
 from importlib import metadata
 
 from uuv_dash import config
-from uuv_dash.config import N_THRUSTERS, ConfigError, MetaConfig, RunConfig
+from uuv_dash.config import ConfigError, MetaConfig, RunConfig
 
 MAX_UPLOAD_BYTES = 1_000_000
 VERSIONED = ("uuv_dash", "numpy", "scipy", "piqp", "viser", "plotly")
@@ -50,30 +50,3 @@ def import_bytes(content: bytes) -> RunConfig:
     if len(content) > MAX_UPLOAD_BYTES:
         raise ConfigError("", f"file is too large ({len(content)} bytes > {MAX_UPLOAD_BYTES})")
     return config.loads(content)
-
-
-def page_refusal(cfg: RunConfig) -> str:
-    """Why the dashboard cannot run ``cfg``, or ``""``: its scene, thrust plot, status and fault
-    controls are laid out for the FALCON's five thrusters, so a vehicle with another number of
-    them (the BlueROV2 Heavy's eight) is refused, naming the field, and runs headless."""
-    n = len(cfg.units)
-    if n != N_THRUSTERS:
-        return (f"thrusters.units: the dashboard shows vehicles with {N_THRUSTERS} thrusters; "
-                f"this one has {n}. Run it headless: python -m uuv_dash run CONFIG")
-    return ""
-
-
-def page_presets(folder: object) -> tuple[str, ...]:
-    """The presets of ``folder`` the dashboard can run (see :func:`page_refusal`)."""
-    from uuv_dash.presets import load_preset, preset_names
-
-    out = []
-    for name in preset_names(folder):  # type: ignore[arg-type]
-        try:
-            cfg = load_preset(name, folder)  # type: ignore[arg-type]
-        except ConfigError:
-            out.append(name)  # offered: choosing it shows why it does not load
-            continue
-        if not page_refusal(cfg):
-            out.append(name)
-    return tuple(out)

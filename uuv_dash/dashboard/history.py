@@ -24,11 +24,20 @@ from uuv_dash.vehicle import ssa
 
 Array = np.ndarray
 
-# Column layout of one row of the signal ring (one control period).
-_COLS = {"t": (0, 1), "eta": (1, 5), "eta_d": (5, 9), "nu": (9, 13), "nu_d": (13, 17),
-         "nu_cmd": (17, 21), "dnu_cmd": (21, 25), "thrust": (25, 30), "tau": (30, 34),
-         "tau_delivered": (34, 38)}
-_WIDTH = 38
+_FIELDS = (("t", 1), ("eta", 4), ("eta_d", 4), ("nu", 4), ("nu_d", 4), ("nu_cmd", 4),
+           ("dnu_cmd", 4), ("thrust", 0), ("tau", 4), ("tau_delivered", 4), ("attitude", 2))
+"""One row of the signal ring (one control period): each field and its width (the thrust's
+is the vehicle's number of thrusters)."""
+
+
+def columns(n_thrusters: int) -> dict[str, tuple[int, int]]:
+    """Field -> its (start, end) columns in a row, for a vehicle of ``n_thrusters``."""
+    out, at = {}, 0
+    for name, width in _FIELDS:
+        width = width or n_thrusters
+        out[name] = (at, at + width)
+        at += width
+    return out
 
 
 class Ring:
@@ -82,7 +91,7 @@ class RunView:
     dnu_cmd: Array
     """(n, 4) command change per sample (the speed jump)."""
     thrust: Array
-    """(n, 5) demanded normalised thrust; |.| > 1 means saturation."""
+    """(n, N) demanded normalised thrust of the N thrusters; |.| > 1 means saturation."""
     error: Array
     """(n, 4) tracking error eta_d - eta, heading wrapped to [-pi, pi)."""
     trail: Array
@@ -110,7 +119,7 @@ class RunView:
     peak_thrust: float
     """Largest |demanded normalised thrust| since the reset."""
     peak_thruster: int
-    """Index (0..4) of the thruster that reached ``peak_thrust``."""
+    """Index (0..N-1) of the thruster that reached ``peak_thrust``."""
     halted: str
     """Why this run stopped stepping ("" while healthy)."""
     limits_binding: Array = dataclasses.field(default_factory=lambda: np.zeros((2, 4)))
@@ -123,6 +132,11 @@ class RunView:
     activity: Array | None = None
     """(8, Nc) int8 constraint activity of the latest MPC plan (``uuv_dash.activity``), None
     for the baselines or before the first step."""
+    attitude: Array = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    """(n, 2) roll and pitch (phi, theta, rad) at the end of each period; zeros on the 4-DOF
+    plant, which has none."""
+    peak_attitude: Array = dataclasses.field(default_factory=lambda: np.zeros(2))
+    """(2,) the largest |roll| and |pitch| (rad) within any period since the reset."""
 
     @property
     def eta_now(self) -> Array:
@@ -131,8 +145,14 @@ class RunView:
 
     @property
     def thrust_now(self) -> Array:
-        """Latest demanded normalised thrust (5,), zeros before the first step."""
-        return self.thrust[-1] if len(self.t) else np.zeros(5)
+        """Latest demanded normalised thrust (N,), zeros before the first step."""
+        return self.thrust[-1] if len(self.t) else np.zeros(self.thrust.shape[1])
+
+    @property
+    def attitude_now(self) -> Array:
+        """Latest roll and pitch (2,) in rad, zeros before the first step (or in a view that
+        has none, e.g. a replay)."""
+        return self.attitude[-1] if len(self.attitude) else np.zeros(2)
 
 
 _OK_STATUS = ("ok", "solved")
@@ -142,9 +162,10 @@ class RunHistory:
     """Mutable history of one run; owned and written by the simulation thread only."""
 
     def __init__(self, controller: str, window: int = 400, trail: int = 4000,
-                 timing_window: int = 600) -> None:
+                 timing_window: int = 600, n_thrusters: int = 5) -> None:
         self.controller = controller
-        self.signals = Ring(window, _WIDTH)
+        self.cols = columns(n_thrusters)
+        self.signals = Ring(window, self.cols["attitude"][1])
         self.trail = Ring(trail, 3)
         self.solve_times: deque[float] = deque(maxlen=timing_window)
         self.step_times: deque[float] = deque(maxlen=timing_window)
@@ -166,6 +187,7 @@ class RunHistory:
         self.violations = 0
         self.peak_thrust = 0.0
         self.peak_thruster = 0
+        self.peak_attitude = np.zeros(2)
         self.solve_max = float("nan")
         self.halted = ""
         if start is not None:
@@ -173,8 +195,11 @@ class RunHistory:
 
     def add(self, rec: StepRecord, cfg: RunConfig, failures: int) -> None:
         """Append one control period's record; ``cfg`` is the config it ran with."""
+        attitude = np.zeros(2) if rec.eta6 is None else rec.eta6[3:5]
         row = np.concatenate([[rec.t], rec.eta, rec.eta_d, rec.nu, rec.nu_d, rec.nu_cmd,
-                              rec.dnu_cmd, rec.thrust, rec.tau, rec.tau_delivered])
+                              rec.dnu_cmd, rec.thrust, rec.tau, rec.tau_delivered, attitude])
+        if rec.roll_pitch is not None:  # the period's largest, not only its end
+            self.peak_attitude = np.maximum(self.peak_attitude, rec.roll_pitch)
         self.signals.append(row)
         self.trail.append(rec.eta[:3])
         self.predicted = None if rec.predicted is None else np.array(rec.predicted, dtype=float)
@@ -201,7 +226,7 @@ class RunHistory:
     def view(self) -> RunView:
         """An immutable copy for the render loop."""
         rows = self.signals.array()
-        cols = {k: rows[:, a:b] for k, (a, b) in _COLS.items()}
+        cols = {k: rows[:, a:b] for k, (a, b) in self.cols.items()}
         error = cols["eta_d"] - cols["eta"]
         error[:, 3] = ssa(error[:, 3])
         error.flags.writeable = False
@@ -226,5 +251,6 @@ class RunHistory:
             violations=self.violations, peak_thrust=self.peak_thrust,
             peak_thruster=self.peak_thruster, halted=self.halted, limits_binding=binding,
             tau=cols["tau"], tau_delivered=cols["tau_delivered"],
-            activity=self.activity,
+            activity=self.activity, attitude=cols["attitude"],
+            peak_attitude=self.peak_attitude.copy(),
         )

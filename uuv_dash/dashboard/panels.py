@@ -33,15 +33,17 @@ from typing import Any
 
 import viser
 
-from uuv_dash.config import CONTROLLER_NAMES, N_THRUSTERS, ConfigError, RunConfig
+from uuv_dash.config import CONTROLLER_NAMES, ConfigError, RunConfig, with_values
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
 from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, slider, tuned_slider
-from uuv_dash.presets import load_preset
+from uuv_dash.presets import load_preset, preset_names
+from uuv_dash.vehicles import shipped_vehicles
 
 DOF_LABELS = ("u", "v", "w", "r")
 POSE_LABELS = ("x", "y", "z", "psi")
-THRUSTER_LABELS = tuple(f"T{i + 1}" for i in range(N_THRUSTERS))
+CUSTOM_VEHICLE = "(custom)"
+"""The vehicle choice's entry for a config whose vehicle data is not a shipped vehicle's."""
 SPEED_LABELS = {f"x{s:g}": s for s in SPEEDS} | {"max": None}
 NO_COMPARISON = "none"
 UPLOADED = "(uploaded)"
@@ -104,8 +106,9 @@ class Panels:
             self._build_plant(gui, cfg)
         with gui.add_folder("Config"):
             self._build_config(gui)
-        with gui.add_folder("Faults", expand_by_default=False):
-            self._build_faults(gui, cfg)
+        self.faults_folder = gui.add_folder("Faults", expand_by_default=False)
+        self._fault_bindings: list[Binding] = []
+        self._build_faults(cfg)
         self._shown_cfg = cfg
 
     # --- building ------------------------------------------------------------------------------
@@ -139,7 +142,7 @@ class Panels:
         self.loop.on_update(self._on_loop)
 
     def _build_scenario(self, gui: viser.GuiApi, cfg: RunConfig, snap: Snapshot) -> None:
-        names = files.page_presets(self.presets_dir)
+        names = preset_names(self.presets_dir)
         options = (*names, UPLOADED)
         self.preset = gui.add_dropdown("Preset", options,
                                        initial_value=snap.preset if snap.preset in names
@@ -191,6 +194,12 @@ class Panels:
                                   precision=precision))
 
     def _build_plant(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
+        self.vehicle = gui.add_dropdown(
+            "Vehicle", (*shipped_vehicles(), CUSTOM_VEHICLE), initial_value=vehicle_choice(cfg),
+            hint="A shipped vehicle's data and thrusters (docs/plant.md); choosing one restarts "
+                 "the run with the gains as they are")
+        self.vehicle.on_update(self._on_vehicle)
+        self._bind(dropdown(gui, "Plant model", "plant.model", cfg))
         for i, axis in enumerate(("x", "y", "z")):
             self._bind(slider(gui, f"Current {axis} (m/s)", f"disturbance.current[{i}]", cfg,
                               step=0.05))
@@ -199,21 +208,40 @@ class Panels:
                           step=0.01))
         self._bind(checkbox(gui, "Thrust saturation", "thrusters.saturate", cfg))
 
-    def _build_faults(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
-        """Thruster health (live: applied at the next control step, like every edit), a quick
-        fault, whether the allocation knows, and the allocation method (a rebuild)."""
-        for i in range(N_THRUSTERS):
-            self._bind(slider(gui, f"T{i + 1} efficiency", f"faults.efficiency[{i}]", cfg,
-                              step=0.05))
-        self.fail_choice = gui.add_dropdown("Fail thruster", THRUSTER_LABELS,
-                                            initial_value=THRUSTER_LABELS[0],
-                                            hint="The thruster the button below kills")
-        self.fail = gui.add_button("Fail it now", icon=viser.Icon.BOLT_OFF,
-                                   hint="Set the chosen thruster's efficiency to 0 from the next "
-                                        "control step on (its slider above brings it back)")
-        self._on_click(self.fail, self._fail_thruster)
-        self._bind(checkbox(gui, "Allocation knows faults", "faults.aware", cfg))
-        self._bind(dropdown(gui, "Allocation", "thrusters.allocation", cfg))
+    def _build_faults(self, cfg: RunConfig) -> None:
+        """Thruster health, one slider per thruster of ``cfg``'s vehicle (live: applied at the
+        next control step, like every edit), a quick fault, whether the allocation knows, and
+        the allocation method (a rebuild). Built again when the vehicle's thrusters change."""
+        gui = self.server.gui
+        self.thruster_names = tuple(u.name for u in cfg.units)
+        with self.faults_folder:
+            self._fault_bindings = [
+                self._bind(slider(gui, f"{name} efficiency", f"faults.efficiency[{i}]", cfg,
+                                  step=0.05)) for i, name in enumerate(self.thruster_names)]
+            self.fail_choice = gui.add_dropdown("Fail thruster", self.thruster_names,
+                                                initial_value=self.thruster_names[0],
+                                                hint="The thruster the button below kills")
+            self.fail = gui.add_button("Fail it now", icon=viser.Icon.BOLT_OFF,
+                                       hint="Set the chosen thruster's efficiency to 0 from the "
+                                            "next control step on (its slider above brings it "
+                                            "back)")
+            self._on_click(self.fail, self._fail_thruster)
+            self._fault_bindings += [
+                self._bind(checkbox(gui, "Allocation knows faults", "faults.aware", cfg)),
+                self._bind(dropdown(gui, "Allocation", "thrusters.allocation", cfg))]
+
+    def _rebuild_faults(self, cfg: RunConfig) -> None:
+        """Another vehicle runs: its thrusters' controls replace the old ones (render thread)."""
+        with self._lock:
+            gone = {id(b) for b in self._fault_bindings}
+            self.bindings = [b for b in self.bindings if id(b) not in gone]
+            for b in self._fault_bindings:
+                self._edits.pop(b.key, None)
+        for b in self._fault_bindings:
+            b.handle.remove()
+        self.fail_choice.remove()
+        self.fail.remove()
+        self._build_faults(cfg)
 
     def _build_config(self, gui: viser.GuiApi) -> None:
         self.export = gui.add_button("Export config", icon=viser.Icon.DOWNLOAD,
@@ -256,11 +284,35 @@ class Panels:
     def _fail_thruster(self, client: viser.ClientHandle | None) -> None:
         if client is None:
             return
-        i = THRUSTER_LABELS.index(self.fail_choice.value)
+        if self.fail_choice.value not in self.thruster_names:
+            return  # the vehicle changed under the click
+        i = self.thruster_names.index(self.fail_choice.value)
         try:  # through the runner like any edit: the simulation thread applies it
             self.runner.propose({f"faults.efficiency[{i}]": 0.0})
         except ConfigError as err:
             notify(client, "Fault not applied", str(err), "error")
+
+    def _on_vehicle(self, event: viser.GuiEvent) -> None:
+        """The vehicle choice: that shipped vehicle's data and thrusters (a restart). A roll and
+        pitch hold its thrusters cannot make is switched off, and the user told."""
+        name = self.vehicle.value
+        if event.client is None or name == CUSTOM_VEHICLE:
+            return
+        if name == vehicle_choice(self.runner.latest_config()):
+            return  # the render loop's echo of what runs
+        change: dict[str, Any] = {"vehicle": {"name": name}}
+        try:
+            self.runner.propose(change)
+        except ConfigError as err:
+            if err.path != "plant.attitude_kp":
+                notify(event.client, "Vehicle not changed", str(err), "error")
+                with self._lock:
+                    self._reverts.add("vehicle")
+                return
+            self.runner.propose(change | {"plant.attitude_kp": [0.0, 0.0],
+                                          "plant.attitude_kd": [0.0, 0.0]})
+            notify(event.client, "Roll and pitch hold off",
+                   f"{name}'s thrusters make no roll or pitch moment to hold them with.")
 
     def _on_preset_choice(self, client: viser.ClientHandle | None) -> None:
         """The dropdown: load a preset other than the running one. A page echoes the value the
@@ -302,10 +354,6 @@ class Panels:
         except ConfigError as err:
             notify(event.client, f"Import rejected: {upload.name}", str(err), "error")
             return
-        refusal = files.page_refusal(cfg)
-        if refusal:
-            notify(event.client, f"Import rejected: {upload.name}", refusal, "error")
-            return
         self.runner.load_config(cfg, preset=cfg.meta.preset or UPLOADED)
         notify(event.client, "Config imported", f"{upload.name}: the run restarted with it.")
 
@@ -323,6 +371,10 @@ class Panels:
         for edit in sorted(settled, key=lambda e: e.stamp):
             self._commit(edit, reverts, now)
         cfg = self.runner.latest_config()
+        if tuple(u.name for u in cfg.units) != self.thruster_names:
+            self._rebuild_faults(cfg)  # another vehicle: its own thrusters' controls
+        if cfg is not self._shown_cfg or "vehicle" in reverts:
+            self.vehicle.value = vehicle_choice(cfg)
         if cfg is not self._shown_cfg or reverts:
             for b in self.bindings:
                 if b.key not in in_flight and (cfg is not self._shown_cfg or b.key in reverts):
@@ -361,3 +413,17 @@ class Panels:
         self.comparison.value = snap.ghost.controller if snap.ghost else NO_COMPARISON
         options = self.preset.options
         self.preset.value = snap.preset if snap.preset in options else UPLOADED
+
+
+def vehicle_choice(cfg: RunConfig) -> str:
+    """The vehicle choice's entry for ``cfg``: the shipped vehicle whose data it holds, else
+    :data:`CUSTOM_VEHICLE` (an imported vehicle, or a shipped one with edited data)."""
+    name = cfg.vehicle.name or "falcon"
+    if name not in shipped_vehicles():
+        return CUSTOM_VEHICLE
+    try:
+        shipped = with_values(cfg, {"vehicle": {"name": name}})
+    except ConfigError:  # e.g. a hold the shipped thrusters cannot make: not that vehicle
+        return CUSTOM_VEHICLE
+    same = shipped.vehicle == cfg.vehicle and shipped.units == cfg.units
+    return name if same else CUSTOM_VEHICLE

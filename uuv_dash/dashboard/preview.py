@@ -71,7 +71,8 @@ def whole_run(cfg: RunConfig, controller: str | None = None,
     """
     sim = Simulation(cfg, controller)
     n = max(1, int(np.ceil(cfg.sim.duration / cfg.mpc.sample_time - 1e-9)))
-    history = RunHistory(sim.controller, window=n, trail=n + 1, timing_window=n)
+    history = RunHistory(sim.controller, window=n, trail=n + 1, timing_window=n,
+                         n_thrusters=len(cfg.units))
     history.clear(np.asarray(cfg.initial_state.eta))
     records: list[StepRecord] = []
     while not sim.done and not sim.diverged:

@@ -35,7 +35,6 @@ import numpy as np
 from uuv_dash.changes import Change, classify
 from uuv_dash.config import CONTROLLER_NAMES, RunConfig, with_values
 from uuv_dash.dashboard import messages as msg
-from uuv_dash.dashboard.files import page_refusal
 from uuv_dash.dashboard.history import RunHistory
 from uuv_dash.dashboard.messages import Notice, Snapshot
 from uuv_dash.sim import Simulation
@@ -225,9 +224,10 @@ class SimRunner:
         sim = Simulation(cfg)
         ghost = Simulation(cfg, self._comparison) if self._comparison else None
         self._sim, self._ghost = sim, ghost
-        self._history = RunHistory(sim.controller, self._window, self._trail_len)
-        self._ghost_history = (RunHistory(ghost.controller, self._window, self._trail_len)
-                               if ghost else None)
+        n = len(cfg.units)  # the rows are sized for this vehicle's thrusters
+        self._history = RunHistory(sim.controller, self._window, self._trail_len, n_thrusters=n)
+        self._ghost_history = (RunHistory(ghost.controller, self._window, self._trail_len,
+                                          n_thrusters=n) if ghost else None)
         self._after_reset()
 
     def _after_reset(self) -> None:
@@ -300,10 +300,6 @@ class SimRunner:
             self._speed = cmd.speed
             self._reanchor()
         elif isinstance(cmd, msg.Load):
-            refusal = page_refusal(cmd.cfg)
-            if refusal:  # the run goes on with the config it has
-                self._notify("Config not loaded", refusal, "error")
-                return
             with self._lock:
                 self._pending = None  # edits made against the old config no longer apply
                 self._running = cmd.cfg

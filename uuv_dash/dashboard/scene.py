@@ -6,10 +6,12 @@ mirror), so a turn to starboard still looks like one and "deeper" is drawn lower
 body (forward, starboard, down) frame is the node ``/vehicle``; its children are in body
 coordinates.
 
-Drawn: the FALCON hull (1.0 x 0.6 x 0.5 m, translucent so the thrusters show) with a heading
-arrow; the five thrusters as arrows along their force, scaled by the demanded normalised thrust
-and coloured green -> amber -> red as |T| approaches and passes 1 (a dead thruster dark grey, a
-weakened one faded towards grey by the thrust it has lost); the full reference path
+Drawn: the vehicle's hull as a translucent box sized from its data (``vehicles.hull_box``:
+the thrusters' extent and the displaced volume), turned by heading, pitch and roll, with a
+heading arrow; each of its thrusters as an arrow from its position along its force, scaled by
+the demanded normalised thrust and coloured green -> amber -> red as |T| approaches and passes 1
+(a dead thruster dark grey, a weakened one faded towards grey by the thrust it has lost); a new
+vehicle (a preset or a config of another one) rebuilds the craft; the full reference path
 (grey), the travelled trail (blue), the MPC predicted path (orange, dashed, with sample dots),
 the current reference point (red); optionally a comparison ghost (purple) with its trail; the
 sea surface (z = 0) as a grid of lines; north, east and down arrows at the origin.
@@ -21,20 +23,18 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from uuv_dash.config import RunConfig, ThrusterConfig, path_meta
+from uuv_dash.config import RunConfig, path_meta
 from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.runner import Snapshot
 from uuv_dash.events import efficiency_at
-from uuv_dash.recording.scene import thruster_layout
+from uuv_dash.vehicles import Vehicle, hull_box
 
 Array = np.ndarray
-HULL = (1.0, 0.6, 0.5)
-"""FALCON length, width, height (m)."""
 NED_TO_DISPLAY = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 ARROW_PER_UNIT = 0.5
-"""Arrow length (m) of a thruster at |T| = 1."""
+"""Arrow length at |T| = 1, in hull lengths."""
 ARROW_MAX = 1.0
-"""Longest thruster arrow (m); larger demands are still shown red."""
+"""Longest thruster arrow, in hull lengths; larger demands are still shown red."""
 PREDICTION_POINTS = int(path_meta("mpc.np")["hi"]) + 1
 """Points of the longest prediction, Np + 1 at the schema's largest Np (a buffer of fixed size,
 so that the scene node is created once)."""
@@ -50,11 +50,16 @@ def to_display(p: Array) -> Array:
     return np.asarray(p, dtype=float) @ NED_TO_DISPLAY.T
 
 
-def body_wxyz(psi: float) -> Array:
-    """Quaternion (4,) of the body (forward, starboard, down) frame in display coordinates."""
+def body_wxyz(psi: float, phi: float = 0.0, theta: float = 0.0) -> Array:
+    """Quaternion (4,) of the body (forward, starboard, down) frame in display coordinates,
+    for heading ``psi``, roll ``phi`` and pitch ``theta`` (rad; zyx Euler, R = Rz Ry Rx)."""
     c, s = np.cos(psi), np.sin(psi)
-    r_ned = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return vtf.SO3.from_matrix(NED_TO_DISPLAY @ r_ned).wxyz
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    c, s = np.cos(theta), np.sin(theta)
+    ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    c, s = np.cos(phi), np.sin(phi)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    return vtf.SO3.from_matrix(NED_TO_DISPLAY @ rz @ ry @ rx).wxyz
 
 
 def thrust_colors(thrust: Array) -> Array:
@@ -68,7 +73,7 @@ def thrust_colors(thrust: Array) -> Array:
 
 
 def fault_colors(colors: Array, efficiency: Array) -> Array:
-    """Thruster colours (5, 3) uint8 with the faults shown: a dead thruster (efficiency 0)
+    """Thruster colours (N, 3) uint8 with the faults shown: a dead thruster (efficiency 0)
     dark grey whatever it is asked for, a weakened one faded towards that grey in proportion to
     the thrust it has lost, a healthy one unchanged."""
     e = np.clip(np.nan_to_num(np.asarray(efficiency, dtype=float), nan=1.0), 0.0, 1.0)[:, None]
@@ -76,28 +81,17 @@ def fault_colors(colors: Array, efficiency: Array) -> Array:
     return np.round(rgb).astype(np.uint8)
 
 
-def thruster_geometry(cfg: ThrusterConfig) -> tuple[Array, Array]:
-    """Body-frame positions (5, 3) and unit force directions (5, 3) of T1..T5 (allocation.py):
-    the ones a recording draws."""
-    return thruster_layout(cfg)
-
-
-def thruster_arrows(cfg: ThrusterConfig, thrust: Array) -> Array:
-    """Arrow segments (5, 2, 3) in body coordinates, along each thruster's force.
-
-    So that they are not hidden in the hull, the horizontal thrusters' arrows start on the top
-    face above their mounting points, and T5's on the face it pushes away from (bottom for a
-    downward force).
-    """
-    pos, direction = thruster_geometry(cfg)
+def thruster_arrows(vehicle: Vehicle, thrust: Array) -> Array:
+    """Arrow segments (N, 2, 3) in body coordinates: from each thruster's position along its
+    force (its direction, reversed for a negative thrust), |T| * ARROW_PER_UNIT hull lengths
+    long (at least 2 % of one, at most ARROW_MAX)."""
+    pos = np.array([u.position for u in vehicle.units], dtype=float)
+    direction = np.array([u.direction for u in vehicle.units], dtype=float)
+    scale = float(hull_box(vehicle)[1][0])
     t = np.nan_to_num(np.asarray(thrust, dtype=float), nan=0.0)
     sign = np.where(t < 0, -1.0, 1.0)
-    length = np.clip(np.abs(t) * ARROW_PER_UNIT, 0.02, ARROW_MAX) * sign
-    start = pos.copy()
-    half = HULL[2] / 2.0 + 0.02
-    start[:4, 2] = -half  # body z is down: the top face is at -height/2
-    start[4, 2] = half * sign[4]
-    return np.stack([start, start + direction * length[:, None]], axis=1)
+    length = np.clip(np.abs(t) * ARROW_PER_UNIT, 0.02, ARROW_MAX) * sign * scale
+    return np.stack([pos, pos + direction * length[:, None]], axis=1)
 
 
 def polyline_segments(points: Array, capacity: int, dashed: bool = False) -> Array:
@@ -256,26 +250,54 @@ class Trail:
 
 
 class _Craft:
-    """A hull with a heading arrow (and optionally thrusters) under one body-frame node."""
+    """A hull sized from the vehicle's data with a heading arrow (and optionally its thrusters)
+    under one body-frame node; :meth:`remove` takes it off the scene (a new vehicle)."""
 
     def __init__(self, scene: viser.SceneApi, name: str, color: tuple[int, int, int],
-                 opacity: float, cfg: ThrusterConfig | None) -> None:
+                 opacity: float, vehicle: Vehicle, thrusters: bool) -> None:
+        centre, size = hull_box(vehicle)
+        length = float(size[0])
+        self.vehicle, self.size = vehicle, size
         self.frame = scene.add_frame(name, show_axes=False)
-        scene.add_box(f"{name}/hull", color=color, dimensions=HULL, opacity=opacity,
-                      cast_shadow=False, receive_shadow=False)
-        scene.add_arrows(f"{name}/heading", np.array([[[0.5, 0.0, 0.0], [0.85, 0.0, 0.0]]]),
-                         (255, 210, 0), shaft_radius=0.02, head_radius=0.05, head_length=0.1)
+        self.parts = [
+            scene.add_box(f"{name}/hull", color=color, dimensions=tuple(size), opacity=opacity,
+                          position=tuple(centre), cast_shadow=False, receive_shadow=False),
+            scene.add_arrows(f"{name}/heading",
+                             np.array([[[0.5 * length, 0.0, centre[2]],
+                                        [0.85 * length, 0.0, centre[2]]]]),
+                             (255, 210, 0), shaft_radius=0.02 * length,
+                             head_radius=0.05 * length, head_length=0.1 * length)]
         self.thrusters = None
-        if cfg is not None:
+        if thrusters:
+            n = len(vehicle.units)
             self.thrusters = scene.add_arrows(
-                f"{name}/thrusters", thruster_arrows(cfg, np.zeros(5)), thrust_colors(np.zeros(5)),
-                shaft_radius=0.02, head_radius=0.05, head_length=0.08)
+                f"{name}/thrusters", thruster_arrows(vehicle, np.zeros(n)),
+                thrust_colors(np.zeros(n)), shaft_radius=0.02 * length,
+                head_radius=0.05 * length, head_length=0.08 * length)
+            self.parts.append(self.thrusters)
 
-    def place(self, eta: Array) -> None:
-        if not np.all(np.isfinite(eta)):
+    def place(self, eta: Array, attitude: Array) -> None:
+        """Pose ``eta`` (x, y, z, psi) with roll and pitch ``attitude`` (2,)."""
+        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(attitude))):
             return
         self.frame.position = to_display(eta[:3])
-        self.frame.wxyz = body_wxyz(float(eta[3]))
+        self.frame.wxyz = body_wxyz(float(eta[3]), float(attitude[0]), float(attitude[1]))
+
+    def remove(self) -> None:
+        for part in self.parts:
+            part.remove()
+        self.frame.remove()
+
+
+def _pose(run: RunView, cfg: RunConfig) -> tuple[Array, Array]:
+    """Where to draw ``run``'s vehicle: its pose (4,) and roll and pitch (2,), the initial
+    state's before the first step (6 values under the 6-DOF plant: x, y, z, phi, theta, psi)."""
+    if run.steps:
+        return run.eta_now, run.attitude_now
+    eta0 = np.asarray(cfg.initial_state.eta, dtype=float)
+    if len(eta0) == 6:
+        return eta0[[0, 1, 2, 5]], eta0[3:5]
+    return eta0, np.zeros(2)
 
 
 class SceneView:
@@ -304,13 +326,19 @@ class SceneView:
             point_size=0.035, point_shape="circle")
         self.target = scene.add_icosphere("/reference_point", radius=0.08, color=REF_RED,
                                           cast_shadow=False, receive_shadow=False)
-        self.vehicle = _Craft(scene, "/vehicle", (240, 200, 40), 0.35, cfg.thrusters)
-        self.ghost = _Craft(scene, "/ghost", GHOST_PURPLE, 0.3, None)
+        self.scene = scene
+        self._crafts(cfg)
         self.ghost_trail = Trail(scene, "/ghost_trail", GHOST_PURPLE, 2.0)
         self._set_ghost_visible(False)
         self._ref_source: Array | None = None
-        self._thrusters_cfg = cfg.thrusters
         self._tick = 0
+
+    def _crafts(self, cfg: RunConfig) -> None:
+        """The vehicle and its comparison ghost, drawn from ``cfg``'s vehicle data."""
+        vehicle = cfg.vehicle_data
+        self._vehicle_key = (cfg.vehicle, cfg.units)
+        self.vehicle = _Craft(self.scene, "/vehicle", (240, 200, 40), 0.35, vehicle, True)
+        self.ghost = _Craft(self.scene, "/ghost", GHOST_PURPLE, 0.3, vehicle, False)
 
     @staticmethod
     def _axes(scene: viser.SceneApi) -> None:
@@ -343,8 +371,13 @@ class SceneView:
             if snap.reference_path is not self._ref_source:
                 self._ref_source = snap.reference_path
                 self.reference.points = path_segments(to_display(snap.reference_path))
-            if snap.cfg.thrusters != self._thrusters_cfg:
-                self._thrusters_cfg = snap.cfg.thrusters
+            if (snap.cfg.vehicle, snap.cfg.units) != self._vehicle_key:  # another vehicle
+                self._vehicle_key = (snap.cfg.vehicle, snap.cfg.units)
+                visible = self.ghost.frame.visible
+                self.vehicle.remove()
+                self.ghost.remove()
+                self._crafts(snap.cfg)
+                self.ghost.frame.visible = visible
             self._update_craft(main, snap)
             if heavy:
                 self.trail.update(main.trail, main.steps + 1, snap.run_id)
@@ -352,11 +385,12 @@ class SceneView:
             self._update_ghost(snap, heavy)
 
     def _update_craft(self, main: RunView, snap: Snapshot) -> None:
-        eta = main.eta_now if main.steps else np.asarray(snap.cfg.initial_state.eta)
-        self.vehicle.place(eta)
+        self.vehicle.place(*_pose(main, snap.cfg))
         thrust = main.thrust_now
+        if len(thrust) != len(self.vehicle.vehicle.units):
+            return  # a snapshot of the vehicle before: the next one matches the craft
         assert self.vehicle.thrusters is not None
-        self.vehicle.thrusters.points = thruster_arrows(self._thrusters_cfg, thrust)
+        self.vehicle.thrusters.points = thruster_arrows(self.vehicle.vehicle, thrust)
         health = efficiency_at(snap.cfg.faults, snap.t)
         self.vehicle.thrusters.colors = fault_colors(thrust_colors(thrust), health)
         target = main.eta_d[-1, :3] if main.steps else snap.reference_path[0]
@@ -381,6 +415,6 @@ class SceneView:
         if ghost is None:
             self.ghost_trail.clear()
             return
-        self.ghost.place(ghost.eta_now if ghost.steps else np.asarray(snap.cfg.initial_state.eta))
+        self.ghost.place(*_pose(ghost, snap.cfg))
         if heavy:
             self.ghost_trail.update(ghost.trail, ghost.steps + 1, snap.run_id)

@@ -1,12 +1,16 @@
-"""The status panel's markdown: time, pacing, solver timing against the control period, limits."""
+"""The status panel's markdown: time, pacing, solver timing against the control period, limits,
+roll and pitch, and one row per thruster of the running vehicle."""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from uuv_dash.config import DOF_NAMES
 from uuv_dash.dashboard.history import RunView
 from uuv_dash.dashboard.runner import Snapshot
+from uuv_dash.events import efficiency_at
 
 
 def _ms(seconds: float) -> str:
@@ -32,8 +36,17 @@ def _binding(run: RunView) -> str:
     return "; ".join(parts) or "none"
 
 
-def _column(run: RunView, period: float) -> list[str]:
-    thr = f"{run.peak_thrust:.2f} (T{run.peak_thruster + 1})"
+def _attitude(run: RunView, six_dof: bool) -> str:
+    """Roll and pitch now and their largest magnitudes since the reset (deg)."""
+    if not six_dof:
+        return "– (4-DOF plant)"
+    now, peak = np.degrees(run.attitude_now), np.degrees(run.peak_attitude)
+    return f"{now[0]:+.1f} / {now[1]:+.1f} (max {peak[0]:.1f} / {peak[1]:.1f})"
+
+
+def _column(run: RunView, period: float, names: tuple[str, ...], six_dof: bool) -> list[str]:
+    name = names[run.peak_thruster] if run.peak_thruster < len(names) else "–"
+    thr = f"{run.peak_thrust:.2f} ({name})"
     if run.peak_thrust > 1.0:
         thr += " **saturated**"
     status = run.status or "–"
@@ -49,6 +62,7 @@ def _column(run: RunView, period: float) -> list[str]:
         str(run.violations) if run.violations == 0 else f"**{run.violations}**",
         _binding(run),
         thr,
+        _attitude(run, six_dof),
     ]
 
 
@@ -63,7 +77,7 @@ def _achieved(snap: Snapshot) -> str:
 
 ROWS = ("solve p50 / p95 / max (ms)", "step p50 / p95 (ms)", "p95 step vs period",
         "solver status", "limit violations", "limits holding the command (recent)",
-        "peak thrust")
+        "peak thrust", "roll / pitch now (deg)")
 
 
 def status_markdown(snap: Snapshot) -> str:
@@ -80,9 +94,39 @@ def status_markdown(snap: Snapshot) -> str:
     if snap.halted:
         head += f"  \n**Paused: {snap.halted}.** Press Reset."
     runs = [snap.main] + ([snap.ghost] if snap.ghost is not None else [])
-    cols = [_column(r, period) for r in runs]
+    names = tuple(u.name for u in snap.cfg.units)
+    six_dof = snap.cfg.plant.model == "6dof"
+    cols = [_column(r, period, names, six_dof) for r in runs]
     lines = ["| | " + " | ".join(r.controller for r in runs) + " |",
              "|---" * (len(runs) + 1) + "|"]
     for i, name in enumerate(ROWS):
         lines.append(f"| {name} | " + " | ".join(c[i] for c in cols) + " |")
-    return head + "\n\n" + "\n".join(lines)
+    return head + "\n\n" + "\n".join(lines) + "\n\n" + thruster_table(snap)
+
+
+def thruster_table(snap: Snapshot) -> str:
+    """One row per thruster of the running vehicle: its demanded normalised thrust now (the
+    comparison's beside it), its limits in N and its efficiency now (faults)."""
+    units = snap.cfg.units
+    health = efficiency_at(snap.cfg.faults, snap.t)
+    now = snap.main.thrust_now
+    ghost = snap.ghost.thrust_now if snap.ghost is not None else None
+    head = "| thruster | demand now |" + (" comparison |" if ghost is not None else "") + \
+        " limits (N) | efficiency |"
+    lines = [head, "|---" * (4 + (ghost is not None)) + "|"]
+    for i, u in enumerate(units):
+        if i >= len(now):  # the snapshot of the vehicle before: the next one matches
+            break
+        cells = [u.name, _thrust(now[i])]
+        if ghost is not None:
+            cells.append(_thrust(ghost[i]) if i < len(ghost) else "–")
+        e = float(health[i])
+        cells += [f"{u.f_min:g} .. {u.f_max:g}",
+                  "**dead**" if e == 0.0 else (f"**{e:.0%}**" if e < 1.0 else "100%")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _thrust(value: float) -> str:
+    text = f"{value:+.2f}"
+    return f"**{text}**" if abs(value) > 1.0 else text

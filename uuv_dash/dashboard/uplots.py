@@ -168,14 +168,16 @@ def _limits(lo: Callable[[RunConfig], float], hi: Callable[[RunConfig], float],
 # --- the plots ----------------------------------------------------------------------------------
 
 
-def thrust_charts(n_thrusters: int) -> tuple[Chart, ...]:
-    """Normalised thrust T1..Tn with the +-1 saturation lines."""
+def thrust_charts(n_thrusters: int, names: Sequence[str] = ()) -> tuple[Chart, ...]:
+    """Normalised thrust of each thruster (``names``, the vehicle's; T1..Tn where not given)
+    with the +-1 saturation lines."""
     lines: list[Line] = []
     shadows: list[Line] = []
     for i in range(n_thrusters):
         color = COLORS[i % len(COLORS)]
-        lines.append(Line(f"T{i + 1}", "main", _line(color), column("thrust", i)))
-        shadows += _shadows(f"T{i + 1}", _ghost_thrust(i), color)
+        name = names[i] if len(names) == n_thrusters else f"T{i + 1}"
+        lines.append(Line(name, "main", _line(color), column("thrust", i)))
+        shadows += _shadows(name, _ghost_thrust(i), color)
     sat = _line(LIMIT_COLOR, 1.0, LIMIT_DASH)
     lines += [Line("saturation (+-1)", "const", sat, value=lambda c: 1.0),
               Line("-1 saturation", "const", sat, value=lambda c: -1.0)]
@@ -259,9 +261,9 @@ def force_charts() -> tuple[Chart, ...]:
                        height=100)
 
 
-def live_charts(n_thrusters: int) -> tuple[Chart, ...]:
+def live_charts(n_thrusters: int, names: Sequence[str] = ()) -> tuple[Chart, ...]:
     """Every live chart in display order: thrust and speed jump first (in view at 1500 x 950)."""
-    return (*thrust_charts(n_thrusters), *jump_charts(), *velocity_charts(), *error_charts(),
+    return (*thrust_charts(n_thrusters, names), *jump_charts(), *velocity_charts(), *error_charts(),
             *force_charts())
 
 
@@ -272,7 +274,10 @@ def _at(run: RunView | None, get: Get, t: Array) -> Array:
     """``get(run)`` sampled at times ``t`` (NaN outside the run, or without one)."""
     if run is None or len(run.t) == 0 or len(t) == 0:
         return np.full(len(t), np.nan)
-    y = np.asarray(get(run), dtype=float)
+    try:
+        y = np.asarray(get(run), dtype=float)
+    except IndexError:  # a run of the vehicle before (fewer thrusters): nothing to draw
+        return np.full(len(t), np.nan)
     if len(run.t) == len(t) and np.array_equal(run.t, t):  # lock-step: the same samples
         return y
     return np.interp(t, run.t, y, left=np.nan, right=np.nan)
@@ -314,6 +319,11 @@ def n_thrusters(snap: Snapshot) -> int:
     return int(thrust.shape[1]) if thrust.ndim == 2 else len(np.atleast_1d(snap.main.thrust_now))
 
 
+def thruster_names(snap: Snapshot) -> tuple[str, ...]:
+    """The running vehicle's thruster names (its config's units)."""
+    return tuple(u.name for u in snap.cfg.units)
+
+
 # --- on the page ------------------------------------------------------------------------------
 
 
@@ -324,8 +334,8 @@ class LiveCharts:
 
     def __init__(self, gui: Any, container: Any, snap: Snapshot) -> None:
         self.gui, self.container = gui, container
-        self._n = n_thrusters(snap)
-        self.charts = list(live_charts(self._n))
+        self._n, self._names = n_thrusters(snap), thruster_names(snap)
+        self.charts = list(live_charts(self._n, self._names))
         # Built inside the caller's ``with container`` block (a context is entered once).
         self.css = gui.add_html(LEGEND_CSS)
         self.handles = [self._add(chart, snap) for chart in self.charts]
@@ -345,17 +355,19 @@ class LiveCharts:
         if key == self._drawn:
             return False
         self._drawn = key
-        n = n_thrusters(snap)
-        if n != self._n:
-            self._rebuild_thrust(n, snap)
+        n, names = n_thrusters(snap), thruster_names(snap)
+        if (n, names) != (self._n, self._names):
+            self._rebuild_thrust(n, names, snap)
         for chart, handle in zip(self.charts, self.handles, strict=True):
             handle.data = chart_data(chart, snap, preview, baseline)
         return True
 
-    def _rebuild_thrust(self, n: int, snap: Snapshot) -> None:
-        self._n = n
-        old = self.handles[0]
-        self.charts[0] = thrust_charts(n)[0]
-        with self.container:
-            self.handles[0] = self._add(self.charts[0], snap, order=old.order)
-        old.remove()
+    def _rebuild_thrust(self, n: int, names: tuple[str, ...], snap: Snapshot) -> None:
+        """Another vehicle: the thrust chart's series replaced in place, with its data in the
+        same update (the caller's refresh). Not removed and added again: updates of the old
+        chart still on their way would then reach the page after it is gone (an error)."""
+        self._n, self._names = n, names
+        chart = self.charts[0] = thrust_charts(n, names)[0]
+        handle = self.handles[0]
+        handle.series = chart.series()
+        handle.bands = chart.uplot_bands()
