@@ -147,9 +147,20 @@ def test_the_users_camera_is_kept_across_edits_and_replays(page: Any, dash: Any)
     page.mouse.down()
     page.mouse.move(cx + 120, cy + 40, steps=8)
     page.mouse.up()
-    moved = poll("the page to report the user's orbit",
-                 lambda: (p := np.asarray(client_camera(dash).position).copy()) is not None
-                 and np.linalg.norm(p - before) > 0.5 and (p,))[0]
+    poll("the page to report the user's orbit",
+         lambda: np.linalg.norm(np.asarray(client_camera(dash).position) - before) > 0.5)
+    # The orbit eases out after the mouse is released: the page reports positions for a while.
+    # Taken once the reports have stopped changing for half a second.
+    last = {"p": np.asarray(client_camera(dash).position).copy(), "at": time.monotonic()}
+
+    def at_rest() -> bool:
+        p = np.asarray(client_camera(dash).position).copy()
+        if not np.allclose(p, last["p"], atol=1e-6):
+            last.update(p=p, at=time.monotonic())
+        return time.monotonic() - last["at"] >= 0.5
+
+    poll("the user's orbit to come to rest", at_rest)
+    moved = last["p"]
     dash.runner.propose({"mpc.q[0]": 31.0})  # a hot edit
     poll("the edit applied", lambda: dash.runner.snapshot().cfg.mpc.q[0] == 31.0)
     run_id = dash.runner.snapshot().run_id
