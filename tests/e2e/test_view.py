@@ -136,10 +136,29 @@ def test_a_preset_switch_frames_the_whole_path(page: Any, dash: Any, preset: str
     poll(f"the camera to frame the {preset} path", lambda: framed(dash, path))
 
 
+def camera_at_rest(dash: Any, what: str) -> np.ndarray:
+    """The page's camera position once its reports have stopped changing for a second.
+
+    The camera eases into a pose it is given (the server's framing) and out of an orbit after
+    the mouse is released, one step a frame, and the page reports every step. A drag that
+    starts while the framing is still easing in is undone when the drag ends: the camera goes
+    on to the framed pose (a starved page, whose frames come slowly, showed it)."""
+    last = {"p": np.asarray(client_camera(dash).position).copy(), "at": time.monotonic()}
+
+    def at_rest() -> bool:
+        p = np.asarray(client_camera(dash).position).copy()
+        if not np.allclose(p, last["p"], atol=1e-6):
+            last.update(p=p, at=time.monotonic())
+        return time.monotonic() - last["at"] >= 1.0
+
+    poll(what, at_rest)
+    return last["p"]
+
+
 def test_the_users_camera_is_kept_across_edits_and_replays(page: Any, dash: Any) -> None:
     path = to_display(dash.runner.snapshot().reference_path)
     poll("the first framing", lambda: framed(dash, path))
-    before = np.asarray(client_camera(dash).position).copy()
+    before = camera_at_rest(dash, "the framing to come to rest")
     canvas = page.locator("canvas").first
     box = canvas.bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
@@ -149,18 +168,8 @@ def test_the_users_camera_is_kept_across_edits_and_replays(page: Any, dash: Any)
     page.mouse.up()
     poll("the page to report the user's orbit",
          lambda: np.linalg.norm(np.asarray(client_camera(dash).position) - before) > 0.5)
-    # The orbit eases out after the mouse is released: the page reports positions for a while.
-    # Taken once the reports have stopped changing for half a second.
-    last = {"p": np.asarray(client_camera(dash).position).copy(), "at": time.monotonic()}
-
-    def at_rest() -> bool:
-        p = np.asarray(client_camera(dash).position).copy()
-        if not np.allclose(p, last["p"], atol=1e-6):
-            last.update(p=p, at=time.monotonic())
-        return time.monotonic() - last["at"] >= 0.5
-
-    poll("the user's orbit to come to rest", at_rest)
-    moved = last["p"]
+    moved = camera_at_rest(dash, "the user's orbit to come to rest")
+    assert np.linalg.norm(moved - before) > 0.5  # the orbit stayed
     dash.runner.propose({"mpc.q[0]": 31.0})  # a hot edit
     poll("the edit applied", lambda: dash.runner.snapshot().cfg.mpc.q[0] == 31.0)
     run_id = dash.runner.snapshot().run_id
