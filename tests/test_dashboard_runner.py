@@ -117,6 +117,22 @@ def test_pacing_follows_the_speed(cfg: RunConfig) -> None:
     assert paced.rtf <= 2.0 + (2.0 * 0.25 + 0.1) / 2.0, paced.rtf
 
 
+def test_the_pace_clock_starts_with_the_thread(cfg: RunConfig) -> None:
+    # A runner built a moment before start() (the dashboard builds it, then serves the page)
+    # must not step through that moment at once: 0.2 s of waiting would otherwise be 0.4 s of
+    # sim time at x2 (under the 0.25 s of debt the runner keeps), run in a burst.
+    runner = SimRunner(with_values(cfg, {"sim.duration": 600.0}), speed=2.0)
+    time.sleep(0.2)  # the gap between construction and start() this test is about
+    start = time.monotonic()
+    runner.start()
+    try:
+        snap = wait_for(runner, lambda s: s.t >= 1.0)
+        wall = time.monotonic() - start
+    finally:
+        runner.stop(timeout=PATIENCE)
+    assert snap.t <= 2.0 * wall + 0.1, (snap.t, wall)
+
+
 def test_reset_restores_the_initial_state(paused: SimRunner, cfg: RunConfig) -> None:
     paused.step(20)
     wait_for(paused, lambda s: s.main.steps == 20)

@@ -450,6 +450,10 @@ class SimRunner:
     def _loop(self) -> None:
         if self._compiling:
             self._compile()
+        else:
+            # The clock starts with the thread: time spent between construction and start()
+            # is not a debt to step through at once (a run would briefly go faster than asked).
+            self._reanchor()
         while not self._stop.is_set():
             self._wake.clear()
             changed = self._drain()
