@@ -50,17 +50,25 @@ pytestmark = [
 ]
 
 
-@pytest.fixture
-def dash() -> Iterator[Any]:
+def start_dashboard(cfg: config.RunConfig | None = None, **options: Any) -> Any:
+    """A started dashboard on ``cfg`` (default: the spiral preset run for 600 s, long enough
+    not to reach the end and pause while a slow software-rendered page works), on the shipped
+    presets and a free local port. Its scene at 10 Hz: headless Chromium renders WebGL in
+    software, and 30 frames/s of it starve the page (every Playwright action then waits);
+    what the tests check does not depend on it."""
     from uuv_dash.dashboard.server import Dashboard
 
-    # Long enough not to reach the end (and pause) while a slow software-rendered page works.
-    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
-    # A 10 Hz scene: headless Chromium renders WebGL in software, and 30 frames/s of it starve
-    # the page (every Playwright action then waits); what is tested does not depend on it.
+    if cfg is None:
+        cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
     d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
-                  scene_hz=10.0)
+                  scene_hz=10.0, **options)
     d.start()
+    return d
+
+
+@pytest.fixture
+def dash() -> Iterator[Any]:
+    d = start_dashboard()
     yield d
     d.stop()
 
@@ -75,11 +83,16 @@ def open_page(contexts: Any, dash: Any, **options: Any) -> Any:
     return pg
 
 
-@pytest.fixture
-def page(contexts: Any, dash: Any) -> Any:
-    pg = open_page(contexts, dash, accept_downloads=True)
+def registered_page(contexts: Any, dash: Any, **options: Any) -> Any:
+    """:func:`open_page`, returned once ``dash`` holds it as its one client."""
+    pg = open_page(contexts, dash, **options)
     poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
     return pg
+
+
+@pytest.fixture
+def page(contexts: Any, dash: Any) -> Any:
+    return registered_page(contexts, dash, accept_downloads=True)
 
 
 def control_id(page: Any, label: str) -> str:

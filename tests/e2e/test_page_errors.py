@@ -16,7 +16,7 @@ import pytest
 import viser
 from pagewatch import CHROMIUM, PageErrors
 from support import PATIENCE, extra, poll
-from test_browser import LOAD_MS, PRESETS, choose, open_page
+from test_browser import LOAD_MS, PRESETS, choose, open_page, start_dashboard
 from test_tuning import fill_number, open_folder, plotly_plot
 
 from uuv_dash.presets import load_preset, preset_names
@@ -44,12 +44,8 @@ STATUS_TAB, LIVE_TAB = "Status and preview", "Live plots"
 
 @pytest.fixture
 def dash() -> Iterator[Any]:
-    from uuv_dash.dashboard.server import Dashboard
-
     # The paper's 30 s spiral: what the tuning job's trials simulate in full.
-    d = Dashboard(load_preset("spiral", PRESETS), preset="spiral", presets_dir=PRESETS,
-                  host="127.0.0.1", port=0, scene_hz=10.0)
-    d.start()
+    d = start_dashboard(load_preset("spiral", PRESETS))
     yield d
     d.stop()
 

@@ -13,7 +13,15 @@ from typing import Any
 import numpy as np
 import pytest
 from support import extra, poll
-from test_browser import LOAD_MS, PATIENCE, PRESETS, VIEWPORT, choose_file, control_id
+from test_browser import (
+    LOAD_MS,
+    PATIENCE,
+    PRESETS,
+    VIEWPORT,
+    choose_file,
+    control_id,
+    start_dashboard,
+)
 
 from uuv_dash import config
 from uuv_dash.metrics import json_safe, metrics
@@ -82,13 +90,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _start(replay: Path | None) -> Any:
-    from uuv_dash.dashboard.server import Dashboard
-
-    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
-    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
-                  scene_hz=10.0, replay=str(replay) if replay else None)
-    d.start()
-    return d
+    return start_dashboard(replay=str(replay) if replay else None)
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 from pagewatch import CHROMIUM
 from support import PATIENCE, extra, poll
-from test_browser import PRESETS, control_id, open_page
+from test_browser import PRESETS, control_id, registered_page, start_dashboard
 from test_view import chart_lines
 
 from uuv_dash import config
@@ -48,21 +48,15 @@ PLOT_JS = """(title) => {
 
 @pytest.fixture
 def dash() -> Iterator[Any]:
-    from uuv_dash.dashboard.server import Dashboard
-
-    cfg = load_preset("spiral", PRESETS)  # the paper's 30 s run: what the preview covers
-    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
-                  scene_hz=10.0)
-    d.start()
+    # The paper's 30 s run: what the preview covers.
+    d = start_dashboard(load_preset("spiral", PRESETS))
     yield d
     d.stop()
 
 
 @pytest.fixture
 def page(contexts: Any, dash: Any) -> Any:
-    pg = open_page(contexts, dash, accept_downloads=True)
-    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
-    return pg
+    return registered_page(contexts, dash, accept_downloads=True)
 
 
 def plot(page: Any, title: str, dash: Any) -> dict[str, dict[str, Any]] | None:

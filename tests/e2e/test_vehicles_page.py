@@ -13,12 +13,9 @@ import numpy as np
 import pytest
 from pagewatch import CHROMIUM
 from support import extra, poll
-from test_browser import PRESETS, choose, open_page
+from test_browser import choose, registered_page, start_dashboard
 from test_tuning import show_tab
 from test_view import WIDE, chart_lines, open_folders
-
-from uuv_dash import config
-from uuv_dash.presets import load_preset
 
 extra("playwright.sync_api")
 pytestmark = [
@@ -31,21 +28,14 @@ THRUST = "Normalised thrust (|T| > 1: saturation)"
 
 @pytest.fixture
 def dash() -> Iterator[Any]:
-    from uuv_dash.dashboard.server import Dashboard
-
-    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
-    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
-                  scene_hz=10.0)  # as test_browser.py: software WebGL
-    d.start()
+    d = start_dashboard()
     yield d
     d.stop()
 
 
 @pytest.fixture
 def page(contexts: Any, dash: Any) -> Any:
-    pg = open_page(contexts, dash, viewport=WIDE)
-    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
-    return pg
+    return registered_page(contexts, dash, viewport=WIDE)
 
 
 def drawn_thrust(page: Any, dash: Any, names: tuple[str, ...]) -> bool:

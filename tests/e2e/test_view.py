@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from pagewatch import CHROMIUM
 from support import extra, holds, poll
-from test_browser import PRESETS, choose, choose_file, open_page
+from test_browser import PRESETS, choose, choose_file, registered_page, start_dashboard
 
 from uuv_dash import config
 from uuv_dash.config import get_path
@@ -79,12 +79,7 @@ def chart_lines(page: Any, dash: Any, title: str) -> dict[str, dict[str, Any]] |
 
 @pytest.fixture
 def dash() -> Iterator[Any]:
-    from uuv_dash.dashboard.server import Dashboard
-
-    cfg = config.with_values(load_preset("spiral", PRESETS), {"sim.duration": 600.0})
-    d = Dashboard(cfg, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
-                  scene_hz=10.0)
-    d.start()
+    d = start_dashboard()
     yield d
     d.stop()
 
@@ -92,9 +87,7 @@ def dash() -> Iterator[Any]:
 @pytest.fixture
 def page(contexts: Any, dash: Any) -> Any:
     # Watched for page errors from before its first navigation (tests/e2e/conftest.py).
-    pg = open_page(contexts, dash, viewport=WIDE, accept_downloads=True)
-    poll("the browser to register", lambda: len(dash.server.get_clients()) == 1)
-    return pg
+    return registered_page(contexts, dash, viewport=WIDE, accept_downloads=True)
 
 
 def client_camera(dash: Any) -> Any:
