@@ -76,6 +76,17 @@ def holds(what: str, pred: Callable[[], Any], seconds: float, every: float = 0.0
         time.sleep(every)
 
 
+def type_into(box: Any, text: str) -> None:
+    """Type ``text`` into a page's input as a user does: click it, select all, press the keys.
+
+    Not Playwright's ``fill()``: that puts the text in with one synthetic input event, which
+    the page's number box drops when the server changed its value while the box kept the focus
+    from an earlier edit (docs/reliability.md, F20). The caller presses Enter if it wants to."""
+    box.click()
+    box.page.keyboard.press("Control+A")
+    box.page.keyboard.type(text)
+
+
 def run_cli(argv: list[str]) -> tuple[int, str, str]:
     """``python -m uuv_dash ARGV`` in-process: (exit code, stdout, stderr)."""
     out, err = io.StringIO(), io.StringIO()

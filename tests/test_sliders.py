@@ -101,3 +101,66 @@ def test_a_log_slider_is_left_where_the_user_put_it_when_its_value_comes_back(
     assert b.handle.value == position  # the applied value is the one it proposed: not moved
     b.show(config.with_values(dash.runner.latest_config(), {"mpc.r[2]": 10.0}))
     assert b.handle.value == 1.0  # another value (an import, a typed one) moves it
+
+
+class Client:
+    """A page that records the notifications it is sent."""
+
+    def __init__(self) -> None:
+        self.notices: list[tuple[str, str]] = []
+
+    def add_notification(self, title: str, body: str, **_: Any) -> None:
+        self.notices.append((title, body))
+
+
+def box_of(dash: Any, path: str) -> Any:
+    return next(b for b in dash.panels.bindings if b.paths == (path,) and not b.throttled)
+
+
+def type_steps(dash: Any, b: Any, client: Client, steps: list[tuple[float, float]],
+               start: float, until: float) -> None:
+    """The page's box sends each (time, value) as it is typed; the render loop ticks at 30 Hz
+    from ``start`` until ``until``."""
+    panels, runner = dash.panels, dash.runner
+    clock = start
+    for at, value in [*steps, (until, None)]:
+        while clock < at:
+            panels.tick(runner.snapshot(), clock)
+            clock += 1 / 30
+        if value is not None:
+            b.handle.value = value
+            panels._record(b, client)  # type: ignore[arg-type]
+            panels._edits[b.key].stamp = at  # on this test's clock, not the monotonic one
+
+
+def test_a_value_typed_through_an_illegal_one_is_not_reverted_under_the_keys(
+        dash: Any) -> None:
+    # "-0.05" typed at a slow pace: the box sends 0 ("-0", which the limit refuses: it must
+    # be negative) and is quiet long enough for it to be committed, then -0.05.
+    panels, runner = dash.panels, dash.runner
+    b, client = box_of(dash, "limits.dnu_min[0]"), Client()
+    t0 = 5000.0
+    proposals = panels.proposals
+    type_steps(dash, b, client, [(t0, 0.0), (t0 + 0.5, -0.05)], start=t0, until=t0 + 0.5)
+    assert panels.proposals == proposals + 1  # the 0 was committed (and refused) ...
+    assert b.handle.value == -0.05  # ... and its revert did not land between the keys
+    type_steps(dash, b, client, [], start=t0 + 0.5, until=t0 + 0.5 + 3 * panels.revert_s)
+    assert panels.proposals == proposals + 2
+    assert runner.latest_config().limits.dnu_min[0] == -0.05
+    assert b.handle.value == -0.05
+    assert client.notices == []  # nothing to tell: the value typed is running
+
+
+def test_a_rejected_value_left_in_the_box_is_reverted_and_told(dash: Any) -> None:
+    panels, runner = dash.panels, dash.runner
+    b, client = box_of(dash, "limits.dnu_max[1]"), Client()
+    running = runner.latest_config().limits.dnu_max[1]
+    t0 = 6000.0
+    mid = t0 + panels.settle_s + 0.05
+    type_steps(dash, b, client, [(t0, -1.0)], start=t0, until=mid)
+    assert panels._rejected  # committed and refused ...
+    assert b.handle.value == -1.0 and client.notices == []  # ... the user may be typing on
+    type_steps(dash, b, client, [], start=mid, until=mid + panels.revert_s + 0.05)
+    assert b.handle.value == running
+    assert client.notices == [("Change rejected", "limits.dnu_max[1]: must be > 0, got -1")]
+    assert runner.latest_config().limits.dnu_max[1] == running

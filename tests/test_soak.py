@@ -43,7 +43,7 @@ from typing import Any
 
 import pytest
 from pagewatch import CHROMIUM, PageErrors, launch
-from support import PATIENCE, extra, poll
+from support import PATIENCE, extra, poll, type_into
 
 from uuv_dash.config import get_path
 
@@ -201,12 +201,7 @@ class Tuner:
         value = current
         while abs(value - current) <= 1e-6 * current:
             value = float(f"{10 ** self.rng.uniform(-1, 3):.4g}")
-        # Typed as a user types (click, select all, keys). Playwright's fill() sets the text
-        # in one synthetic input event, which the page's number box drops when the server
-        # changed its value while it kept the focus from an earlier edit; keys are taken.
-        box.click()
-        self.page.keyboard.press("Control+A")
-        self.page.keyboard.type(f"{value:g}")
+        type_into(box, f"{value:g}")
         box.press("Enter")
         poll(f"{self.name}: {label} = {value:g} running ({path})",
              lambda: abs(get_path(runner.snapshot().cfg, path) - value) <= 1e-9 * value)

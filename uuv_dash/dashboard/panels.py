@@ -12,7 +12,11 @@ Who does what (see ``runner.py`` for the simulation side):
   keystroke: its value is committed once it has been quiet for ``settle_s``. A rejected edit
   (e.g. Nc > Np) raises a notification with the ConfigError text to the client who made it,
   and the widget is set back to the running value here, in the render thread (the
-  simulation thread never writes widgets).
+  simulation thread never writes widgets) -- once the widget has been quiet for ``revert_s``
+  after the rejection. A value typed in steps passes through values that are not legal
+  ("-0" on the way to "-0.05" for a limit that must be negative); reverting one of those at
+  once would rewrite the box under the user's next keystrokes. A newer value of the widget
+  drops the pending revert (and its notice) and is committed on its own.
 * When the config changes for any other reason (another browser, a preset, an upload), ``tick``
   shows the new values in every widget that has no edit in flight.
 
@@ -71,11 +75,13 @@ class Panels:
     """Builds the control panel on ``server.gui`` (shared by every browser) and runs its edits."""
 
     def __init__(self, server: viser.ViserServer, runner: SimRunner, presets_dir: Path,
-                 settle_s: float = 0.2, throttle_s: float = 0.25) -> None:
+                 settle_s: float = 0.2, throttle_s: float = 0.25,
+                 revert_s: float = 1.0) -> None:
         self.server, self.runner = server, runner
         self.presets_dir = presets_dir
         self.settle_s = settle_s
         self.throttle_s = throttle_s
+        self.revert_s = revert_s
         self._committed: dict[str, float] = {}
         """Field key -> when a slider's value was last proposed (render-loop clock)."""
         self.proposals = 0
@@ -86,6 +92,9 @@ class Panels:
         self.bindings: list[Binding] = []
         self._edits: dict[str, _Edit] = {}
         self._reverts: set[str] = set()
+        self._rejected: dict[str, tuple[_Edit, ConfigError, float]] = {}
+        """Field key -> a rejected edit, its error and when, until its revert is due (render
+        thread only)."""
         self._lock = threading.Lock()
         self._shown_cfg: RunConfig | None = None
         self._shown_state: tuple[Any, ...] = ()
@@ -237,6 +246,7 @@ class Panels:
             self.bindings = [b for b in self.bindings if id(b) not in gone]
             for b in self._fault_bindings:
                 self._edits.pop(b.key, None)
+                self._rejected.pop(b.key, None)
         for b in self._fault_bindings:
             b.handle.remove()
         self.fail_choice.remove()
@@ -369,7 +379,15 @@ class Panels:
             in_flight = set(self._edits)
             reverts, self._reverts = self._reverts, set()
         for edit in sorted(settled, key=lambda e: e.stamp):
-            self._commit(edit, reverts, now)
+            self._commit(edit, now)
+        for key, (edit, err, stamp) in list(self._rejected.items()):
+            if key in in_flight:  # typed on: the newer value stands or falls on its own
+                del self._rejected[key]
+            elif now - stamp >= self.revert_s:
+                del self._rejected[key]
+                notify(edit.client, "Change rejected", str(err), "error")
+                reverts.add(key)
+        in_flight |= set(self._rejected)  # not overwritten while its revert waits
         cfg = self.runner.latest_config()
         if tuple(u.name for u in cfg.units) != self.thruster_names:
             self._rebuild_faults(cfg)  # another vehicle: its own thrusters' controls
@@ -396,15 +414,15 @@ class Panels:
             return now - edit.stamp >= self.settle_s
         return now - self._committed.get(edit.binding.key, -math.inf) >= self.throttle_s
 
-    def _commit(self, edit: _Edit, reverts: set[str], now: float) -> None:
+    def _commit(self, edit: _Edit, now: float) -> None:
+        self._rejected.pop(edit.binding.key, None)  # a newer value: its own verdict
         if edit.binding.throttled:
             self._committed[edit.binding.key] = now
         self.proposals += 1
         try:
             self.runner.propose(edit.binding.proposal(edit.binding.handle.value))
         except ConfigError as err:
-            notify(edit.client, "Change rejected", str(err), "error")
-            reverts.add(edit.binding.key)
+            self._rejected[edit.binding.key] = (edit, err, now)
 
     def _show_run_state(self, snap: Snapshot) -> None:
         """Dropdowns that mirror runner state (speed, comparison, preset)."""
