@@ -48,6 +48,17 @@ def contexts(browser: Any, page_errors: PageErrors) -> Iterator[Callable[..., An
         context.close()
 
 
+@pytest.fixture
+def dash() -> Iterator[Any]:
+    """The browser tests' dashboard (``test_browser.start_dashboard``'s default); a module
+    that needs another run defines its own."""
+    from test_browser import start_dashboard
+
+    d = start_dashboard()
+    yield d
+    d.stop()
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_call(item: pytest.Item) -> Any:
     try:

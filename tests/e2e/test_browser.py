@@ -15,7 +15,6 @@ import os
 import re
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -64,13 +63,6 @@ def start_dashboard(cfg: config.RunConfig | None = None, **options: Any) -> Any:
                   scene_hz=10.0, **options)
     d.start()
     return d
-
-
-@pytest.fixture
-def dash() -> Iterator[Any]:
-    d = start_dashboard()
-    yield d
-    d.stop()
 
 
 def open_page(contexts: Any, dash: Any, **options: Any) -> Any:

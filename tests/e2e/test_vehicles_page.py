@@ -6,14 +6,13 @@ to the FALCON. Conditions are polled, never slept on; any page error fails the t
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
 from pagewatch import CHROMIUM
 from support import extra, poll
-from test_browser import choose, registered_page, start_dashboard
+from test_browser import choose, registered_page
 from test_tuning import show_tab
 from test_view import WIDE, chart_lines, open_folders
 
@@ -24,13 +23,6 @@ pytestmark = [
     pytest.mark.skipif(not CHROMIUM.exists(), reason=f"no Chromium at {CHROMIUM}"),
 ]
 THRUST = "Normalised thrust (|T| > 1: saturation)"
-
-
-@pytest.fixture
-def dash() -> Iterator[Any]:
-    d = start_dashboard()
-    yield d
-    d.stop()
 
 
 @pytest.fixture

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ import numpy as np
 import pytest
 from pagewatch import CHROMIUM
 from support import extra, holds, poll
-from test_browser import PRESETS, choose, choose_file, registered_page, start_dashboard
+from test_browser import PRESETS, choose, choose_file, registered_page
 
 from uuv_dash import config
 from uuv_dash.config import get_path
@@ -75,13 +74,6 @@ def chart_lines(page: Any, dash: Any, title: str) -> dict[str, dict[str, Any]] |
     if got is None or len(got) != len(spec.lines):
         return None
     return {line.label: data for line, data in zip(spec.lines, got, strict=True)}
-
-
-@pytest.fixture
-def dash() -> Iterator[Any]:
-    d = start_dashboard()
-    yield d
-    d.stop()
 
 
 @pytest.fixture
