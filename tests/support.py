@@ -76,15 +76,20 @@ def holds(what: str, pred: Callable[[], Any], seconds: float, every: float = 0.0
         time.sleep(every)
 
 
-def type_into(box: Any, text: str) -> None:
-    """Type ``text`` into a page's input as a user does: click it, select all, press the keys.
+def type_into(box: Any, text: str, paste: bool = False) -> None:
+    """Type ``text`` into a page's input as a user does: click it, select all, press the keys
+    (``paste``: put the text in at once, as a paste does, so that no prefix of it is ever the
+    box's value -- "4" on the way to "40" is a legal Nc of its own).
 
     Not Playwright's ``fill()``: that puts the text in with one synthetic input event, which
     the page's number box drops when the server changed its value while the box kept the focus
     from an earlier edit (docs/reliability.md, F20). The caller presses Enter if it wants to."""
     box.click()
     box.page.keyboard.press("Control+A")
-    box.page.keyboard.type(text)
+    if paste:
+        box.page.keyboard.insert_text(text)
+    else:
+        box.page.keyboard.type(text)
 
 
 def run_cli(argv: list[str]) -> tuple[int, str, str]:

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 from pagewatch import CHROMIUM
-from support import PATIENCE, extra, holds, poll
+from support import PATIENCE, extra, holds, poll, type_into
 
 from uuv_dash import config
 from uuv_dash.presets import load_preset
@@ -128,8 +128,12 @@ def test_np_slider_changes_the_running_controller(page: Any, dash: Any) -> None:
 def test_nc_above_np_is_rejected_and_reverted(page: Any, dash: Any) -> None:
     box = page.locator(f'[id="{control_id(page, "Nc")}"]').locator("xpath=..") \
         .locator("input").last
-    box.fill("40")
+    proposals = dash.panels.proposals
+    type_into(box, "40", paste=True)
     box.press("Enter")
+    # Two steps, so that a failure says which one did not happen: the edit reaching the
+    # server, or its refusal reaching the page.
+    poll("the server to receive the typed Nc", lambda: dash.panels.proposals > proposals)
     expect(page.get_by_text("Change rejected").first).to_be_visible()
     expect(page.get_by_text(re.compile(r"mpc\.nc: must be <= np")).first).to_be_visible()
     poll("the Nc box to show the running value", lambda: box.input_value() == "5")

@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 from pagewatch import CHROMIUM
-from support import PATIENCE, extra, poll
+from support import PATIENCE, extra, poll, type_into
 from test_browser import PRESETS, control_id, registered_page, start_dashboard
 from test_view import chart_lines
 
@@ -84,7 +84,7 @@ def show_tab(page: Any, name: str) -> None:
 
 def fill_number(page: Any, label: str, value: float) -> None:
     box = page.locator(f'[id="{control_id(page, label)}"]')
-    box.fill(f"{value:g}")
+    type_into(box, f"{value:g}", paste=True)
     box.press("Enter")
 
 
