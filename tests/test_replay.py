@@ -58,7 +58,18 @@ def test_the_replay_at_t_is_what_the_live_run_showed_at_t(
     assert data.view(0.05).steps == 0
     snap = data.snapshot(float(records[k].t), seq=-5, playing=True, speed=2.0)
     assert snap.ghost is None and snap.cfg == cfg and snap.t == records[k].t
-    np.testing.assert_array_equal(snap.main.eta, replay.eta)
+    # The replay's own plots show the whole window around t (all 30 periods here) with the
+    # cursor at t; cut at the cursor, it is the run as it stood.
+    around = snap.main
+    assert around.now == k and len(around.t) == 30
+    np.testing.assert_array_equal(around.t, data.t)
+    np.testing.assert_array_equal(around.eta_now, records[k].eta)
+    np.testing.assert_array_equal(around.thrust_now, records[k].thrust)
+    assert replay.now is None  # the comparison ghost's view ends at t
+    past = around.past()
+    assert past.now is None
+    for name in ("t", "eta", "nu_cmd", "thrust", "error", "trail", "tau"):
+        np.testing.assert_array_equal(getattr(past, name), getattr(replay, name), err_msg=name)
     np.testing.assert_array_equal(snap.reference_path, [r.eta_d[:3] for r in records])
 
 
@@ -143,3 +154,18 @@ def test_a_recording_as_the_comparison_is_its_run_at_the_live_time(
     data = ReplayData(path)
     ghost = dataclasses.replace(data.view(1.0), controller="recording")
     np.testing.assert_array_equal(ghost.eta_now, records[9].eta)
+
+
+@pytest.mark.parametrize(("k", "lo"), [(0, 0), (3, 0), (14, 9), (27, 20), (29, 20)])
+def test_the_replay_window_is_centred_on_its_time_within_the_recording(
+        recorded: tuple[config.RunConfig, list, Path], monkeypatch: pytest.MonkeyPatch,
+        k: int, lo: int) -> None:
+    """A window of 10 periods on a recording of 30: t in its middle, held inside the file."""
+    from uuv_dash.dashboard import replay
+
+    monkeypatch.setattr(replay, "WINDOW", 10)
+    data = ReplayData(recorded[2])
+    view = data.view(float(data.t[k]), around=True)
+    np.testing.assert_array_equal(view.t, data.t[lo:lo + 10])
+    assert view.now == k - lo and view.t[view.now] == data.t[k] and view.steps == k + 1
+    np.testing.assert_array_equal(view.past().t, data.t[lo:k + 1])  # up to t, no cursor

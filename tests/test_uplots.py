@@ -14,15 +14,18 @@ from uuv_dash.dashboard import uplots
 
 
 def by_label(chart: uplots.Chart, data: tuple[np.ndarray, ...]) -> dict[str, np.ndarray]:
-    return {line.label: y for line, y in zip(chart.lines, data[1:], strict=True)}
+    """The chart's lines by label (``data``: x, the lines, the replay cursor)."""
+    return {line.label: y for line, y in zip(chart.lines, data[1:-1], strict=True)}
 
 
 def test_every_chart_has_one_array_per_series_of_the_window_length() -> None:
     snap = snapshot(ghost=run_view("pid"))
     for chart in uplots.live_charts(5):
         data = uplots.chart_data(chart, snap)
-        assert len(data) == len(chart.series()) == len(chart.lines) + 1
+        assert len(data) == len(chart.series()) == len(chart.lines) + 2  # x ... cursor
         assert all(len(y) == N for y in data)
+        assert np.isnan(data[-1]).all()  # a live run: no cursor drawn
+        assert chart.series()[-1] == uplots.CURSOR_SERIES
         np.testing.assert_array_equal(data[0], snap.main.t)
     titles = [c.title for c in uplots.live_charts(5) if c.title]
     assert titles[:2] == ["Normalised thrust (|T| > 1: saturation)",
@@ -76,7 +79,8 @@ def test_limit_bands_follow_the_config() -> None:
 
 def test_the_legend_names_each_overlay_kind_once_and_overlays_do_not_autoscale() -> None:
     [chart] = uplots.thrust_charts(5)
-    series = chart.series()[1:]
+    series = chart.series()[1:-1]
+    assert chart.series()[-1]["class"] == uplots.NO_LEGEND  # the cursor
     shown = [s["label"] for s in series if s.get("class") != uplots.NO_LEGEND]
     assert shown == ["T1", "T2", "T3", "T4", "T5", "saturation (+-1)",
                      *uplots.OVERLAY_KINDS.values()]
@@ -122,3 +126,40 @@ def test_the_render_loop_refreshes_the_charts_with_the_scene_inside_one_atomic_b
         assert len(dash.charts.handles) == len(uplots.live_charts(5))
     finally:
         dash.stop()
+
+
+def test_a_replay_cursor_is_a_vertical_line_at_now_and_leaves_every_line_as_drawn() -> None:
+    main = dataclasses.replace(run_view(), now=19)  # t[19] = 2.0 s, the window goes on to 5 s
+    snap = snapshot(main=main, ghost=run_view("pid"))
+    for chart in uplots.live_charts(5):
+        data = uplots.chart_data(chart, snap)
+        x, lines, cursor = data[0], data[1:-1], data[-1]
+        assert all(len(y) == N + 2 for y in data)
+        # two more samples at the cursor's time, after its own
+        np.testing.assert_array_equal(x, np.insert(main.t, 20, [2.0, 2.0]))
+        assert (np.diff(x) >= 0).all()  # uPlot's x stays sorted
+        live = uplots.chart_data(chart, snapshot(main=dataclasses.replace(main, now=None),
+                                                 ghost=run_view("pid")))
+        for y, before in zip(lines, live[1:-1], strict=True):
+            np.testing.assert_array_equal(np.delete(y, [20, 21]), before)
+            np.testing.assert_array_equal(y[20:22], [before[19], before[19]])
+        # the cursor: only those two samples, from the lowest to the highest value of the
+        # chart's run and limit lines
+        assert np.isfinite(cursor).sum() == 2 and np.isfinite(cursor[20:22]).all()
+        spanned = np.concatenate([y for ln, y in zip(chart.lines, live[1:-1], strict=True)
+                                  if ln.kind in ("main", "const")])
+        spanned = spanned[np.isfinite(spanned)]
+        lo, hi = (spanned.min(), spanned.max()) if len(spanned) else (-1.0, 1.0)  # no force
+        if lo == hi:  # a flat chart (the heading error here): a unit either side
+            lo, hi = lo - 1.0, hi + 1.0
+        np.testing.assert_array_equal(cursor[20:22], [lo, hi])
+
+
+def test_a_cursor_on_a_chart_with_nothing_finite_spans_a_default_range() -> None:
+    nan = np.full((N, 4), np.nan)
+    main = dataclasses.replace(run_view(), nu_cmd=nan, nu=nan, now=0)
+    [chart] = [c for c in uplots.velocity_charts()][:1]
+    chart = dataclasses.replace(chart, lines=chart.lines[:2], bands=())  # command, actual
+    data = uplots.chart_data(chart, snapshot(main=main))
+    np.testing.assert_array_equal(data[-1][1:3], [-1.0, 1.0])
+    assert data[0][0] == data[0][1] == data[0][2] == 0.1

@@ -1,8 +1,8 @@
 """Replay and comparison with a recording, in headless Chromium: the time slider moves the
-vehicle and the plots' cursor (their window ends at the replay's time), Play advances it, and a
-recording opened from the page's file chooser drawn as the ghost beside the live run. Every
-page is watched for page and console errors from before its first navigation
-(``tests/e2e/conftest.py``): any fails the test."""
+vehicle and the plots' cursor (a vertical line at the replay's time, in a window around it),
+Play advances it, and a recording opened from the page's file chooser is drawn as the ghost
+beside the live run. Every page is watched for page and console errors from before its first
+navigation (``tests/e2e/conftest.py``): any fails the test."""
 
 from __future__ import annotations
 
@@ -49,15 +49,18 @@ PLOTLY_SERIES = """(ghost) => {
   return null;
 }"""
 UPLOT_SERIES = """([title, index]) => {
-  // The uPlot chart titled ``title...``: the right end of its window (its x, data[0]) and how
-  // many finite samples its series ``index`` draws.
+  // The uPlot chart titled ``title...``: the right end of its window (its x, data[0]), how
+  // many finite samples its series ``index`` draws, and where its last series, the replay's
+  // cursor, is drawn: the times of its finite samples (uplots.CURSOR_SERIES).
   const charts = Object.values((window.__viserTestpoints || {}).uplots || {});
   for (const {chart} of charts) {
     const t = chart.root.querySelector('.u-title');
     if (!t || !t.textContent.startsWith(title)) continue;
     const x = Array.from(chart.data[0] || []), y = Array.from(chart.data[index] || []);
+    const cursor = Array.from(chart.data[chart.data.length - 1] || []);
     return {end: x.length ? x[x.length - 1] : null,
-            drawn: y.filter(Number.isFinite).length};
+            drawn: y.filter(Number.isFinite).length,
+            cursor: x.filter((_, i) => Number.isFinite(cursor[i]))};
   }
   return null;
 }"""
@@ -78,6 +81,17 @@ def thrust_plot(page: Any, dash: Any, line: str = "T1") -> dict[str, Any] | None
 def plot_end(page: Any, dash: Any) -> float | None:
     got = thrust_plot(page, dash)
     return None if got is None or not got["drawn"] else got["end"]
+
+
+def plot_cursor(page: Any, dash: Any) -> float | None:
+    """The time at which the page's thrust chart draws the replay's cursor (None: none). It
+    is one vertical line: two samples at one time."""
+    got = thrust_plot(page, dash)
+    if got is None or not got["cursor"]:
+        return None
+    first, last = got["cursor"][0], got["cursor"][-1]
+    assert len(got["cursor"]) == 2 and first == last, got["cursor"]
+    return float(first)
 
 
 @pytest.fixture(scope="module")
@@ -126,8 +140,10 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
         want = to_display(data.arrays["eta"][k, :3])
         poll("the vehicle at the recorded pose of 2.5 s",
              lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
-        poll("the plots' window to end at 2.5 s",
-             lambda: (end := plot_end(page, dash)) is not None and abs(end - 2.5) < 1e-4)
+        # The plots show the whole (8 s) recording around the cursor, which is at 2.5 s.
+        poll("the plots' cursor at 2.5 s",
+             lambda: (at := plot_cursor(page, dash)) is not None and abs(at - 2.5) < 1e-4)
+        assert plot_end(page, dash) == pytest.approx(data.duration)
         # back: the vehicle returns; Play then advances the replay and the plots with it
         thumb.focus()
         for _ in range(10):
@@ -136,9 +152,11 @@ def test_the_time_slider_moves_the_vehicle_and_the_plots(page: Any, recording: P
         want = to_display(data.arrays["eta"][data.index(1.5), :3])
         poll("the vehicle back at 1.5 s",
              lambda: np.allclose(dash.scene.vehicle.frame.position, want, atol=1e-6))
+        poll("the plots' cursor back at 1.5 s",
+             lambda: (at := plot_cursor(page, dash)) is not None and abs(at - 1.5) < 1e-4)
         page.get_by_role("button", name="Play replay", exact=True).click()
         poll("the replay to play on", lambda: dash.recordings.clock.t > 2.0)
-        poll("the plots to follow", lambda: (plot_end(page, dash) or 0.0) > 2.0)
+        poll("the plots' cursor to follow", lambda: (plot_cursor(page, dash) or 0.0) > 2.0)
         page.get_by_role("button", name="Pause replay", exact=True).click()
         poll("the replay to pause", lambda: not dash.recordings.clock.playing)
         assert not dash.runner.snapshot().playing  # the live run waited meanwhile

@@ -137,22 +137,44 @@ class RunView:
     plant, which has none."""
     peak_attitude: Array = dataclasses.field(default_factory=lambda: np.zeros(2))
     """(2,) the largest |roll| and |pitch| (rad) within any period since the reset."""
+    now: int | None = None
+    """Where "now" is in the window: None, its last sample (a live run, whose window ends
+    now); an index into it for a replay, whose window also holds the periods after the
+    replay's time, so that the plots show what comes around it with a cursor at ``t[now]``."""
+
+    @property
+    def _now(self) -> int:
+        return -1 if self.now is None else self.now
 
     @property
     def eta_now(self) -> Array:
-        """Latest pose (4,), or NaNs before the first step."""
-        return self.eta[-1] if len(self.t) else np.full(4, np.nan)
+        """Latest pose (4,) (the replay's, at ``now``), or NaNs before the first step."""
+        return self.eta[self._now] if len(self.t) else np.full(4, np.nan)
 
     @property
     def thrust_now(self) -> Array:
         """Latest demanded normalised thrust (N,), zeros before the first step."""
-        return self.thrust[-1] if len(self.t) else np.zeros(self.thrust.shape[1])
+        return self.thrust[self._now] if len(self.t) else np.zeros(self.thrust.shape[1])
 
     @property
     def attitude_now(self) -> Array:
         """Latest roll and pitch (2,) in rad, zeros before the first step (or in a view that
         has none, e.g. a replay)."""
-        return self.attitude[-1] if len(self.attitude) else np.zeros(2)
+        return self.attitude[self._now] if len(self.attitude) else np.zeros(2)
+
+    def past(self) -> RunView:
+        """This view with its window cut at ``now`` (itself when ``now`` is its end): what
+        a plot without a cursor draws (of a replay's window, the part up to its time)."""
+        if self.now is None:
+            return self
+        end = self.now + 1
+        cut = {name: getattr(self, name)[:end] for name in WINDOW_FIELDS}
+        return dataclasses.replace(self, now=None, **cut)
+
+
+WINDOW_FIELDS = ("t", "eta", "eta_d", "nu", "nu_d", "nu_cmd", "dnu_cmd", "thrust", "error",
+                 "tau", "tau_delivered", "attitude")
+""":class:`RunView`'s window arrays (one row per period of the window)."""
 
 
 _OK_STATUS = ("ok", "solved")

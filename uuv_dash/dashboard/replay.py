@@ -104,14 +104,22 @@ class ReplayData:
         """The last period recorded at or before ``t`` (-1 before the first)."""
         return int(np.searchsorted(self.t, t + 1e-9, side="right")) - 1
 
-    def view(self, t: float) -> RunView:
-        """The run as it stood at time ``t`` (s): the live run's window and trail."""
+    def view(self, t: float, around: bool = False) -> RunView:
+        """The run as it stood at time ``t`` (s): the live run's window and trail.
+
+        ``around``: the plots' window holds the periods around ``t`` (``WINDOW`` of them, ``t``
+        in the middle where the recording allows) and ``now`` marks ``t`` in it, for the
+        replay's cursor; otherwise it ends at ``t`` (the comparison ghost beside a live run,
+        which must not show the recording's future)."""
         k = self.index(t)
         a, hi = self.arrays, k + 1
-        lo = max(0, hi - WINDOW)
+        lo, end, now = max(0, hi - WINDOW), hi, None
+        if around and k >= 0:
+            lo = max(0, min(k - WINDOW // 2, len(self.t) - WINDOW))
+            end, now = min(len(self.t), lo + WINDOW), k - lo
 
         def win(name: str) -> Array:
-            return _readonly(a[name][lo:hi])
+            return _readonly(a[name][lo:end])
 
         trail = np.vstack([self.start[None, :3], a["eta"][max(0, hi - TRAIL + 1):hi, :3]])
         solve = a["solve_time_ms"][max(0, hi - 600):hi] / 1e3
@@ -127,7 +135,7 @@ class ReplayData:
         return RunView(
             controller=self.cfg.controller, t=win("t"), eta=win("eta"), eta_d=win("eta_d"),
             nu=win("nu"), nu_d=win("nu_d"), nu_cmd=win("nu_cmd"), dnu_cmd=win("dnu_cmd"),
-            thrust=win("thrust"), error=_readonly(self.error[lo:hi]), trail=_readonly(trail),
+            thrust=win("thrust"), error=_readonly(self.error[lo:end]), trail=_readonly(trail),
             predicted=None if pred is None else _readonly(pred), steps=hi,
             solve_p50=float(p50), solve_p95=float(p95),
             solve_max=float(np.nanmax(every)) / 1e3 if np.isfinite(every).any() else np.nan,
@@ -139,7 +147,7 @@ class ReplayData:
             peak_thruster=int(self.peak_at[int(np.argmax(self.peak_each[:hi]))]) if hi else 0,
             halted="",
             limits_binding=_readonly(binding), tau=win("tau"),
-            tau_delivered=win("tau_delivered"))
+            tau_delivered=win("tau_delivered"), now=now)
 
     def snapshot(self, t: float, seq: int, playing: bool, speed: float) -> Snapshot:
         """What the dashboard draws of the recording at time ``t``. ``seq`` must change
@@ -149,7 +157,8 @@ class ReplayData:
         return Snapshot(
             seq=seq, run_id=-1 - self.seeks, cfg=self.cfg, cfg_version=0,
             preset=f"replay: {self.name}", t=t, playing=playing, done=t >= self.duration,
-            speed=speed, rtf=speed if playing else 0.0, main=self.view(t), ghost=None,
+            speed=speed, rtf=speed if playing else 0.0, main=self.view(t, around=True),
+            ghost=None,
             reference_path=self.reference_path, halted="", loop=False)
 
 

@@ -11,6 +11,7 @@ and one set of widgets; a browser that leaves changes nothing.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 import threading
 import time
@@ -265,6 +266,8 @@ class Dashboard:
         if self._plot_seq[key] == snap.seq:
             return
         t0 = time.perf_counter()
+        if snap.main.now is not None:  # a replay: the plotly plots have no cursor
+            snap = dataclasses.replace(snap, main=snap.main.past())
         frame = PLOTS[key][1](snap)
         if self.plot_path == "stream":
             self.live[key].update(frame.traces, layout=frame.layout)

@@ -10,7 +10,9 @@ x array (uPlot aligns all series on it):
 * ``preview`` / ``baseline``: the whole-run preview (dashed, the signal's colour) and the pinned
   baseline (grey), sampled at the window's times (NaN where there is none);
 * ``const``: a limit line from the config (the +-1 saturation, the velocity and increment
-  limits; a pair of them is filled as the allowed band).
+  limits; a pair of them is filled as the allowed band);
+* and last, on every chart, the replay's cursor (:data:`CURSOR_SERIES`): a vertical line at
+  the replay's time, whose window then holds the periods around it (``RunView.now``).
 
 The series list of a chart is fixed for a given number of thrusters, so a refresh only sends
 new data (``uplot-react`` then calls ``setData``: no chart is rebuilt, the user's zoom stays).
@@ -50,6 +52,14 @@ NO_LEGEND = "uuv-nolegend"
 """CSS class of a series kept out of the legend (:data:`LEGEND_CSS`)."""
 LEGEND_CSS = f"<style>.uplot .u-legend tr.{NO_LEGEND} {{ display: none; }}</style>"
 """Put on the page once (``gui.add_html``): uPlot gives a series' ``class`` to its legend row."""
+CURSOR_COLOR = "#212121"
+CURSOR_SERIES: dict[str, Any] = {
+    "label": "replay time", "stroke": CURSOR_COLOR, "width": 1.5, "points": {"show": False},
+    "spanGaps": False, "auto": False, "class": NO_LEGEND}
+"""Every chart's last series: the replay's cursor, a vertical line at the replay's time (NaN,
+nothing drawn, beside a live run). uPlot has one x array per chart and no marker lines, so
+the line is two samples at the cursor's time, from the bottom to the top of what the chart's
+run and limits span; the other series repeat their value there, so they draw as before."""
 GHOST_THRUST_CAP = 3.0
 """A comparison's thrust is drawn clipped to +-3: backstepping demands tens, which would
 flatten the main run's traces (the axis follows the main run and the +-1 lines)."""
@@ -110,6 +120,7 @@ class Chart:
             elif line.kind == "const":
                 named.add("const")
             out.append(entry)
+        out.append(CURSOR_SERIES)
         return tuple(out)
 
     def uplot_bands(self) -> tuple[dict[str, Any], ...] | None:
@@ -285,7 +296,7 @@ def _at(run: RunView | None, get: Get, t: Array) -> Array:
 
 def chart_data(chart: Chart, snap: Snapshot, preview: RunView | None = None,
                baseline: RunView | None = None) -> tuple[Array, ...]:
-    """The chart's data: (t, one array per line), float64 as viser sends them.
+    """The chart's data: (t, one array per line, the cursor), float64 as viser sends them.
 
     Before the first step the window is the run's first second (so limit lines still show).
     """
@@ -310,6 +321,27 @@ def chart_data(chart: Chart, snap: Snapshot, preview: RunView | None = None,
             # A signal the history does not hold for this window is drawn as nothing, never
             # misaligned (uPlot takes every array as samples at the x array's times).
             out.append(y if len(y) == len(t) else np.full(len(t), np.nan))
+    if main.now is None or empty:
+        out.append(np.full(len(t), np.nan))
+        return tuple(out)
+    return _with_cursor(chart, out, main.now)
+
+
+def _with_cursor(chart: Chart, data: list[Array], k: int) -> tuple[Array, ...]:
+    """``data`` (x, then the chart's lines) with the cursor at sample ``k``: two more samples
+    at ``x[k]`` after it, where every line repeats its value at ``k`` and the cursor spans the
+    finite range of the chart's run and limit lines (its overlays do not count, as in the
+    y autoscale)."""
+    spanned = [y for line, y in zip(chart.lines, data[1:], strict=True)
+               if line.kind in ("main", "const")]
+    finite = np.concatenate([y[np.isfinite(y)] for y in spanned]) if spanned else np.zeros(0)
+    lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (-1.0, 1.0)
+    if hi <= lo:
+        lo, hi = lo - 1.0, hi + 1.0
+    out = [np.insert(y, k + 1, (y[k], y[k])) for y in data]
+    cursor = np.full(len(out[0]), np.nan)
+    cursor[k + 1:k + 3] = lo, hi
+    out.append(cursor)
     return tuple(out)
 
 
