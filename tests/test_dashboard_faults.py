@@ -76,7 +76,7 @@ def test_efficiency_slider_commits_like_every_edit(panel: tuple[Panels, SimRunne
     binding = next(b for b in panels.bindings if b.key == "faults.efficiency[1]")
     assert binding.handle.label == "T2 efficiency"
     binding.handle.value = 0.4
-    panels._record(binding, CLIENT)  # type: ignore[arg-type]
+    panels._record(binding, CLIENT, 0.4)  # type: ignore[arg-type]
     panels.tick(runner.snapshot(), now=1e12)  # long settled
     assert runner.latest_config().faults.efficiency[1] == pytest.approx(0.4)
 
@@ -93,17 +93,13 @@ def test_folder_has_every_thruster_and_the_allocation_choices(
     assert panels.vehicle.value == "falcon"
 
 
-class _Event:
-    client = CLIENT
-
-
 def test_another_vehicle_gets_a_fault_control_per_thruster(
         panel: tuple[Panels, SimRunner]) -> None:
     """Choosing the BlueROV2 Heavy (a restart) rebuilds the Faults folder for its eight
     thrusters; the quick fault and a slider then act on T8, and the choice shows what runs."""
     panels, runner = panel
     panels.vehicle.value = "bluerov2-heavy"
-    panels._on_vehicle(_Event())  # type: ignore[arg-type]
+    panels._on_vehicle(panels.vehicle.value, CLIENT)  # type: ignore[arg-type]
     cfg = runner.latest_config()
     assert cfg.vehicle.name == "bluerov2-heavy" and len(cfg.units) == 8
     panels.tick(runner.snapshot(), now=1e12)
@@ -117,7 +113,7 @@ def test_another_vehicle_gets_a_fault_control_per_thruster(
     slider = next(b for b in panels.bindings if b.key == "faults.efficiency[6]")
     assert slider.handle.label == "T7 efficiency"
     slider.handle.value = 0.5
-    panels._record(slider, CLIENT)  # type: ignore[arg-type]
+    panels._record(slider, CLIENT, 0.5)  # type: ignore[arg-type]
     panels.tick(runner.snapshot(), now=2e12)
     assert runner.latest_config().faults.efficiency[6] == pytest.approx(0.5)
     assert panels.vehicle.value == "bluerov2-heavy"
@@ -127,7 +123,7 @@ def test_another_vehicle_gets_a_fault_control_per_thruster(
     assert panels.vehicle.value == CUSTOM_VEHICLE
     # back to the FALCON: five again
     panels.vehicle.value = "falcon"
-    panels._on_vehicle(_Event())  # type: ignore[arg-type]
+    panels._on_vehicle(panels.vehicle.value, CLIENT)  # type: ignore[arg-type]
     panels.tick(runner.snapshot(), now=4e12)
     assert tuple(panels.fail_choice.options) == ("T1", "T2", "T3", "T4", "T5")
     assert runner.latest_config().vehicle.name == ""
@@ -142,7 +138,7 @@ def test_a_hold_the_new_vehicle_cannot_make_is_switched_off(tmp_path: Path) -> N
         assert panels.vehicle.value == "bluerov2-heavy"
         assert len([b for b in panels.bindings if b.key.startswith("faults.eff")]) == 8
         panels.vehicle.value = "falcon"
-        panels._on_vehicle(_Event())  # type: ignore[arg-type]
+        panels._on_vehicle(panels.vehicle.value, CLIENT)  # type: ignore[arg-type]
         new = runner.latest_config()
         assert len(new.units) == 5 and new.plant.attitude_kp == (0.0, 0.0)
         assert new.plant.model == "6dof"  # the plant is kept

@@ -76,7 +76,7 @@ def test_a_drag_is_coalesced_and_its_last_value_applied(dash: Any) -> None:
         clock = 1000.0 + np.arange(len(positions)) / 60.0  # a 2 s drag at 60 values/s
         for pos, now in zip(positions, clock, strict=True):
             b.handle.value = float(pos)  # the page's value (our own write is ignored ...)
-            panels._record(b, client)  # type: ignore[arg-type]  (... so record it as a user)
+            panels._record(b, client, b.handle.value)  # type: ignore[arg-type]  (... a user's)
             panels.tick(runner.snapshot(), float(now))
         panels.tick(runner.snapshot(), float(clock[-1]) + panels.throttle_s)  # released
     finally:
@@ -129,7 +129,7 @@ def type_steps(dash: Any, b: Any, client: Client, steps: list[tuple[float, float
             clock += 1 / 30
         if value is not None:
             b.handle.value = value
-            panels._record(b, client)  # type: ignore[arg-type]
+            panels._record(b, client, value)  # type: ignore[arg-type]
             panels._edits[b.key].stamp = at  # on this test's clock, not the monotonic one
 
 

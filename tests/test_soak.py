@@ -36,7 +36,7 @@ import random
 import statistics
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -96,6 +96,9 @@ class Ledger:
         self.refused: list[tuple[str, str]] = []
         """(path, message) of each refused proposal."""
         self.commands: Counter[str] = Counter()
+        self.events: deque[tuple[float, str]] = deque(maxlen=500)
+        """(monotonic time, what): the latest proposals, commands and values from the pages,
+        for a failure to tell what happened to an edit."""
         propose = runner.propose
 
         def recording_propose(values: Any) -> Any:
@@ -104,9 +107,11 @@ class Ledger:
             except ConfigError as err:
                 with self.lock:
                     self.refused.append((err.path, err.message))
+                    self.events.append((time.monotonic(), f"refused {values}: {err}"))
                 raise
             with self.lock:
                 self.accepted += 1
+                self.events.append((time.monotonic(), f"accepted {values}"))
             return new
 
         runner.propose = recording_propose
@@ -117,9 +122,27 @@ class Ledger:
         def recording(*args: Any, **kwargs: Any) -> Any:
             with self.lock:
                 self.commands[name] += 1
+                self.events.append((time.monotonic(), f"command {name}"))
             return real(*args, **kwargs)
 
         return recording
+
+    def watch_pages(self, panels: Any) -> None:
+        """Also log every value a page sends (``Panels._record``, on this dashboard only)."""
+        record = panels._record
+
+        def recording(binding: Any, client: Any, value: Any) -> None:
+            if client is not None:
+                with self.lock:
+                    self.events.append((time.monotonic(), f"page sent {binding.key} = "
+                                        f"{value!r} (widget: {binding.handle.value!r})"))
+            record(binding, client, value)
+
+        panels._record = recording
+
+    def since(self, start: float) -> list[str]:
+        with self.lock:
+            return [f"{t - start:+.2f} s {what}" for t, what in self.events if t >= start]
 
 
 def settled(dash: Any) -> bool:
@@ -135,11 +158,39 @@ class Tuner:
     KEYS = ("ArrowRight", "ArrowLeft", "ArrowUp", "ArrowDown", "PageUp", "PageDown", "Home")
     FOLDERS = ("SMC", "Limits", "Plant", "MPC")
 
-    def __init__(self, page: Any, rng: random.Random, name: str = "page") -> None:
-        self.page, self.rng, self.name = page, rng, name
+    def __init__(self, page: Any, rng: random.Random, name: str = "page",
+                 ledger: Ledger | None = None) -> None:
+        self.page, self.rng, self.name, self.ledger = page, rng, name, ledger
         self.done: Counter[str] = Counter()
         self.checked: list[tuple[str, float]] = []
         """Edits this page waited for until they were running: (path, value)."""
+
+    def listen(self, dash: Any) -> None:
+        """Keep the page's latest messages to its server (its websocket lives in a worker,
+        whose frames Playwright reports), for a failed checked edit to show (:meth:`sent`)."""
+        self._sent: deque[tuple[float, Any]] = deque(maxlen=300)
+        self._names = {b.handle._impl.uuid: f"{b.key}{'' if b.throttled else ' (box)'}"
+                       for b in dash.panels.bindings}
+        self.page.on("websocket", lambda ws: ws.on(
+            "framesent", lambda payload: self._sent.append((time.monotonic(), payload))))
+
+    def sent(self, n: int, start: float) -> list[str]:
+        """The page's last ``n`` messages to its server, decoded, other than its camera's."""
+        import msgpack
+
+        out = []
+        for t, payload in list(getattr(self, "_sent", ()))[-n:]:
+            try:
+                msg = msgpack.unpackb(payload if isinstance(payload, bytes)
+                                      else payload.encode(), strict_map_key=False)
+            except Exception:  # not msgpack
+                msg = payload[:120]
+            if isinstance(msg, dict) and msg.get("type") == "ViewerCameraMessage":
+                continue
+            if isinstance(msg, dict) and "uuid" in msg:
+                msg["uuid"] = self._names.get(msg["uuid"], msg["uuid"])
+            out.append(f"{t - start:+.2f} s {msg!r}"[:300])
+        return out
 
     def _pick(self, selector: str) -> Any | None:
         items = self.page.locator(f"{selector} >> visible=true")
@@ -201,10 +252,25 @@ class Tuner:
         value = current
         while abs(value - current) <= 1e-6 * current:
             value = float(f"{10 ** self.rng.uniform(-1, 3):.4g}")
+        start = time.monotonic()
         type_into(box, f"{value:g}")
         box.press("Enter")
-        poll(f"{self.name}: {label} = {value:g} running ({path})",
-             lambda: abs(get_path(runner.snapshot().cfg, path) - value) <= 1e-9 * value)
+        try:
+            poll(f"{self.name}: {label} = {value:g} running ({path})",
+                 lambda: abs(get_path(runner.snapshot().cfg, path) - value) <= 1e-9 * value)
+        except AssertionError as err:  # say what became of the value
+            try:
+                shown = repr(box.input_value(timeout=10_000))
+            except Exception as exc:  # a page that cannot answer is news too
+                shown = f"unreadable ({exc.__class__.__name__})"
+            log = self.ledger.since(start - 5.0) if self.ledger is not None else []
+            log += ["the page's last messages to the server:", *self.sent(40, start)]
+            raise AssertionError(
+                f"{err}; it was {current:g} before; the box shows {shown}; running "
+                f"{get_path(runner.snapshot().cfg, path):g}, latest "
+                f"{get_path(runner.latest_config(), path):g}; pending edits "
+                f"{sorted(dash.panels._edits)}; from 5 s before the typing on:\n"
+                + "\n".join(log)) from None
         self.checked.append((path, value))
         self.done["checked edit"] += 1
 
@@ -246,6 +312,7 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
         dash = Dashboard(spiral, preset="spiral", presets_dir=PRESETS, host="127.0.0.1", port=0,
                          speed=None, playing=True)
     ledger = Ledger(dash.runner)
+    ledger.watch_pages(dash.panels)
     dash.start()
     samples: list[dict[str, float]] = []
     calibrations: list[dict[str, float]] = []
@@ -301,12 +368,15 @@ def run_soak(duration_s: float, *, clients: int = 2, seed: int = 0,
                                                                       "height": 700}))
                 ctx.set_default_timeout(PATIENCE * 1000)
                 page = ctx.new_page()
+                tuner = Tuner(page, random.Random(seed * 100 + i), name=f"page {i}",
+                              ledger=ledger)
+                tuner.listen(dash)  # before the page opens its websocket
                 page.goto(f"http://127.0.0.1:{dash.port}", timeout=LOAD_MS)
                 page.get_by_text("Np", exact=True).first.wait_for(timeout=LOAD_MS)
                 # The first plotly payload and scene take a while in software WebGL: the page is
                 # ready once a button responds.
                 page.get_by_role("button", name="Play", exact=True).click(timeout=LOAD_MS)
-                tuners.append(Tuner(page, random.Random(seed * 100 + i), name=f"page {i}"))
+                tuners.append(tuner)
             poll(f"{clients} clients", lambda: len(dash.server.get_clients()) >= clients)
             for tuner in tuners:  # whatever the machine's speed, every page gets through
                 tuner.checked_edit(dash)

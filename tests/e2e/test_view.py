@@ -232,10 +232,10 @@ def test_a_drag_is_a_few_proposals_and_the_last_value_is_applied_and_previewed(
     b = binding(dash, path)
     received: list[tuple[float, float]] = []  # (server's clock, value) of each page value
     record = dash.panels._record
-    dash.panels._record = lambda bb, client: (  # type: ignore[method-assign]
-        received.append((time.monotonic(), bb.handle.value))
+    dash.panels._record = lambda bb, client, value: (  # type: ignore[method-assign]
+        received.append((time.monotonic(), value))
         if bb is b and client is not None else None,
-        record(bb, client))
+        record(bb, client, value))
     box = thumb(page, dash, path).bounding_box()
     track = page.locator(f'[id="{b.handle._impl.uuid}"]').bounding_box()
     y = box["y"] + box["height"] / 2

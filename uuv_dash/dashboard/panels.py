@@ -40,7 +40,15 @@ import viser
 from uuv_dash.config import CONTROLLER_NAMES, ConfigError, RunConfig, with_values
 from uuv_dash.dashboard import files
 from uuv_dash.dashboard.runner import SPEEDS, SimRunner, Snapshot
-from uuv_dash.dashboard.widgets import Binding, checkbox, dropdown, number, slider, tuned_slider
+from uuv_dash.dashboard.widgets import (
+    Binding,
+    checkbox,
+    dropdown,
+    number,
+    on_client_value,
+    slider,
+    tuned_slider,
+)
 from uuv_dash.presets import load_preset, preset_names
 from uuv_dash.vehicles import shipped_vehicles
 
@@ -69,6 +77,9 @@ class _Edit:
     binding: Binding
     client: viser.ClientHandle | None
     stamp: float
+    value: Any = None
+    """The widget value the page sent (what is proposed: not the widget's value when the
+    edit is committed, which our own mirroring may have written since)."""
 
 
 class Panels:
@@ -124,7 +135,8 @@ class Panels:
 
     def _bind(self, binding: Binding) -> Binding:
         self.bindings.append(binding)
-        binding.handle.on_update(lambda event, b=binding: self._record(b, event.client))
+        on_client_value(binding.handle,
+                        lambda value, client, b=binding: self._record(b, client, value))
         return binding
 
     @staticmethod
@@ -145,10 +157,10 @@ class Panels:
         self.speed = gui.add_dropdown("Speed", tuple(SPEED_LABELS),
                                       initial_value=self._speed_label(snap.speed),
                                       hint="Simulated seconds per wall-clock second")
-        self.speed.on_update(self._on_speed)
+        on_client_value(self.speed, self._on_speed)
         self.loop = gui.add_checkbox("Loop", snap.loop,
                                      hint="Replay the scenario from the start when it ends")
-        self.loop.on_update(self._on_loop)
+        on_client_value(self.loop, self._on_loop)
 
     def _build_scenario(self, gui: viser.GuiApi, cfg: RunConfig, snap: Snapshot) -> None:
         names = preset_names(self.presets_dir)
@@ -157,7 +169,7 @@ class Panels:
                                        initial_value=snap.preset if snap.preset in names
                                        else options[-1],
                                        hint=f"Configs in {self.presets_dir}; choosing one restarts")
-        self.preset.on_update(lambda event: self._on_preset_choice(event.client))
+        on_client_value(self.preset, self._on_preset_choice)
         self.reload = gui.add_button("Reload preset", icon=viser.Icon.FILE_IMPORT,
                                      hint="Discard edits: load the selected preset again")
         self._on_click(self.reload, self._load_preset)
@@ -168,7 +180,7 @@ class Panels:
             "Compare with", (NO_COMPARISON, *CONTROLLER_NAMES), initial_value=ghost,
             hint="A second controller in lock-step from the same start and disturbances "
                  "(dashed in plots, purple in 3D); changing it restarts both runs")
-        self.comparison.on_update(self._on_comparison)
+        on_client_value(self.comparison, self._on_comparison)
 
     def _build_mpc(self, gui: viser.GuiApi, cfg: RunConfig) -> None:
         self._bind(slider(gui, "Np", "mpc.np", cfg, step=1))
@@ -207,7 +219,7 @@ class Panels:
             "Vehicle", (*shipped_vehicles(), CUSTOM_VEHICLE), initial_value=vehicle_choice(cfg),
             hint="A shipped vehicle's data and thrusters (docs/plant.md); choosing one restarts "
                  "the run with the gains as they are")
-        self.vehicle.on_update(self._on_vehicle)
+        on_client_value(self.vehicle, self._on_vehicle)
         self._bind(dropdown(gui, "Plant model", "plant.model", cfg))
         for i, axis in enumerate(("x", "y", "z")):
             self._bind(slider(gui, f"Current {axis} (m/s)", f"disturbance.current[{i}]", cfg,
@@ -269,27 +281,24 @@ class Panels:
 
     # --- callbacks (viser's thread pool: record or queue only) -----------------------------------
 
-    def _record(self, binding: Binding, client: viser.ClientHandle | None) -> None:
+    def _record(self, binding: Binding, client: viser.ClientHandle | None, value: Any) -> None:
+        """A page sent ``value`` for ``binding``'s widget (viser's event loop)."""
         if client is None:  # our own programmatic write
             return
         with self._lock:
             first = binding.key not in self._edits
-            self._edits[binding.key] = _Edit(binding, client, time.monotonic())
+            self._edits[binding.key] = _Edit(binding, client, time.monotonic(), value)
         if first and binding.throttled and self.on_edit is not None:
             self.on_edit()  # a slider's first value is due now; the rest wait their period
 
-    def _on_loop(self, event: viser.GuiEvent) -> None:
-        if event.client is not None:
-            self.runner.set_loop(bool(self.loop.value))
+    def _on_loop(self, value: bool, client: viser.ClientHandle) -> None:
+        self.runner.set_loop(bool(value))
 
-    def _on_speed(self, event: viser.GuiEvent) -> None:
-        if event.client is not None:
-            self.runner.set_speed(SPEED_LABELS[self.speed.value])
+    def _on_speed(self, value: str, client: viser.ClientHandle) -> None:
+        self.runner.set_speed(SPEED_LABELS[value])
 
-    def _on_comparison(self, event: viser.GuiEvent) -> None:
-        if event.client is not None:
-            value = self.comparison.value
-            self.runner.set_comparison(None if value == NO_COMPARISON else value)
+    def _on_comparison(self, value: str, client: viser.ClientHandle) -> None:
+        self.runner.set_comparison(None if value == NO_COMPARISON else value)
 
     def _fail_thruster(self, client: viser.ClientHandle | None) -> None:
         if client is None:
@@ -302,11 +311,10 @@ class Panels:
         except ConfigError as err:
             notify(client, "Fault not applied", str(err), "error")
 
-    def _on_vehicle(self, event: viser.GuiEvent) -> None:
+    def _on_vehicle(self, name: str, client: viser.ClientHandle) -> None:
         """The vehicle choice: that shipped vehicle's data and thrusters (a restart). A roll and
         pitch hold its thrusters cannot make is switched off, and the user told."""
-        name = self.vehicle.value
-        if event.client is None or name == CUSTOM_VEHICLE:
+        if name == CUSTOM_VEHICLE:
             return
         if name == vehicle_choice(self.runner.latest_config()):
             return  # the render loop's echo of what runs
@@ -315,38 +323,41 @@ class Panels:
             self.runner.propose(change)
         except ConfigError as err:
             if err.path != "plant.attitude_kp":
-                notify(event.client, "Vehicle not changed", str(err), "error")
+                notify(client, "Vehicle not changed", str(err), "error")
                 with self._lock:
                     self._reverts.add("vehicle")
                 return
             self.runner.propose(change | {"plant.attitude_kp": [0.0, 0.0],
                                           "plant.attitude_kd": [0.0, 0.0]})
-            notify(event.client, "Roll and pitch hold off",
+            notify(client, "Roll and pitch hold off",
                    f"{name}'s thrusters make no roll or pitch moment to hold them with.")
 
-    def _on_preset_choice(self, client: viser.ClientHandle | None) -> None:
+    def _on_preset_choice(self, name: str, client: viser.ClientHandle) -> None:
         """The dropdown: load a preset other than the running one. A page echoes the value the
         render loop mirrors into the dropdown (after any load, a trial's included); taking
         that echo for a choice would reload the preset over the config just loaded. Loading
         the running preset again is the ``Reload preset`` button's job."""
-        if self.preset.value != self.runner.snapshot().preset:
-            self._load_preset(client)
+        if name != self.runner.snapshot().preset:
+            self._load_preset(client, name)
 
-    def _load_preset(self, client: viser.ClientHandle | None) -> None:
+    def _load_preset(self, client: viser.ClientHandle | None, name: str | None = None) -> None:
+        """Load preset ``name`` (the dropdown's choice; the ``Reload preset`` button: the
+        dropdown's value)."""
         if client is None:
             return
-        if self.preset.value == UPLOADED:  # not a file: show what is really running
+        name = self.preset.value if name is None else name
+        if name == UPLOADED:  # not a file: show what is really running
             with self._lock:
                 self._reverts.add("preset")
             return
         try:
-            cfg = load_preset(self.preset.value, self.presets_dir)
+            cfg = load_preset(name, self.presets_dir)
         except ConfigError as err:
             notify(client, "Preset not loaded", str(err), "error")
             with self._lock:
                 self._reverts.add("preset")
             return
-        self.runner.load_config(cfg, preset=self.preset.value)
+        self.runner.load_config(cfg, preset=name)
 
     def _on_export(self, client: viser.ClientHandle | None) -> None:
         if client is None:
@@ -420,7 +431,7 @@ class Panels:
             self._committed[edit.binding.key] = now
         self.proposals += 1
         try:
-            self.runner.propose(edit.binding.proposal(edit.binding.handle.value))
+            self.runner.propose(edit.binding.proposal(edit.value))
         except ConfigError as err:
             self._rejected[edit.binding.key] = (edit, err, now)
 

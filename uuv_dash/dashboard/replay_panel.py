@@ -32,6 +32,7 @@ from uuv_dash.config import RunConfig
 from uuv_dash.dashboard.panels import notify
 from uuv_dash.dashboard.replay import REPLAY_SPEEDS, ReplayClock, ReplayData
 from uuv_dash.dashboard.runner import SimRunner, Snapshot
+from uuv_dash.dashboard.widgets import on_client_value
 from uuv_dash.recording.assemble import warm
 from uuv_dash.recording.reader import RecordingError
 from uuv_dash.recording.writer import Recorder
@@ -160,20 +161,19 @@ class RecordingsUi:
                                           initial_value="1x", disabled=True)
             self.compare = gui.add_button("Compare with recording", disabled=True)
             self.live = gui.add_button("Back to live", disabled=True)
-        self.record.on_update(self._on_record)
+        # The page's own value, read as it lands (the render loop writes these widgets too).
+        on_client_value(self.record, self._on_record, slow=True)  # finishing writes a file
         self.upload.on_upload(self._on_upload)
-        self.slider.on_update(self._on_slider)
+        on_client_value(self.slider, self._on_slider)
         self.play.on_click(lambda _: self._toggle_play())
-        self.speed.on_update(self._on_speed)
+        on_client_value(self.speed, self._on_speed)
         self.compare.on_click(lambda _: self._set_mode("compare"))
         self.live.on_click(lambda _: self._set_mode("live"))
 
-    # --- callbacks (viser's pool): state only -------------------------------------------------
+    # --- callbacks (viser's event loop, or a thread: widgets.on_client_value) --------------
 
-    def _on_record(self, event: viser.GuiEvent) -> None:
-        if event.client is None:
-            return  # our own mirror of a stop
-        if self.record.value:
+    def _on_record(self, value: bool, client: viser.ClientHandle) -> None:
+        if value:
             self.recorder.start(self.save_to.value)
         else:
             self.recorder.stop()
@@ -197,18 +197,18 @@ class RecordingsUi:
         notify(event.client, "Recording open", f"{upload.name}: {len(data.t)} periods, "
                f"{data.duration:g} s. Back to live returns to the running simulation.")
 
-    def _on_slider(self, event: viser.GuiEvent) -> None:
-        if event.client is None or self.data is None:
-            return  # our own update while playing
-        t = float(self.slider.value)
+    def _on_slider(self, value: float, client: viser.ClientHandle) -> None:
+        if self.data is None:
+            return
+        t = float(value)
         if t < self.clock.t:
             self.data.seeks += 1  # the trail is drawn afresh
         self.clock.seek(t)
         if self.mode == "live":
             self._set_mode("replay")
 
-    def _on_speed(self, event: viser.GuiEvent) -> None:
-        self.clock.speed = float(self.speed.value.rstrip("x"))
+    def _on_speed(self, value: str, client: viser.ClientHandle) -> None:
+        self.clock.speed = float(value.rstrip("x"))
 
     def _toggle_play(self) -> None:
         if self.data is None:

@@ -7,7 +7,10 @@ the widget's value and ``{path: value}`` proposals.
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +50,41 @@ class Binding:
         value = self.read(cfg)
         if self.handle.value != value:
             self.handle.value = value
+
+
+_SLOW = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="widget-slow")
+"""Runs the callbacks that may block (a file to write), one at a time in the pages' order."""
+
+
+def on_client_value(handle: Any, callback: Callable[[Any, viser.ClientHandle], None],
+                    slow: bool = False) -> None:
+    """Call ``callback(value, client)`` for every value a page sends to the widget ``handle``,
+    with the value that page sent; our own writes to the widget are not reported.
+
+    viser applies a page's value to the widget on its event loop and runs a plain callback
+    afterwards, from its thread pool; by then the render loop may have written the widget
+    again (it mirrors the running config and state into the widgets), and a callback reading
+    ``handle.value`` took that for the user's choice: a typed value was lost and the old one
+    proposed again (docs/reliability.md, F21). A coroutine callback is awaited on the event
+    loop as soon as the value has landed, so the value is read before any other thread can
+    write the widget. ``callback`` runs there too, so it must only record or queue; a
+    ``slow`` one (it may block: a file to write) gets the value read there and runs on a
+    thread of its own, one call at a time."""
+    def call(value: Any, client: viser.ClientHandle) -> None:
+        try:
+            callback(value, client)
+        except Exception:  # one bad callback must not stop the page's other messages
+            traceback.print_exc()
+
+    async def landed(event: viser.GuiEvent) -> None:
+        if event.client is None:  # our own write
+            return
+        if slow:
+            _SLOW.submit(call, handle.value, event.client)
+        else:
+            call(handle.value, event.client)
+
+    handle.on_update(landed)
 
 
 def _hint(dotted: str, extra: str = "") -> str | None:
