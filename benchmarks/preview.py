@@ -247,10 +247,10 @@ def _stamp_stages(dash: Any) -> tuple[dict[str, float], list[float]]:
     record, propose, submit = dash.panels._record, dash.runner.propose, dash.tune.preview.submit
     published, table = dash.tune.preview.on_publish, tune_panel.metrics_markdown
 
-    def _record(b: Any, client: Any) -> None:
+    def _record(b: Any, client: Any, value: Any) -> None:
         if client is not None and b.paths == ("mpc.r[0]",):
             stamp("received")
-        record(b, client)
+        record(b, client, value)
 
     def _propose(values: Any) -> Any:
         if values.get("mpc.r[0]") == wanted[0]:
