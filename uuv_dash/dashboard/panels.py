@@ -279,7 +279,7 @@ class Panels:
     def _speed_label(speed: float | None) -> str:
         return next(k for k, v in SPEED_LABELS.items() if v == speed)
 
-    # --- callbacks (viser's thread pool: record or queue only) -----------------------------------
+    # --- callbacks (viser's event loop, widgets.on_client_value: record or queue only) ---------
 
     def _record(self, binding: Binding, client: viser.ClientHandle | None, value: Any) -> None:
         """A page sent ``value`` for ``binding``'s widget (viser's event loop)."""
