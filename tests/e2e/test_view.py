@@ -71,9 +71,9 @@ def chart_lines(page: Any, dash: Any, title: str) -> dict[str, dict[str, Any]] |
     assert dash.charts is not None
     spec = next(c for c in dash.charts.charts if c.title == title)
     got = page.evaluate(CHART_JS, title)
-    if got is None or len(got) != len(spec.lines):
+    if got is None or len(got) != len(spec.lines) + 1:  # the lines, then the replay cursor
         return None
-    return {line.label: data for line, data in zip(spec.lines, got, strict=True)}
+    return {line.label: data for line, data in zip(spec.lines, got[:-1], strict=True)}
 
 
 @pytest.fixture
