@@ -164,11 +164,12 @@ class Tuner:
         self.done: Counter[str] = Counter()
         self.checked: list[tuple[str, float]] = []
         """Edits this page waited for until they were running: (path, value)."""
+        self._sent: deque[tuple[float, Any]] = deque(maxlen=300)
+        self._names: dict[str, str] = {}
 
     def listen(self, dash: Any) -> None:
         """Keep the page's latest messages to its server (its websocket lives in a worker,
         whose frames Playwright reports), for a failed checked edit to show (:meth:`sent`)."""
-        self._sent: deque[tuple[float, Any]] = deque(maxlen=300)
         self._names = {b.handle._impl.uuid: f"{b.key}{'' if b.throttled else ' (box)'}"
                        for b in dash.panels.bindings}
         self.page.on("websocket", lambda ws: ws.on(
@@ -179,7 +180,7 @@ class Tuner:
         import msgpack
 
         out = []
-        for t, payload in list(getattr(self, "_sent", ()))[-n:]:
+        for t, payload in list(self._sent)[-n:]:
             try:
                 msg = msgpack.unpackb(payload if isinstance(payload, bytes)
                                       else payload.encode(), strict_map_key=False)

@@ -243,8 +243,13 @@ class Dashboard:
             with self.server.atomic():
                 if self.charts is not None:
                     self._refresh_charts(snap)
-                for key in self.live or self.figures:
-                    self._refresh_plot(key, snap)
+                if self.live or self.figures:
+                    # A replay's window goes on past its time: the plotly plots, which have
+                    # no cursor, draw it up to that time (once for all of them).
+                    past = (snap if snap.main.now is None
+                            else dataclasses.replace(snap, main=snap.main.past()))
+                    for key in self.live or self.figures:
+                        self._refresh_plot(key, past)
             # Fixed cadence (not "now + interval") so slow turns do not lower the rate; after a
             # long stall, start afresh instead of bursting.
             self._next_plot = max(self._next_plot + self.plot_period, start - 0.5)
@@ -266,8 +271,6 @@ class Dashboard:
         if self._plot_seq[key] == snap.seq:
             return
         t0 = time.perf_counter()
-        if snap.main.now is not None:  # a replay: the plotly plots have no cursor
-            snap = dataclasses.replace(snap, main=snap.main.past())
         frame = PLOTS[key][1](snap)
         if self.plot_path == "stream":
             self.live[key].update(frame.traces, layout=frame.layout)
